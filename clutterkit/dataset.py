@@ -95,9 +95,11 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def atomic_write_json(path: Path, obj: Any) -> None:
-    """Atomic JSON write, keys in insertion order, indented for people."""
-    atomic_write_text(path, json.dumps(obj, indent=1) + "\n")
+def atomic_write_json(path: Path, obj: Any, *, compact: bool = False) -> None:
+    """Atomic JSON write, keys in insertion order, indented for people (``compact``: for
+    machines, no whitespace)."""
+    text = json.dumps(obj, separators=(",", ":")) if compact else json.dumps(obj, indent=1)
+    atomic_write_text(path, text + "\n")
 
 
 def read_json(path: Path, error: type[UserError] = UserError) -> Any:
@@ -235,13 +237,19 @@ def write_sample(out: Path, index: int, split: str, sample: Sample) -> dict:
         panoptic_ids[y:y + h, x:x + w][visible[y:y + h, x:x + w]] = segment_id
         segments.append({"id": segment_id, "category_id": int(inst.category_id),
                          "area": ann["area"], "bbox": ann["bbox"], "iscrowd": 0})
+    # Each segment wrote exactly its area; fewer non-zero pixels than that means a later
+    # visible mask overwrote an earlier one, and the PNG would disagree with its JSON.
+    if np.count_nonzero(panoptic_ids) != sum(s["area"] for s in segments):
+        raise DatasetError(f"{out}: image {stem}: visible masks overlap, so the panoptic PNG "
+                           "would disagree with its segments")
     if sample.stuff_category_id is not None:
         stuff = panoptic_ids == 0
         if stuff.any():
             segment_id = len(kept) + 1
             panoptic_ids[stuff] = segment_id
             segments.append({"id": segment_id, "category_id": int(sample.stuff_category_id),
-                             "area": int(stuff.sum()), "bbox": mask_bbox(stuff), "iscrowd": 0})
+                             "area": int(np.count_nonzero(stuff)), "bbox": mask_bbox(stuff),
+                             "iscrowd": 0})
     atomic_write_bytes(out / "panoptic" / f"{stem}.png", encode_png(ids_to_rgb(panoptic_ids)))
     return {"index": int(index), "split": split, "image": image, "annotations": annotations,
             "segments_info": segments}
@@ -587,7 +595,8 @@ def _rename_part(part: dict, old: str, new: str) -> dict:
 # ----------------------------------------------------------------------------- validation
 
 
-def check(root: str | Path, *, max_images: int | None = None, workers: int = 1) -> list[str]:
+def check(root: str | Path, *, max_images: int | None = None, workers: int = 1,
+          panoptic_pixels: bool = True) -> list[str]:
     """All problems of a dataset directory as one-line strings (empty list = valid).
 
     Checks: the manifest; pycocotools loads every split; image, annotation and category ids
@@ -595,7 +604,9 @@ def check(root: str | Path, *, max_images: int | None = None, workers: int = 1) 
     compressed RLE with str counts whose area and box match ``area`` and ``bbox``; the visible
     masks of an image never overlap; visible ⊆ amodal; each panoptic PNG's segment ids equal
     its JSON's. ``max_images`` limits the per-image pixel checks (None = all); ``workers``
-    > 1 runs them in that many processes.
+    > 1 runs them in that many processes. ``panoptic_pixels=False`` skips re-reading the
+    panoptic PNGs (only their presence is checked): the generation runner does so, because
+    :func:`write_sample` has checked the very array it encoded.
     """
     root = Path(root)
     try:
@@ -652,7 +663,7 @@ def check(root: str | Path, *, max_images: int | None = None, workers: int = 1) 
                 break
             checked += 1
             anns = sorted(coco.imgToAnns.get(image["id"], []), key=lambda a: a["id"])
-            jobs.append((split, image, anns, pan_by_image.get(image["id"])))
+            jobs.append((split, image, anns, pan_by_image.get(image["id"]), panoptic_pixels))
     if workers > 1 and len(jobs) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
@@ -673,7 +684,7 @@ def _check_job(args: tuple) -> list[str]:
 
 
 def _check_image(ds: Dataset, split: str, image: dict, anns: list[dict],
-                 pan: dict | None) -> list[str]:
+                 pan: dict | None, panoptic_pixels: bool = True) -> list[str]:
     """Pixel checks of one image, on RLE (pycocotools) except the panoptic PNG."""
     from pycocotools import mask as mask_utils
 
@@ -719,6 +730,8 @@ def _check_image(ds: Dataset, split: str, image: dict, anns: list[dict],
     if not png.is_file():
         problems.append(f"{where}: panoptic PNG {png} missing")
         return problems
+    if not panoptic_pixels:
+        return problems
     ids = ds.read_panoptic(image)
     found = set(np.flatnonzero(np.bincount(ids.ravel())).tolist()) - {0}
     listed = {s["id"] for s in pan["segments_info"]}
@@ -731,9 +744,10 @@ def _bytes_rle(rle: dict) -> dict:
     return {"size": list(rle["size"]), "counts": rle["counts"].encode("ascii")}
 
 
-def validate(root: str | Path, *, max_images: int | None = None, workers: int = 1) -> None:
+def validate(root: str | Path, *, max_images: int | None = None, workers: int = 1,
+             panoptic_pixels: bool = True) -> None:
     """Raise :class:`DatasetError` listing the problems of a dataset, if any (see :func:`check`)."""
-    problems = check(root, max_images=max_images, workers=workers)
+    problems = check(root, max_images=max_images, workers=workers, panoptic_pixels=panoptic_pixels)
     if problems:
         more = f" (and {len(problems) - 5} more)" if len(problems) > 5 else ""
         raise DatasetError(f"{root}: invalid dataset: " + "; ".join(problems[:5]) + more)

@@ -91,13 +91,13 @@ def crop_of(mask: np.ndarray) -> Crop:
 
 def oos_from_crops(crops: Sequence[Crop], shape: tuple[int, int]) -> float:
     """Eq. 1 over rasterised regions given as crops on an (H, W) canvas."""
-    total = sum(int(c.sum()) for c, _, _ in crops)
+    total = sum(np.count_nonzero(c) for c, _, _ in crops)
     if total == 0:
         return 0.0
     union = np.zeros(shape, bool)
     for crop, y, x in crops:
         union[y:y + crop.shape[0], x:x + crop.shape[1]] |= crop
-    return 1.0 - int(union.sum()) / total
+    return 1.0 - np.count_nonzero(union) / total
 
 
 def oos_from_regions(regions: Sequence[np.ndarray]) -> float:
@@ -114,13 +114,15 @@ def oos_bbox(boxes: Sequence[Sequence[float]], shape: tuple[int, int]) -> float:
     tight boxes of masks are). Empty boxes count zero area.
     """
     height, width = shape
-    crops = []
+    total = 0
+    union = np.zeros(shape, bool)
     for x, y, w, h in boxes:
         x0, y0 = max(int(round(x)), 0), max(int(round(y)), 0)
         x1, y1 = min(int(round(x + w)), width), min(int(round(y + h)), height)
         if x1 > x0 and y1 > y0:
-            crops.append((np.ones((y1 - y0, x1 - x0), bool), y0, x0))
-    return oos_from_crops(crops, shape)
+            total += (y1 - y0) * (x1 - x0)
+            union[y0:y1, x0:x1] = True
+    return 1.0 - np.count_nonzero(union) / total if total else 0.0
 
 
 def hull_crop(crop: np.ndarray) -> np.ndarray:
@@ -140,24 +142,36 @@ def oos_convex(masks: Sequence[np.ndarray]) -> float:
     return oos_from_crops([(hull_crop(c), y, x) for c, y, x in crops if c.any()], masks[0].shape)
 
 
-def oos_all_crops(visible: Sequence[Crop], amodal: Sequence[Crop],
-                  shape: tuple[int, int]) -> dict[str, float]:
-    """The three OoS variants of an image from crops: ``{"bbox", "convex", "amodal"}``.
+OOS_METRICS = ("bbox", "convex", "amodal")
+
+
+def oos_crops(metric: str, visible: Sequence[Crop], amodal: Sequence[Crop],
+              shape: tuple[int, int]) -> float:
+    """One OoS variant (``"bbox"``, ``"convex"`` or ``"amodal"``) of an image from crops.
 
     ``bbox`` and ``convex`` use the visible masks (what an annotator sees, so the numbers
     compare with the seed's Table 1 for COCO and others); ``amodal`` uses the full shapes.
     Crops need not be tight.
     """
-    boxes = []
-    hulls = []
-    for crop, y, x in visible:
-        if not crop.any():
-            continue
-        bx, by, bw, bh = mask_bbox(crop)
-        boxes.append([bx + x, by + y, bw, bh])
-        hulls.append((hull_crop(crop), y, x))
-    return {"bbox": oos_bbox(boxes, shape), "convex": oos_from_crops(hulls, shape),
-            "amodal": oos_from_crops(list(amodal), shape)}
+    if metric == "amodal":
+        return oos_from_crops(list(amodal), shape)
+    shown = [(crop, y, x) for crop, y, x in visible if crop.any()]
+    if metric == "bbox":
+        boxes = []
+        for crop, y, x in shown:
+            bx, by, bw, bh = mask_bbox(crop)
+            boxes.append([bx + x, by + y, bw, bh])
+        return oos_bbox(boxes, shape)
+    if metric == "convex":
+        return oos_from_crops([(hull_crop(crop), y, x) for crop, y, x in shown], shape)
+    raise ValueError(f"unknown OoS metric {metric!r}; expected one of {OOS_METRICS}")
+
+
+def oos_all_crops(visible: Sequence[Crop], amodal: Sequence[Crop],
+                  shape: tuple[int, int]) -> dict[str, float]:
+    """The three OoS variants of an image from crops: ``{"bbox", "convex", "amodal"}``
+    (see :func:`oos_crops`)."""
+    return {metric: oos_crops(metric, visible, amodal, shape) for metric in OOS_METRICS}
 
 
 def oos_all(visible: Sequence[np.ndarray], amodal: Sequence[np.ndarray]) -> dict[str, float]:
@@ -181,13 +195,14 @@ def hidden_owner_map(visible: Sequence[np.ndarray], amodal: Sequence[np.ndarray]
 
 def occlusion_patches_from_owner(owner: np.ndarray) -> tuple[int, int]:
     """Count ``(n_normal, n_complex)`` patches from a :func:`hidden_owner_map`."""
-    rows = np.flatnonzero((owner != 0).any(axis=1))
+    hidden_any = owner != 0
+    rows = np.flatnonzero(hidden_any.any(axis=1))
     if rows.size == 0:
         return 0, 0
-    cols = np.flatnonzero((owner != 0).any(axis=0))
+    cols = np.flatnonzero(hidden_any.any(axis=0))
     owner = owner[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
-    hidden_any = owner != 0
-    n_labels, labels = cv2.connectedComponents(hidden_any.astype(np.uint8), connectivity=8)
+    hidden_any = hidden_any[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+    n_labels, labels = cv2.connectedComponents(hidden_any.view(np.uint8), connectivity=8)
     patch = labels[hidden_any]
     owners = owner[hidden_any].astype(np.int64)
     # A multi-owner pixel (-1) makes its patch complex; otherwise compare min and max owner.

@@ -38,10 +38,11 @@ from clutterkit.config import load_config
 from clutterkit.dataset import Instance, Sample, read_json
 from clutterkit.errors import UserError
 from clutterkit.masks import (
+    OOS_METRICS,
     decode_rle,
     level_from_patches,
     occlusion_patches_from_owner,
-    oos_all_crops,
+    oos_crops,
 )
 from clutterkit.rng import assign_exact
 
@@ -155,11 +156,28 @@ class Cutout:
     stem_width: np.ndarray | None = None
     remains: bool = False
     leaves: int | None = None
+    _pixels: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    def pixels(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(ys, xs)`` int arrays of the mask's pixels in row-major order (computed once)."""
+        if self._pixels is None:
+            self._pixels = np.nonzero(self.mask)
+        return self._pixels
 
 
 def _bezier(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, n: int) -> np.ndarray:
     t = np.linspace(0.0, 1.0, n)[:, None]
     return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t**2 * p2
+
+
+def _tangents(line: np.ndarray) -> np.ndarray:
+    """Tangents (K, 2) of a polyline (K >= 2, K, 2): ``np.gradient(line, axis=0)`` without
+    its generality (central differences inside, one-sided at the ends)."""
+    out = np.empty_like(line)
+    out[1:-1] = (line[2:] - line[:-2]) / 2.0
+    out[0] = line[1] - line[0]
+    out[-1] = line[-1] - line[-2]
+    return out
 
 
 _LEAF_S = np.linspace(0.0, 1.0, 14)
@@ -202,7 +220,7 @@ def procedural_cutting(rng: np.random.Generator, scale_px: float, remains: bool,
                   np.array([length, 0.35 * bend]), max(8, int(length / 4)))
     w_base = rng.uniform(3.5, 7.0) * scale_px
     widths = np.linspace(w_base, max(2.0 * scale_px, 0.45 * w_base), len(pts))
-    tangents = np.gradient(pts, axis=0)
+    tangents = _tangents(pts)
     if kind == "leaf":
         bases = np.zeros((1, 2))
         directions = np.zeros(1)
@@ -257,15 +275,16 @@ def procedural_cutting(rng: np.random.Generator, scale_px: float, remains: bool,
     leaf_canvas = np.zeros((h, w), np.uint8)
     rgb = np.zeros((h, w, 3), np.uint8)
     line = pts_w + shift
-    stem_rgb = tuple(int(v) for v in np.clip(stem_col, 0, 255))
+    stem_rgb = tuple(np.clip(stem_col, 0, 255).astype(int).tolist())
     ends = np.round(line).astype(np.int32)
     # The stem tapers in whole-pixel steps: one polyline per run of equal thickness.
     thick = np.maximum(1, np.round(0.5 * (widths[:-1] + widths[1:]))).astype(int)
-    cuts = np.flatnonzero(np.diff(thick)) + 1
-    for run in np.split(np.arange(len(thick)), cuts):
-        seg = ends[run[0]:run[-1] + 2].reshape(-1, 1, 2)
-        cv2.polylines(stem_canvas, [seg], False, 1, int(thick[run[0]]))
-        cv2.polylines(rgb, [seg], False, stem_rgb, int(thick[run[0]]))
+    bounds = [0, *(np.flatnonzero(np.diff(thick)) + 1).tolist(), len(thick)]
+    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
+        seg = ends[a:b + 1].reshape(-1, 1, 2)
+        width_px = int(thick[a])
+        cv2.polylines(stem_canvas, [seg], False, 1, width_px)
+        cv2.polylines(rgb, [seg], False, stem_rgb, width_px)
     petiole_px = max(1, int(round(1.5 * scale_px)))
     petioles = np.round(np.stack([bases_w, starts_w], axis=1) + shift).astype(np.int32)
     outlines_px = np.round(outlines_w + shift).astype(np.int32)
@@ -279,9 +298,10 @@ def procedural_cutting(rng: np.random.Generator, scale_px: float, remains: bool,
         # Midrib: a darker (front) or lighter (back) line from base to tip.
         cv2.line(rgb, tuple(outlines_px[k, 0].tolist()), tuple(outlines_px[k, mid].tolist()),
                  tuple(ribs[k].tolist()), 1)
-    mask = (stem_canvas > 0) | (leaf_canvas > 0)
-    rgb[~mask] = 0
-    stem_only = (stem_canvas > 0) & ~(leaf_canvas > 0)
+    # The canvases hold 0/1, so their bool views are the masks.
+    mask = cv2.bitwise_or(stem_canvas, leaf_canvas).view(bool)
+    rgb = cv2.bitwise_and(rgb, rgb, mask=mask.view(np.uint8))  # midribs may stray off it
+    stem_only = cv2.subtract(stem_canvas, leaf_canvas).view(bool)
     n_real = 0 if kind == "stem" else n_leaves
     return Cutout(rgb=rgb, mask=mask, stem=stem_only if kind != "leaf" else None,
                   stem_line=line if kind in ("cutting", "sparse", "stem") else None,
@@ -461,12 +481,13 @@ def procedural_background(rng: np.random.Generator, height: int, width: int) -> 
         yy = np.arange(h4, dtype=np.float32)[:, None]
         small = small + 0.025 * np.sin(2 * np.pi * yy / period).astype(np.float32)
     angle = rng.uniform(0, 2 * np.pi)
-    yy, xx = np.mgrid[0:h4, 0:w4].astype(np.float32)
+    xx = np.arange(w4, dtype=np.float32)[None, :]
+    yy = np.arange(h4, dtype=np.float32)[:, None]
     ramp = (xx / w4 - 0.5) * math.cos(angle) + (yy / h4 - 0.5) * math.sin(angle)
     small = small * (1.0 + rng.uniform(0.05, 0.25) * ramp)
-    shade = cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
-    channels = [cv2.convertScaleAbs(shade, alpha=float(b)) for b in base]
-    return cv2.merge(channels)
+    # Colour at 1/4 resolution, then one bilinear upsampling of the uint8 image.
+    colour = cv2.convertScaleAbs(small[..., None] * base.astype(np.float32))
+    return cv2.resize(colour, (width, height), interpolation=cv2.INTER_LINEAR)
 
 
 def load_backgrounds(folder: str) -> list[Path]:
@@ -513,17 +534,41 @@ class _Placed:
         return slice(self.y, self.y + h), slice(self.x, self.x + w)
 
     def full(self, shape: tuple[int, int], crop: np.ndarray) -> np.ndarray:
-        out = np.zeros(shape, bool)
+        """``crop`` (this instance's window) on a full (H, W) bool frame, Fortran-ordered
+        because that is what pycocotools' RLE encoder reads without a copy."""
+        out = np.zeros(shape, bool, order="F")
         out[self.window] = crop
         return out
 
 
 @dataclass
 class _Composition:
+    """A paste order and what it gives: visible crops, occlusion level and (on demand) OoS.
+
+    ``visible[k]`` is instance k's visible mask in its window; ``canvas`` is the (h, w) frame
+    spanning every window, its top-left at image ``origin`` (y, x).
+    """
+
     placed: list[_Placed]
-    visible: list[np.ndarray]  # crops, each in its instance's window
+    visible: list[np.ndarray]
     level: str
-    oos: dict[str, float]
+    canvas: tuple[int, int]
+    origin: tuple[int, int]
+    _oos: dict[str, float] = field(default_factory=dict)
+
+    def oos(self, metric: str) -> float:
+        """OoS variant ``metric`` (seed Eq. 1), measured once and then remembered: the
+        sampler asks for one variant per try and only the kept composition needs all."""
+        if metric not in self._oos:
+            top, left = self.origin
+            visible = [(v, p.y - top, p.x - left) for v, p in zip(self.visible, self.placed, strict=True)]
+            amodal = [(p.cut.mask, p.y - top, p.x - left) for p in self.placed]
+            self._oos[metric] = oos_crops(metric, visible, amodal, self.canvas)
+        return self._oos[metric]
+
+    def all_oos(self) -> dict[str, float]:
+        """``{"bbox", "convex", "amodal"}`` OoS of the composition."""
+        return {metric: self.oos(metric) for metric in OOS_METRICS}
 
     def full_masks(self, shape: tuple[int, int]) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Full-frame bool (H, W) visible and amodal masks, in paste order."""
@@ -531,31 +576,39 @@ class _Composition:
         return visible, [p.full(shape, p.cut.mask) for p in self.placed]
 
     def visible_fractions(self) -> list[float]:
-        return [float(v.sum()) / max(int(p.cut.mask.sum()), 1)
+        return [np.count_nonzero(v) / max(np.count_nonzero(p.cut.mask), 1)
                 for p, v in zip(self.placed, self.visible, strict=True)]
 
 
 def compose(placed: list[_Placed], shape: tuple[int, int]) -> _Composition:
-    """Paste in order (first = bottom): exact visible partition, level and OoS.
+    """Paste in order (first = bottom): exact visible partition and occlusion level.
 
-    Works on each instance's crop; the hidden-owner map of
+    Works on each instance's crop, on a canvas that spans only the instances' windows (the
+    measures count pixels, so the rest of the frame adds nothing); the hidden-owner map of
     :func:`clutterkit.masks.hidden_owner_map` is built during pasting.
     """
-    label = np.zeros(shape, np.int32)
-    owner = np.zeros(shape, np.int32)
+    top = min(p.y for p in placed)
+    left = min(p.x for p in placed)
+    bottom = max(p.y + p.cut.mask.shape[0] for p in placed)
+    right = max(p.x + p.cut.mask.shape[1] for p in placed)
+    canvas = (bottom - top, right - left)
+    small = len(placed) < np.iinfo(np.int16).max  # int16 halves the memory traffic
+    label = np.zeros(canvas, np.int16 if small else np.int32)
+    owner = np.zeros(canvas, np.int16 if small else np.int32)
+    windows = []
     for k, p in enumerate(placed):
-        win = p.window
+        h, w = p.cut.mask.shape
+        win = (slice(p.y - top, p.y - top + h), slice(p.x - left, p.x - left + w))
+        windows.append(win)
         region, own = label[win], owner[win]
         m = p.cut.mask
         covered = m & (region > 0)
         # Pixels of lower instances now hidden: one owner, or -1 when already hidden.
         own[covered] = np.where(own[covered] == 0, region[covered], -1)
         region[m] = k + 1
-    visible = [label[p.window] == k + 1 for k, p in enumerate(placed)]
+    visible = [label[win] == k + 1 for k, win in enumerate(windows)]
     level = level_from_patches(*occlusion_patches_from_owner(owner))
-    oos = oos_all_crops([(v, p.y, p.x) for v, p in zip(visible, placed, strict=True)],
-                        [(p.cut.mask, p.y, p.x) for p in placed], shape)
-    return _Composition(list(placed), visible, level, oos)
+    return _Composition(list(placed), visible, level, canvas, (top, left))
 
 
 def _overlap(a: _Placed, b: _Placed) -> bool:
@@ -621,7 +674,7 @@ class PlantGenerator:
         if placed and rng.random() < overlap_bias:
             # Centre the new instance on a random pixel of a random earlier instance.
             other = placed[int(rng.integers(len(placed)))]
-            ys, xs = np.nonzero(other.cut.mask)
+            ys, xs = other.cut.pixels()
             j = int(rng.integers(ys.size))
             cy, cx = other.y + ys[j], other.x + xs[j]
             y = int(np.clip(cy - h // 2 + rng.integers(-h // 4, h // 4 + 1), 0, shape[0] - h))
@@ -637,7 +690,7 @@ class PlantGenerator:
         miss = 0.0 if comp.level == want else 1.0
         if cfg.oos.range is not None:
             lo, hi = cfg.oos.range
-            value = comp.oos[cfg.oos.metric]
+            value = comp.oos(cfg.oos.metric)
             miss += max(lo - value, 0.0, value - hi)
         if min(comp.visible_fractions()) < cfg.min_visible_fraction:
             miss += 0.5
@@ -687,7 +740,7 @@ class PlantGenerator:
                 # More instances can only raise OoS and deepen occlusion: add one while
                 # the OoS is below its range or the planned level is not reached yet.
                 oos_low = (cfg.oos.range is not None
-                           and comp.oos[cfg.oos.metric] < cfg.oos.range[0])
+                           and comp.oos(cfg.oos.metric) < cfg.oos.range[0])
                 level_low = (comp.level == "none"
                              or (want == "complex" and comp.level != "complex"))
                 if not (oos_low or level_low):
@@ -732,11 +785,11 @@ class PlantGenerator:
         if comp.level != want:
             flags.append(f"occlusion {comp.level} instead of {want}")
         if cfg.oos.range is not None:
-            value = comp.oos[cfg.oos.metric]
+            value = comp.oos(cfg.oos.metric)
             lo, hi = cfg.oos.range
             if not lo <= value <= hi:
                 flags.append(f"oos.{cfg.oos.metric} {value:.3f} outside [{lo}, {hi}]")
-        fields = {"oos": {k: round(v, 6) for k, v in comp.oos.items()},
+        fields = {"oos": {k: round(v, 6) for k, v in comp.all_oos().items()},
                   "occlusion": comp.level, "occlusion_planned": want,
                   "attempts": attempts, "scenario": "plants"}
         if flags:
@@ -746,21 +799,27 @@ class PlantGenerator:
 
     def _render(self, background: np.ndarray, comp: _Composition,
                 rng: np.random.Generator) -> np.ndarray:
+        """Paste the cutouts bottom to top on ``background`` (RGB uint8 (H, W, 3), left
+        as it is), each with a soft drop shadow on what lies below it, then jitter the
+        global brightness as a camera would vary: a new RGB uint8 (H, W, 3)."""
         image = background.copy()
         cfg = self.config
+        darkness = np.uint8(round(255 * min(max(cfg.shadow, 0.0), 1.0)))
         for p in comp.placed:
-            win = p.window
-            region = image[win]
-            if cfg.shadow > 0:
-                # Soft drop shadow offset down-right, on what lies below only.
-                m = p.cut.mask.astype(np.float32)
-                blur = max(3, int(min(p.cut.mask.shape) * 0.02) | 1)
-                shadow = cv2.GaussianBlur(m, (blur, blur), 0)
-                shadow = 1.0 - np.roll(shadow, (2, 2), axis=(0, 1)) * cfg.shadow
-                region[:] = cv2.multiply(region, cv2.merge([shadow] * 3), dtype=cv2.CV_8U)
-            region[p.cut.mask] = p.cut.rgb[p.cut.mask]
-        # Global brightness jitter, as a camera would vary.
-        return cv2.convertScaleAbs(image, alpha=float(rng.uniform(0.92, 1.08)))
+            region = image[p.window]
+            mask = p.cut.mask.view(np.uint8)
+            if darkness:
+                # Blurred mask, offset 2 px down-right; keep = 255 - darkness · blur.
+                blur = max(3, int(min(mask.shape) * 0.02) | 1)
+                soft = cv2.GaussianBlur(mask * darkness, (blur, blur), 0)
+                keep = np.full(mask.shape, 255, np.uint8)
+                keep[2:, 2:] -= soft[:-2, :-2]
+                cv2.multiply(region, cv2.cvtColor(keep, cv2.COLOR_GRAY2RGB), dst=region,
+                             scale=1 / 255)
+            cv2.copyTo(p.cut.rgb, mask, region)  # in place
+        gain = float(rng.uniform(0.92, 1.08))
+        lut = np.clip(np.round(np.arange(256) * gain), 0, 255).astype(np.uint8)
+        return cv2.LUT(image, lut, dst=image)
 
 
 # ----------------------------------------------------------------------------- grasps
@@ -785,37 +844,42 @@ def stem_grasps(p: _Placed, cfg: GraspConfig, scale_px: float) -> dict:
     if cut.stem_line is None or cut.stem is None:
         return {"grasp": None, "grasp_alternatives": []}
     leaf = cut.mask & ~cut.stem
-    free = np.pad((~leaf).astype(np.uint8), 1, constant_values=1)
+    free = cv2.copyMakeBorder((~leaf).view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
     dist = cv2.distanceTransform(free, cv2.DIST_L2, 5)[1:-1, 1:-1]
     h_px = cfg.finger_height_px * scale_px
     clear_px = cfg.clearance_px * scale_px
     line, widths = cut.stem_line, cut.stem_width
     n = len(line)
     lo, hi = int(cfg.margin * n), int(math.ceil((1.0 - cfg.margin) * n))
-    tangents = np.gradient(line, axis=0)
-    candidates = []
-    for k in range(lo, hi):
-        cx, cy = line[k]
-        xi, yi = int(round(cx)), int(round(cy))
-        if not (0 <= yi < dist.shape[0] and 0 <= xi < dist.shape[1]) or not cut.stem[yi, xi]:
-            continue
-        half_diag = math.hypot(0.5 * widths[k] + clear_px, 0.5 * h_px)
-        if dist[yi, xi] < half_diag:
-            continue
-        candidates.append((float(dist[yi, xi]), k))
-    if not candidates:
+    tangents = _tangents(line)
+    ks = np.arange(lo, hi)
+    xi = np.round(line[ks, 0]).astype(int)
+    yi = np.round(line[ks, 1]).astype(int)
+    inside = (yi >= 0) & (yi < dist.shape[0]) & (xi >= 0) & (xi < dist.shape[1])
+    ks, xi, yi = ks[inside], xi[inside], yi[inside]
+    on_stem = cut.stem[yi, xi]
+    ks, clearance = ks[on_stem], dist[yi[on_stem], xi[on_stem]]
+    half_diag = np.array([math.hypot(0.5 * widths[k] + clear_px, 0.5 * h_px) for k in ks])
+    free_enough = clearance >= half_diag
+    ks, clearance = ks[free_enough], clearance[free_enough]
+    if ks.size == 0:
         return {"grasp": None, "grasp_alternatives": []}
-    candidates.sort(key=lambda c: (-c[0], c[1]))
-
-    best = candidates[0][1]
-    chosen = [best]
+    order = np.lexsort((ks, -clearance))  # largest clearance first, then along the stem
+    ks = ks[order]
+    # Greedy thinning in that order: keep a place unless a kept one is closer than spacing.
     spacing = cfg.alternative_spacing * h_px
-    for _, k in candidates[1:]:
+    gaps = np.linalg.norm(line[ks][:, None, :] - line[ks][None, :, :], axis=2)
+    blocked = np.zeros(len(ks), bool)
+    chosen = []
+    for j in range(len(ks)):
         if len(chosen) > cfg.max_alternatives:
             break
-        if np.min(np.linalg.norm(line[chosen] - line[k], axis=1)) >= spacing:
-            chosen.append(k)
-    rects, points = _grasp_rects(cut.mask, line, tangents, np.array(chosen), h_px)
+        if not blocked[j]:
+            chosen.append(int(ks[j]))
+            blocked |= gaps[j] < spacing
+    best = chosen[0]
+    rects, points = _grasp_rects(cut.mask, line, tangents, np.array(chosen), h_px,
+                                 float(widths.max()))
     rects[:, :2] += (p.x, p.y)
     points += (p.x, p.y)
     k = best
@@ -827,25 +891,29 @@ def stem_grasps(p: _Placed, cfg: GraspConfig, scale_px: float) -> dict:
 
 
 def _grasp_rects(mask: np.ndarray, line: np.ndarray, tangents: np.ndarray, ks: np.ndarray,
-                 h_px: float) -> tuple[np.ndarray, np.ndarray]:
+                 h_px: float, max_width: float) -> tuple[np.ndarray, np.ndarray]:
     """Rects ``[cx, cy, w, h, theta]`` (K, 5) and fingertips (K, 2, 2) at centreline points ``ks``.
 
     From each centreline point, march across the stem both ways in half-pixel steps to the
     first pixel off the (crop) mask: those two points are the fingertips, their midpoint the
     centre, their distance ``w``; theta is the angle of the across-stem direction, [0, 180).
+    The march first goes ``max_width`` (the widest stem, px) + 3 px, which leaves the stem
+    at any clear grasp place, and only where it does not goes on across the whole crop.
     """
     t = tangents[ks] / (np.linalg.norm(tangents[ks], axis=1, keepdims=True) + 1e-9)
     normal = np.stack([-t[:, 1], t[:, 0]], axis=1)  # (K, 2), across the stem
-    steps = np.arange(0.5, 0.5 * max(mask.shape), 0.5)
+    full = np.arange(0.5, 0.5 * max(mask.shape), 0.5)
     ends = []
     for sign in (-1.0, 1.0):
-        q = line[ks][:, None, :] + sign * steps[None, :, None] * normal[:, None, :]  # (K, S, 2)
-        xi, yi = np.round(q[..., 0]).astype(int), np.round(q[..., 1]).astype(int)
-        inside = (yi >= 0) & (yi < mask.shape[0]) & (xi >= 0) & (xi < mask.shape[1])
-        on = np.zeros(inside.shape, bool)
-        on[inside] = mask[yi[inside], xi[inside]]
-        first_off = np.argmax(~on, axis=1)  # the march always leaves a bounded crop
-        ends.append(q[np.arange(len(ks)), first_off])
+        for steps in (full[full <= max_width + 3.0], full):
+            q = line[ks][:, None, :] + sign * steps[None, :, None] * normal[:, None, :]  # (K, S, 2)
+            xi, yi = np.round(q[..., 0]).astype(int), np.round(q[..., 1]).astype(int)
+            inside = (yi >= 0) & (yi < mask.shape[0]) & (xi >= 0) & (xi < mask.shape[1])
+            on = np.zeros(inside.shape, bool)
+            on[inside] = mask[yi[inside], xi[inside]]
+            if (~on).any(axis=1).all():  # the whole-crop march always leaves a bounded crop
+                break
+        ends.append(q[np.arange(len(ks)), np.argmax(~on, axis=1)])
     a, b = ends
     centre = 0.5 * (a + b)
     width = np.linalg.norm(b - a, axis=1)

@@ -177,7 +177,7 @@ def _generate_one(index: int) -> tuple[int, int, list[str]]:
     w = _WORKER
     sample = w["generator"].generate(index, image_rng(w["seed"], index), w["plan"][index])
     part = write_sample(w["out"], index, w["splits"][index], sample)
-    atomic_write_json(w["out"] / PARTS / f"{image_stem(index)}.json", part)
+    atomic_write_json(w["out"] / PARTS / f"{image_stem(index)}.json", part, compact=True)
     flags = [f"{image_stem(index)}: {f}" for f in sample.fields.get("flags", [])]
     return index, len(part["annotations"]), flags
 
@@ -243,7 +243,8 @@ def run(generator: Generator, options: RunOptions,
     write_annotations(out, manifest, parts_with_stats())
     atomic_write_json(out / MANIFEST, manifest)
     write_card(out, manifest, stats)
-    validate(out, workers=options.workers)
+    # write_sample checked each panoptic array before encoding it: no need to re-read PNGs.
+    validate(out, workers=options.workers, panoptic_pixels=False)
     shutil.rmtree(out / PARTS)
     (out / RUN_STATE).unlink()
     seconds = time.perf_counter() - start
