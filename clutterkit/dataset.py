@@ -213,7 +213,9 @@ def write_sample(out: Path, index: int, split: str, sample: Sample) -> dict:
     kept = [k for k, inst in enumerate(sample.instances) if inst.visible.any()]
     new_index = {old: new for new, old in enumerate(kept)}
     annotations = []
-    panoptic_ids = np.zeros((height, width), np.int32)
+    # Pixels no instance covers keep the stuff segment's id (last), or 0 = void.
+    stuff_id = len(kept) + 1 if sample.stuff_category_id is not None else 0
+    panoptic_ids = np.full((height, width), stuff_id, np.int32)
     segments = []
     for new, old in enumerate(kept):
         inst = sample.instances[old]
@@ -237,19 +239,16 @@ def write_sample(out: Path, index: int, split: str, sample: Sample) -> dict:
         panoptic_ids[y:y + h, x:x + w][visible[y:y + h, x:x + w]] = segment_id
         segments.append({"id": segment_id, "category_id": int(inst.category_id),
                          "area": ann["area"], "bbox": ann["bbox"], "iscrowd": 0})
-    # Each segment wrote exactly its area; fewer non-zero pixels than that means a later
+    # Each segment wrote exactly its area; fewer covered pixels than that means a later
     # visible mask overwrote an earlier one, and the PNG would disagree with its JSON.
-    if np.count_nonzero(panoptic_ids) != sum(s["area"] for s in segments):
+    uncovered = panoptic_ids == stuff_id
+    n_uncovered = int(np.count_nonzero(uncovered))
+    if height * width - n_uncovered != sum(s["area"] for s in segments):
         raise DatasetError(f"{out}: image {stem}: visible masks overlap, so the panoptic PNG "
                            "would disagree with its segments")
-    if sample.stuff_category_id is not None:
-        stuff = panoptic_ids == 0
-        if stuff.any():
-            segment_id = len(kept) + 1
-            panoptic_ids[stuff] = segment_id
-            segments.append({"id": segment_id, "category_id": int(sample.stuff_category_id),
-                             "area": int(np.count_nonzero(stuff)), "bbox": mask_bbox(stuff),
-                             "iscrowd": 0})
+    if stuff_id and n_uncovered:
+        segments.append({"id": stuff_id, "category_id": int(sample.stuff_category_id),
+                         "area": n_uncovered, "bbox": mask_bbox(uncovered), "iscrowd": 0})
     atomic_write_bytes(out / "panoptic" / f"{stem}.png", encode_png(ids_to_rgb(panoptic_ids)))
     return {"index": int(index), "split": split, "image": image, "annotations": annotations,
             "segments_info": segments}
@@ -691,7 +690,7 @@ def _check_image(ds: Dataset, split: str, image: dict, anns: list[dict],
     where = f"{split} image {image['id']}"
     problems = []
     size = [image["height"], image["width"]]
-    visible, amodal = [], []
+    checked, rles = [], []
     for ann in anns:
         seg = ann.get("segmentation")
         if not isinstance(seg, dict) or not isinstance(seg.get("counts"), str):
@@ -701,28 +700,36 @@ def _check_image(ds: Dataset, split: str, image: dict, anns: list[dict],
         if list(seg["size"]) != size:
             problems.append(f"{where}: annotation {ann['id']} mask size {seg['size']} != image {size}")
             continue
-        rle = _bytes_rle(seg)
-        if int(mask_utils.area(rle)) != int(ann.get("area", -1)):
+        checked.append(ann)
+        rles.append(_bytes_rle(seg))
+    if not rles:
+        visible_areas = boxes = []
+    else:  # pycocotools takes lists: one call per measure for the whole image
+        visible_areas = mask_utils.area(rles).tolist()
+        boxes = mask_utils.toBbox(rles).tolist()
+    for ann, area, box in zip(checked, visible_areas, boxes, strict=True):
+        if int(area) != int(ann.get("area", -1)):
             problems.append(f"{where}: annotation {ann['id']} area {ann.get('area')} != mask "
-                            f"area {int(mask_utils.area(rle))}")
-        if [round(v) for v in mask_utils.toBbox(rle).tolist()] != [round(v) for v in ann.get("bbox", [])]:
+                            f"area {int(area)}")
+        if [round(v) for v in box] != [round(v) for v in ann.get("bbox", [])]:
             problems.append(f"{where}: annotation {ann['id']} bbox is not the visible mask's")
-        visible.append((ann["id"], rle))
-        if "amodal_segmentation" in ann:
-            amodal.append((ann["id"], rle, _bytes_rle(ann["amodal_segmentation"])))
-    if len(visible) > 1:
-        rles = [r for _, r in visible]
+    if len(rles) > 1:
         iou = mask_utils.iou(rles, rles, [0] * len(rles))
         np.fill_diagonal(iou, 0.0)
         for i, j in zip(*np.nonzero(np.triu(iou) > 0), strict=True):
-            problems.append(f"{where}: visible masks of annotations {visible[i][0]} and "
-                            f"{visible[j][0]} overlap")
-    for ann_id, vis, amo in amodal:
-        # With the amodal mask as "crowd", pycocotools' IoU is |vis ∩ amodal| / |vis|.
-        inside = mask_utils.iou([vis], [amo], [1])[0, 0] if mask_utils.area(vis) else 1.0
-        if inside < 1.0 - 1e-9:
-            problems.append(f"{where}: visible mask of annotation {ann_id} is not inside its "
-                            "amodal mask")
+            problems.append(f"{where}: visible masks of annotations {checked[i]['id']} and "
+                            f"{checked[j]['id']} overlap")
+    with_amodal = [k for k, ann in enumerate(checked)
+                   if "amodal_segmentation" in ann and visible_areas[k] > 0]
+    if with_amodal:
+        # With the amodal masks as "crowd", pycocotools' IoU is |vis ∩ amodal| / |vis|.
+        inside = np.diag(mask_utils.iou([rles[k] for k in with_amodal],
+                                        [_bytes_rle(checked[k]["amodal_segmentation"])
+                                         for k in with_amodal], [1] * len(with_amodal)))
+        for k, share in zip(with_amodal, inside.tolist(), strict=True):
+            if share < 1.0 - 1e-9:
+                problems.append(f"{where}: visible mask of annotation {checked[k]['id']} is not "
+                                "inside its amodal mask")
     if pan is None:
         problems.append(f"{where}: no panoptic record")
         return problems

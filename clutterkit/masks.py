@@ -89,6 +89,11 @@ def crop_of(mask: np.ndarray) -> Crop:
     return mask[y:y + h, x:x + w].astype(bool), y, x
 
 
+def oos_from_areas(union_px: int, total_px: int) -> float:
+    """Eq. 1 from pixel counts: ``1 - |∪ C_i| / Σ |C_i|``, 0 when ``Σ |C_i|`` is 0."""
+    return 1.0 - union_px / total_px if total_px else 0.0
+
+
 def oos_from_crops(crops: Sequence[Crop], shape: tuple[int, int]) -> float:
     """Eq. 1 over rasterised regions given as crops on an (H, W) canvas."""
     total = sum(np.count_nonzero(c) for c, _, _ in crops)
@@ -97,7 +102,7 @@ def oos_from_crops(crops: Sequence[Crop], shape: tuple[int, int]) -> float:
     union = np.zeros(shape, bool)
     for crop, y, x in crops:
         union[y:y + crop.shape[0], x:x + crop.shape[1]] |= crop
-    return 1.0 - np.count_nonzero(union) / total
+    return oos_from_areas(np.count_nonzero(union), total)
 
 
 def oos_from_regions(regions: Sequence[np.ndarray]) -> float:
@@ -122,7 +127,7 @@ def oos_bbox(boxes: Sequence[Sequence[float]], shape: tuple[int, int]) -> float:
         if x1 > x0 and y1 > y0:
             total += (y1 - y0) * (x1 - x0)
             union[y0:y1, x0:x1] = True
-    return 1.0 - np.count_nonzero(union) / total if total else 0.0
+    return oos_from_areas(np.count_nonzero(union), total)
 
 
 def hull_crop(crop: np.ndarray) -> np.ndarray:

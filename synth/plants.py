@@ -25,6 +25,7 @@ scaled by ``min(height, width) / 640``.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -43,6 +44,7 @@ from clutterkit.masks import (
     level_from_patches,
     occlusion_patches_from_owner,
     oos_crops,
+    oos_from_areas,
 )
 from clutterkit.rng import assign_exact
 
@@ -158,6 +160,11 @@ class Cutout:
     leaves: int | None = None
     _pixels: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
+    @functools.cached_property
+    def area(self) -> int:
+        """Pixels of the (amodal) mask."""
+        return int(np.count_nonzero(self.mask))
+
     def pixels(self) -> tuple[np.ndarray, np.ndarray]:
         """``(ys, xs)`` int arrays of the mask's pixels in row-major order (computed once)."""
         if self._pixels is None:
@@ -165,9 +172,35 @@ class Cutout:
         return self._pixels
 
 
-def _bezier(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, n: int) -> np.ndarray:
+@functools.lru_cache(maxsize=512)
+def _bezier_basis(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The quadratic Bernstein weights (n, 1) each at n evenly spaced t in [0, 1]."""
     t = np.linspace(0.0, 1.0, n)[:, None]
-    return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t**2 * p2
+    return (1 - t) ** 2, 2 * (1 - t) * t, t**2
+
+
+def _bezier_from_origin(p1: np.ndarray, p2: np.ndarray, n: int) -> np.ndarray:
+    """n points (n, 2) of the quadratic Bézier curve with control points (0, 0), p1, p2."""
+    _, b1, b2 = _bezier_basis(n)
+    return b1 * p1 + b2 * p2
+
+
+_COUNTING = np.arange(4096, dtype=float)
+
+
+def _linspace(start: float, stop: float, num: int) -> np.ndarray:
+    """``np.linspace(start, stop, num)`` (same floats) for 2 <= num <= 4096, without its
+    generality: the stem drawing calls it once per cutting."""
+    if not 2 <= num <= len(_COUNTING):
+        return np.linspace(start, stop, num)
+    out = _COUNTING[:num] * ((stop - start) / (num - 1)) + start
+    out[-1] = stop
+    return out
+
+
+def _to_byte_range(values: np.ndarray) -> np.ndarray:
+    """``np.clip(values, 0, 255)`` as two ufuncs (float colours, any shape)."""
+    return np.minimum(np.maximum(values, 0.0), 255.0)
 
 
 def _tangents(line: np.ndarray) -> np.ndarray:
@@ -180,6 +213,12 @@ def _tangents(line: np.ndarray) -> np.ndarray:
     return out
 
 
+_GREEN = np.array([58.0, 108.0, 40.0])  # front leaf colour, RGB, and its spread
+_GREEN_SD = np.array([10.0, 14.0, 8.0])
+_BACK_TINT = np.array([150.0, 175.0, 125.0]) * 0.45  # the back side is lighter and greyer
+_BARK = np.array([110.0, 80.0, 55.0])  # brown and green stems
+_GREEN_BARK = np.array([85.0, 100.0, 50.0])
+_ALTERNATE = np.where(np.arange(64) % 2 == 0, 1.0, -1.0)  # sides of successive leaves
 _LEAF_S = np.linspace(0.0, 1.0, 14)
 _LEAF_HALF = 0.5 * np.sin(np.pi * _LEAF_S) ** 0.8 * (1.0 - 0.25 * _LEAF_S)
 _LEAF_UNIT = np.stack([np.concatenate([_LEAF_S, _LEAF_S[::-1]]),
@@ -216,10 +255,10 @@ def procedural_cutting(rng: np.random.Generator, scale_px: float, remains: bool,
         n_leaves = int(rng.integers(3, 13))
     # Stem centreline in a local frame: base at the origin, pointing along +x, slight bend.
     bend = rng.normal(0.0, 0.10) * length
-    pts = _bezier(np.array([0.0, 0.0]), np.array([0.5 * length, bend]),
-                  np.array([length, 0.35 * bend]), max(8, int(length / 4)))
+    pts = _bezier_from_origin(np.array([0.5 * length, bend]), np.array([length, 0.35 * bend]),
+                              max(8, int(length / 4)))
     w_base = rng.uniform(3.5, 7.0) * scale_px
-    widths = np.linspace(w_base, max(2.0 * scale_px, 0.45 * w_base), len(pts))
+    widths = _linspace(w_base, max(2.0 * scale_px, 0.45 * w_base), len(pts))
     tangents = _tangents(pts)
     if kind == "leaf":
         bases = np.zeros((1, 2))
@@ -234,76 +273,75 @@ def procedural_cutting(rng: np.random.Generator, scale_px: float, remains: bool,
             ts[-2:] = rng.uniform(0.9, 1.0, 2)
         ks = np.minimum((ts * (len(pts) - 1)).astype(int), len(pts) - 1)
         bases = pts[ks]
-        sides = np.where(np.arange(n_leaves) % 2 == 0, 1.0, -1.0) * (1 if rng.random() < 0.5 else -1)
-        directions = (np.arctan2(tangents[ks, 1], tangents[ks, 0])
+        sides = _ALTERNATE[:n_leaves] * (1 if rng.random() < 0.5 else -1)
+        along = tangents[ks]
+        directions = (np.arctan2(along[:, 1], along[:, 0])
                       + np.radians(rng.uniform(35, 70, n_leaves)) * sides)
         tip = ts > 0.9
         leaf_len = np.where(tip, rng.uniform(22, 36, n_leaves), rng.uniform(30, 55, n_leaves)) * s
         petiole = rng.uniform(3, 7, n_leaves) * s
     n = len(directions)
     leaf_w = leaf_len * rng.uniform(0.38, 0.52, n)
-    unit = np.stack([np.cos(directions), np.sin(directions)], axis=1)
-    starts = bases + petiole[:, None] * unit
+    cos_d, sin_d = np.cos(directions), np.sin(directions)
+    starts = bases + petiole[:, None] * np.stack([cos_d, sin_d], axis=1)
     # Leaf outlines (n, 28, 2): the unit leaf scaled, rotated and moved to each start.
-    local = _LEAF_UNIT[None] * np.stack([leaf_len, leaf_w], axis=1)[:, None, :]
-    cos, sin = unit[:, 0][:, None], unit[:, 1][:, None]
-    outlines = starts[:, None, :] + np.stack([local[..., 0] * cos - local[..., 1] * sin,
-                                               local[..., 0] * sin + local[..., 1] * cos], axis=-1)
+    lx = _LEAF_UNIT[:, 0] * leaf_len[:, None]
+    ly = _LEAF_UNIT[:, 1] * leaf_w[:, None]
+    cos, sin = cos_d[:, None], sin_d[:, None]
+    outlines = starts[:, None, :] + np.stack([lx * cos - ly * sin, lx * sin + ly * cos], axis=-1)
     # Leaf and stem colours: front dark glossy green, back lighter and greyer (seed 3.1).
-    base_green = np.array([58, 108, 40]) + rng.normal(0, [10, 14, 8])
+    base_green = _GREEN + rng.normal(0, _GREEN_SD)
     if back_side:
-        base_green = base_green * 0.55 + np.array([150, 175, 125]) * 0.45
-    stem_col = (np.array([110, 80, 55]) if rng.random() < 0.5 else np.array([85, 100, 50]))
-    stem_col = stem_col + rng.normal(0, 8, 3)
-    shades = np.clip(base_green[None] * rng.uniform(0.85, 1.15, (n, 1)), 0, 255)
-    ribs = np.clip(shades * (1.25 if back_side else 0.75), 0, 255)
-    # Pose: mirror (back side), rotate, then shift into a tight crop.
+        base_green = base_green * 0.55 + _BACK_TINT
+    stem_col = (_BARK if rng.random() < 0.5 else _GREEN_BARK) + rng.normal(0, 8, 3)
+    shades = _to_byte_range(base_green * rng.uniform(0.85, 1.15, (n, 1)))
+    ribs = _to_byte_range(shades * (1.25 if back_side else 0.75))
+    # Pose: mirror (back side), rotate, then shift into a tight crop; one transform for
+    # every point: the stem centreline, petiole ends and leaf outlines.
     rot = math.radians(angle_deg)
-    mirror = np.array([1.0, -1.0]) if back_side else np.array([1.0, 1.0])
     rmat = np.array([[math.cos(rot), math.sin(rot)], [-math.sin(rot), math.cos(rot)]])
-    pts_w = (pts * mirror) @ rmat.T
-    bases_w = (bases * mirror) @ rmat.T
-    starts_w = (starts * mirror) @ rmat.T
-    outlines_w = (outlines * mirror) @ rmat.T
-    every = np.concatenate([pts_w, outlines_w.reshape(-1, 2)], axis=0)
-    pad = 2.0 + float(widths.max())
-    origin = every.min(axis=0) - pad
-    extent = every.max(axis=0) + pad - origin
+    if back_side:
+        rmat[:, 1] = -rmat[:, 1]
+    n_pts = len(pts)
+    every = np.concatenate([pts, bases, starts, outlines.reshape(-1, 2)]) @ rmat.T
+    pad = 2.0 + float(widths[0] if widths[0] >= widths[-1] else widths.max())
+    lo = every.min(axis=0)
+    shift = pad - lo
+    extent = every.max(axis=0) - lo + 2 * pad
     w, h = int(math.ceil(extent[0])) + 1, int(math.ceil(extent[1])) + 1
-    shift = -origin
-    stem_canvas = np.zeros((h, w), np.uint8)
-    leaf_canvas = np.zeros((h, w), np.uint8)
+    every += shift
+    line = every[:n_pts]
+    every_px = np.round(every).astype(np.int32)
+    ends = every_px[:n_pts]
+    petioles = np.stack([every_px[n_pts:n_pts + n], every_px[n_pts + n:n_pts + 2 * n]], axis=1)
+    outlines_px = every_px[n_pts + 2 * n:].reshape(n, len(_LEAF_UNIT), 2)
+    # One label canvas: 1 = stem, 2 = petiole or leaf (drawn later, so on top).
+    canvas = np.zeros((h, w), np.uint8)
     rgb = np.zeros((h, w, 3), np.uint8)
-    line = pts_w + shift
-    stem_rgb = tuple(np.clip(stem_col, 0, 255).astype(int).tolist())
-    ends = np.round(line).astype(np.int32)
+    stem_rgb = _to_byte_range(stem_col).astype(int).tolist()
     # The stem tapers in whole-pixel steps: one polyline per run of equal thickness.
     thick = np.maximum(1, np.round(0.5 * (widths[:-1] + widths[1:]))).astype(int)
     bounds = [0, *(np.flatnonzero(np.diff(thick)) + 1).tolist(), len(thick)]
     for a, b in zip(bounds[:-1], bounds[1:], strict=False):
-        seg = ends[a:b + 1].reshape(-1, 1, 2)
+        seg = ends[a:b + 1]
         width_px = int(thick[a])
-        cv2.polylines(stem_canvas, [seg], False, 1, width_px)
+        cv2.polylines(canvas, [seg], False, 1, width_px)
         cv2.polylines(rgb, [seg], False, stem_rgb, width_px)
-    petiole_px = max(1, int(round(1.5 * scale_px)))
-    petioles = np.round(np.stack([bases_w, starts_w], axis=1) + shift).astype(np.int32)
-    outlines_px = np.round(outlines_w + shift).astype(np.int32)
     if n:
-        cv2.polylines(leaf_canvas, list(petioles), False, 1, petiole_px)
+        petiole_px = max(1, int(round(1.5 * scale_px)))
+        cv2.polylines(canvas, list(petioles), False, 2, petiole_px)
         cv2.polylines(rgb, list(petioles), False, stem_rgb, petiole_px)
-        cv2.fillPoly(leaf_canvas, list(outlines_px), 1)
+        cv2.fillPoly(canvas, list(outlines_px), 2)
     mid = _LEAF_UNIT.shape[0] // 2 - 1
-    for k in range(n):
-        cv2.fillPoly(rgb, [outlines_px[k]], tuple(shades[k].tolist()))
+    leaf_bases, leaf_tips = outlines_px[:, 0].tolist(), outlines_px[:, mid].tolist()
+    for k, (shade, rib) in enumerate(zip(shades.tolist(), ribs.tolist(), strict=True)):
+        cv2.fillPoly(rgb, [outlines_px[k]], shade)
         # Midrib: a darker (front) or lighter (back) line from base to tip.
-        cv2.line(rgb, tuple(outlines_px[k, 0].tolist()), tuple(outlines_px[k, mid].tolist()),
-                 tuple(ribs[k].tolist()), 1)
-    # The canvases hold 0/1, so their bool views are the masks.
-    mask = cv2.bitwise_or(stem_canvas, leaf_canvas).view(bool)
-    rgb = cv2.bitwise_and(rgb, rgb, mask=mask.view(np.uint8))  # midribs may stray off it
-    stem_only = cv2.subtract(stem_canvas, leaf_canvas).view(bool)
+        cv2.line(rgb, leaf_bases[k], leaf_tips[k], rib, 1)
+    mask = canvas.astype(bool)
+    rgb = cv2.bitwise_and(rgb, rgb, mask=canvas)  # midribs may stray off the mask
     n_real = 0 if kind == "stem" else n_leaves
-    return Cutout(rgb=rgb, mask=mask, stem=stem_only if kind != "leaf" else None,
+    return Cutout(rgb=rgb, mask=mask, stem=(canvas == 1) if kind != "leaf" else None,
                   stem_line=line if kind in ("cutting", "sparse", "stem") else None,
                   stem_width=widths if kind in ("cutting", "sparse", "stem") else None,
                   remains=remains or n_real <= 2, leaves=n_real)
@@ -486,7 +524,7 @@ def procedural_background(rng: np.random.Generator, height: int, width: int) -> 
     ramp = (xx / w4 - 0.5) * math.cos(angle) + (yy / h4 - 0.5) * math.sin(angle)
     small = small * (1.0 + rng.uniform(0.05, 0.25) * ramp)
     # Colour at 1/4 resolution, then one bilinear upsampling of the uint8 image.
-    colour = cv2.convertScaleAbs(small[..., None] * base.astype(np.float32))
+    colour = cv2.merge([cv2.convertScaleAbs(small, alpha=float(b)) for b in base])
     return cv2.resize(colour, (width, height), interpolation=cv2.INTER_LINEAR)
 
 
@@ -554,11 +592,14 @@ class _Composition:
     level: str
     canvas: tuple[int, int]
     origin: tuple[int, int]
+    covered_px: int  # pixels of the union of the amodal masks
     _oos: dict[str, float] = field(default_factory=dict)
 
     def oos(self, metric: str) -> float:
         """OoS variant ``metric`` (seed Eq. 1), measured once and then remembered: the
         sampler asks for one variant per try and only the kept composition needs all."""
+        if metric == "amodal":  # the paste canvas already holds the union
+            return oos_from_areas(self.covered_px, sum(p.cut.area for p in self.placed))
         if metric not in self._oos:
             top, left = self.origin
             visible = [(v, p.y - top, p.x - left) for v, p in zip(self.visible, self.placed, strict=True)]
@@ -576,7 +617,7 @@ class _Composition:
         return visible, [p.full(shape, p.cut.mask) for p in self.placed]
 
     def visible_fractions(self) -> list[float]:
-        return [np.count_nonzero(v) / max(np.count_nonzero(p.cut.mask), 1)
+        return [np.count_nonzero(v) / max(p.cut.area, 1)
                 for p, v in zip(self.placed, self.visible, strict=True)]
 
 
@@ -608,7 +649,8 @@ def compose(placed: list[_Placed], shape: tuple[int, int]) -> _Composition:
         region[m] = k + 1
     visible = [label[win] == k + 1 for k, win in enumerate(windows)]
     level = level_from_patches(*occlusion_patches_from_owner(owner))
-    return _Composition(list(placed), visible, level, canvas, (top, left))
+    return _Composition(list(placed), visible, level, canvas, (top, left),
+                        int(np.count_nonzero(label)))
 
 
 def _overlap(a: _Placed, b: _Placed) -> bool:
@@ -677,8 +719,8 @@ class PlantGenerator:
             ys, xs = other.cut.pixels()
             j = int(rng.integers(ys.size))
             cy, cx = other.y + ys[j], other.x + xs[j]
-            y = int(np.clip(cy - h // 2 + rng.integers(-h // 4, h // 4 + 1), 0, shape[0] - h))
-            x = int(np.clip(cx - w // 2 + rng.integers(-w // 4, w // 4 + 1), 0, shape[1] - w))
+            y = min(max(int(cy - h // 2 + rng.integers(-h // 4, h // 4 + 1)), 0), shape[0] - h)
+            x = min(max(int(cx - w // 2 + rng.integers(-w // 4, w // 4 + 1)), 0), shape[1] - w)
         else:
             y = int(rng.integers(0, shape[0] - h + 1))
             x = int(rng.integers(0, shape[1] - w + 1))
@@ -799,10 +841,10 @@ class PlantGenerator:
 
     def _render(self, background: np.ndarray, comp: _Composition,
                 rng: np.random.Generator) -> np.ndarray:
-        """Paste the cutouts bottom to top on ``background`` (RGB uint8 (H, W, 3), left
-        as it is), each with a soft drop shadow on what lies below it, then jitter the
-        global brightness as a camera would vary: a new RGB uint8 (H, W, 3)."""
-        image = background.copy()
+        """Paste the cutouts bottom to top on ``background`` (RGB uint8 (H, W, 3), painted
+        in place), each with a soft drop shadow on what lies below it, then jitter the
+        global brightness as a camera would vary; returns the painted image."""
+        image = background
         cfg = self.config
         darkness = np.uint8(round(255 * min(max(cfg.shadow, 0.0), 1.0)))
         for p in comp.placed:
