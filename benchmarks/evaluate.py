@@ -45,7 +45,7 @@ def generate(out: Path, num: int, size: int) -> None:
 
 def noisy_predictions(data: Path, pred: Path, seed: int = 0) -> int:
     """Write ``pred/results.json`` and ``pred/panoptic*`` from the GT with noise."""
-    from clutterkit.dataset import Dataset, atomic_write_bytes, encode_png, ids_to_rgb
+    from clutterkit.dataset import Dataset, atomic_write_bytes, encode_panoptic_png
     from clutterkit.masks import decode_rle, encode_rle, mask_bbox
 
     rng = np.random.default_rng(seed)
@@ -87,7 +87,7 @@ def noisy_predictions(data: Path, pred: Path, seed: int = 0) -> int:
         if stuff and (ids == 0).any():
             ids[ids == 0] = len(dets) + 1
             segments.append({"id": len(dets) + 1, "category_id": stuff[0], "iscrowd": 0})
-        atomic_write_bytes(pred / "panoptic" / img["file_name"], encode_png(ids_to_rgb(ids)))
+        atomic_write_bytes(pred / "panoptic" / img["file_name"], encode_panoptic_png(ids))
         panoptic.append({"image_id": img["id"], "file_name": img["file_name"],
                          "segments_info": segments})
     (pred / "results.json").write_text(json.dumps(results))

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clutterkit.dataset import Dataset, atomic_write_bytes, encode_png, ids_to_rgb
+from clutterkit.dataset import Dataset, atomic_write_bytes, encode_panoptic_png, encode_png
 from clutterkit.masks import decode_rle, encode_rle
 from clutterkit.synth.plants import build_generator
 from clutterkit.synth.runner import RunOptions, run
@@ -65,7 +65,7 @@ def encode_bound(dataset: Path, scratch: Path) -> float:
     records = []
     for image, rgb, pan, masks, anns in items:
         atomic_write_bytes(scratch / f"i{image['id']}.png", encode_png(rgb))
-        atomic_write_bytes(scratch / f"p{image['id']}.png", encode_png(ids_to_rgb(pan)))
+        atomic_write_bytes(scratch / f"p{image['id']}.png", encode_panoptic_png(pan))
         rles = [encode_rle(m) for m in masks]
         records.append({"image": image, "annotations": anns, "rles": rles})
     (scratch / "all.json").write_text(json.dumps(records, separators=(",", ":")))

@@ -42,7 +42,7 @@ import numpy as np
 
 from clutterkit import __version__
 from clutterkit.errors import UserError
-from clutterkit.masks import encode_rle, mask_bbox, rle_area, rle_bbox
+from clutterkit.masks import encode_rle, mask_bbox, rle_areas_and_boxes, rle_bbox
 
 FORMAT_NAME = "clutterkit-dataset"
 FORMAT_VERSION = 1
@@ -140,6 +140,17 @@ def ids_to_rgb(ids: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(little.view(np.uint8).reshape(*ids.shape, 4)[..., :3])
 
 
+def encode_panoptic_png(ids: np.ndarray) -> bytes:
+    """PNG bytes of panoptic segment ids (H, W) int ≥ 0 and < 256³, coloured as
+    :func:`ids_to_rgb` does; one OpenCV conversion from the ids' little-endian bytes."""
+    little = np.ascontiguousarray(ids, dtype="<u4")  # a view for int32 ids on this CPU
+    bgr = cv2.cvtColor(little.view(np.uint8).reshape(*ids.shape, 4), cv2.COLOR_RGBA2BGR)
+    ok, buf = cv2.imencode(".png", bgr)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
 def rgb_to_ids(rgb: np.ndarray) -> np.ndarray:
     """Inverse of :func:`ids_to_rgb`: RGB uint8 (H, W, 3) → int64 ids (H, W)."""
     padded = np.zeros((*rgb.shape[:2], 4), np.uint8)
@@ -217,28 +228,33 @@ def write_sample(out: Path, index: int, split: str, sample: Sample) -> dict:
     stuff_id = len(kept) + 1 if sample.stuff_category_id is not None else 0
     panoptic_ids = np.full((height, width), stuff_id, np.int32)
     segments = []
+    visible_rles = [encode_rle(sample.instances[k].visible.astype(bool, copy=False)) for k in kept]
+    amodal_rles = [encode_rle(sample.instances[k].amodal.astype(bool, copy=False))
+                   for k in kept if sample.instances[k].amodal is not None]
+    areas, boxes = rle_areas_and_boxes(visible_rles + amodal_rles)
+    amodal_stats = iter(zip(amodal_rles, areas[len(kept):], boxes[len(kept):], strict=True))
     for new, old in enumerate(kept):
         inst = sample.instances[old]
-        visible = inst.visible.astype(bool, copy=False)
-        rle = encode_rle(visible)
-        box = rle_bbox(rle)
+        rle, area, box = visible_rles[new], areas[new], boxes[new]
         ann = {"category_id": int(inst.category_id), "segmentation": rle,
-               "area": rle_area(rle), "bbox": box, "iscrowd": 0}
+               "area": area, "bbox": box, "iscrowd": 0}
         extra = dict(inst.fields)
         if inst.amodal is not None:
-            ann["amodal_segmentation"] = encode_rle(inst.amodal.astype(bool, copy=False))
-            ann["amodal_area"] = rle_area(ann["amodal_segmentation"])
-            ann["amodal_bbox"] = rle_bbox(ann["amodal_segmentation"])
-            extra.setdefault("visible_fraction", round(ann["area"] / max(ann["amodal_area"], 1), 6))
+            amodal_rle, amodal_area, amodal_box = next(amodal_stats)
+            ann["amodal_segmentation"] = amodal_rle
+            ann["amodal_area"] = amodal_area
+            ann["amodal_bbox"] = amodal_box
+            extra.setdefault("visible_fraction", round(area / max(amodal_area, 1), 6))
         if "occluded_by" in extra:
             extra["occluded_by"] = sorted(new_index[k] for k in extra["occluded_by"] if k in new_index)
         ann.update(extra)
         annotations.append(ann)
         segment_id = new + 1
         x, y, w, h = (int(v) for v in box)
+        visible = inst.visible.astype(bool, copy=False)
         panoptic_ids[y:y + h, x:x + w][visible[y:y + h, x:x + w]] = segment_id
         segments.append({"id": segment_id, "category_id": int(inst.category_id),
-                         "area": ann["area"], "bbox": ann["bbox"], "iscrowd": 0})
+                         "area": area, "bbox": box, "iscrowd": 0})
     # Each segment wrote exactly its area; fewer covered pixels than that means a later
     # visible mask overwrote an earlier one, and the PNG would disagree with its JSON.
     uncovered = panoptic_ids == stuff_id
@@ -249,7 +265,7 @@ def write_sample(out: Path, index: int, split: str, sample: Sample) -> dict:
     if stuff_id and n_uncovered:
         segments.append({"id": stuff_id, "category_id": int(sample.stuff_category_id),
                          "area": n_uncovered, "bbox": mask_bbox(uncovered), "iscrowd": 0})
-    atomic_write_bytes(out / "panoptic" / f"{stem}.png", encode_png(ids_to_rgb(panoptic_ids)))
+    atomic_write_bytes(out / "panoptic" / f"{stem}.png", encode_panoptic_png(panoptic_ids))
     return {"index": int(index), "split": split, "image": image, "annotations": annotations,
             "segments_info": segments}
 
@@ -713,23 +729,21 @@ def _check_image(ds: Dataset, split: str, image: dict, anns: list[dict],
                             f"area {int(area)}")
         if [round(v) for v in box] != [round(v) for v in ann.get("bbox", [])]:
             problems.append(f"{where}: annotation {ann['id']} bbox is not the visible mask's")
-    if len(rles) > 1:
+    # Disjoint masks ⇔ their union's area is the sum of their areas; only then is the
+    # pairwise IoU needed, to name the overlapping pair.
+    if len(rles) > 1 and int(mask_utils.area(mask_utils.merge(rles))) != sum(visible_areas):
         iou = mask_utils.iou(rles, rles, [0] * len(rles))
         np.fill_diagonal(iou, 0.0)
         for i, j in zip(*np.nonzero(np.triu(iou) > 0), strict=True):
             problems.append(f"{where}: visible masks of annotations {checked[i]['id']} and "
                             f"{checked[j]['id']} overlap")
-    with_amodal = [k for k, ann in enumerate(checked)
-                   if "amodal_segmentation" in ann and visible_areas[k] > 0]
-    if with_amodal:
-        # With the amodal masks as "crowd", pycocotools' IoU is |vis ∩ amodal| / |vis|.
-        inside = np.diag(mask_utils.iou([rles[k] for k in with_amodal],
-                                        [_bytes_rle(checked[k]["amodal_segmentation"])
-                                         for k in with_amodal], [1] * len(with_amodal)))
-        for k, share in zip(with_amodal, inside.tolist(), strict=True):
-            if share < 1.0 - 1e-9:
-                problems.append(f"{where}: visible mask of annotation {checked[k]['id']} is not "
-                                "inside its amodal mask")
+    for k, ann in enumerate(checked):
+        if "amodal_segmentation" not in ann or not visible_areas[k]:
+            continue
+        shared = mask_utils.merge([rles[k], _bytes_rle(ann["amodal_segmentation"])], intersect=True)
+        if int(mask_utils.area(shared)) != int(visible_areas[k]):
+            problems.append(f"{where}: visible mask of annotation {ann['id']} is not inside its "
+                            "amodal mask")
     if pan is None:
         problems.append(f"{where}: no panoptic record")
         return problems

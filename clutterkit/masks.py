@@ -20,10 +20,25 @@ from pycocotools import mask as mask_utils
 
 
 def encode_rle(mask: np.ndarray) -> dict:
-    """Compressed COCO RLE of a (H, W) mask: ``{"size": [H, W], "counts": str}``."""
-    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    """Compressed COCO RLE of a (H, W) mask: ``{"size": [H, W], "counts": str}``.
+
+    A Fortran-ordered bool mask is encoded without a copy (pycocotools reads columns).
+    """
+    ones = mask.view(np.uint8) if mask.dtype == bool else (mask != 0).astype(np.uint8)
+    rle = mask_utils.encode(np.asfortranarray(ones))
     rle["counts"] = rle["counts"].decode("ascii")
     return rle
+
+
+def rle_areas_and_boxes(rles: Sequence[dict]) -> tuple[list[int], list[list[float]]]:
+    """Pixel counts and tight COCO boxes ``[x, y, w, h]`` of compressed RLEs (str or bytes
+    counts), in one pycocotools call each."""
+    if not rles:
+        return [], []
+    raw = [{"size": r["size"], "counts": r["counts"].encode("ascii")}
+           if isinstance(r["counts"], str) else r for r in rles]
+    return ([int(a) for a in mask_utils.area(raw)],
+            [[float(v) for v in box] for box in mask_utils.toBbox(raw)])
 
 
 def decode_rle(rle: dict) -> np.ndarray:
@@ -50,12 +65,20 @@ def rle_bbox(rle: dict) -> list[float]:
 
 
 def mask_bbox(mask: np.ndarray) -> list[float]:
-    """Tight COCO box ``[x, y, w, h]`` (pixels) of a mask; ``[0, 0, 0, 0]`` when empty."""
-    ys = np.flatnonzero(mask.any(axis=1))
-    if ys.size == 0:
+    """Tight COCO box ``[x, y, w, h]`` (pixels) of a (H, W) mask; ``[0, 0, 0, 0]`` when empty.
+
+    OpenCV's ``boundingRect`` of the non-zero pixels; a Fortran-ordered mask is read as its
+    (C-ordered) transpose rather than copied.
+    """
+    ones = mask.view(np.uint8) if mask.dtype == bool else (mask != 0).view(np.uint8)
+    if ones.size == 0:
         return [0.0, 0.0, 0.0, 0.0]
-    xs = np.flatnonzero(mask.any(axis=0))
-    return [float(xs[0]), float(ys[0]), float(xs[-1] - xs[0] + 1), float(ys[-1] - ys[0] + 1)]
+    if ones.flags.f_contiguous and not ones.flags.c_contiguous:
+        y, x, h, w = cv2.boundingRect(ones.T)
+    else:
+        rows_ok = ones.strides[1] == 1 and ones.strides[0] > 0
+        x, y, w, h = cv2.boundingRect(ones if rows_ok else np.ascontiguousarray(ones))
+    return [float(x), float(y), float(w), float(h)]
 
 
 def convex_hull_points(mask: np.ndarray) -> np.ndarray | None:
@@ -64,8 +87,8 @@ def convex_hull_points(mask: np.ndarray) -> np.ndarray | None:
     The hull is taken over pixel corners' centres as OpenCV sees them (its contours), and
     spans every part of a mask split in several pieces.
     """
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
-                                   cv2.CHAIN_APPROX_SIMPLE)
+    ones = mask.view(np.uint8) if mask.dtype == bool else (mask != 0).astype(np.uint8)
+    contours, _ = cv2.findContours(ones, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return None
     return cv2.convexHull(np.concatenate(contours, axis=0)).reshape(-1, 2)
@@ -136,7 +159,7 @@ def hull_crop(crop: np.ndarray) -> np.ndarray:
     hull = convex_hull_points(crop)
     if hull is not None:
         cv2.fillConvexPoly(out, hull, 1)
-    return out.astype(bool) | crop
+    return out.view(bool) | crop
 
 
 def oos_convex(masks: Sequence[np.ndarray]) -> float:

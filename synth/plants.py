@@ -944,18 +944,21 @@ def _grasp_rects(mask: np.ndarray, line: np.ndarray, tangents: np.ndarray, ks: n
     """
     t = tangents[ks] / (np.linalg.norm(tangents[ks], axis=1, keepdims=True) + 1e-9)
     normal = np.stack([-t[:, 1], t[:, 0]], axis=1)  # (K, 2), across the stem
-    full = np.arange(0.5, 0.5 * max(mask.shape), 0.5)
-    ends = []
-    for sign in (-1.0, 1.0):
-        for steps in (full[full <= max_width + 3.0], full):
-            q = line[ks][:, None, :] + sign * steps[None, :, None] * normal[:, None, :]  # (K, S, 2)
-            xi, yi = np.round(q[..., 0]).astype(int), np.round(q[..., 1]).astype(int)
-            inside = (yi >= 0) & (yi < mask.shape[0]) & (xi >= 0) & (xi < mask.shape[1])
-            on = np.zeros(inside.shape, bool)
-            on[inside] = mask[yi[inside], xi[inside]]
-            if (~on).any(axis=1).all():  # the whole-crop march always leaves a bounded crop
-                break
-        ends.append(q[np.arange(len(ks)), np.argmax(~on, axis=1)])
+    k = len(ks)
+    origins = np.concatenate([line[ks], line[ks]])  # (2K, 2): both ways at once
+    heading = np.concatenate([-normal, normal])
+    height, width = mask.shape
+    flat = mask.ravel()
+    full = np.arange(0.5, 0.5 * max(height, width), 0.5)
+    for steps in (full[full <= max_width + 3.0], full):
+        q = origins[:, None, :] + steps[None, :, None] * heading[:, None, :]  # (2K, S, 2)
+        xi, yi = np.round(q[..., 0]).astype(int), np.round(q[..., 1]).astype(int)
+        inside = (yi >= 0) & (yi < height) & (xi >= 0) & (xi < width)
+        on = flat[np.where(inside, yi * width + xi, 0)] & inside
+        if (~on).any(axis=1).all():  # the whole-crop march always leaves a bounded crop
+            break
+    tips = q[np.arange(2 * k), np.argmax(~on, axis=1)]
+    ends = (tips[:k], tips[k:])
     a, b = ends
     centre = 0.5 * (a + b)
     width = np.linalg.norm(b - a, axis=1)

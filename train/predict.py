@@ -32,7 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from clutterkit.dataset import atomic_write_bytes, atomic_write_json, encode_png, ids_to_rgb
+from clutterkit.dataset import atomic_write_bytes, atomic_write_json, encode_panoptic_png
 from clutterkit.errors import UserError
 from clutterkit.masks import encode_rle, mask_bbox
 
@@ -259,7 +259,7 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
         ids, segments = panoptic_segments(dets, (record["height"], record["width"]),
                                           threshold=panoptic_threshold, stuff_category_id=stuff_id)
         name = Path(record["file_name"]).with_suffix(".png").name
-        atomic_write_bytes(out / "panoptic" / name, encode_png(ids_to_rgb(ids)))
+        atomic_write_bytes(out / "panoptic" / name, encode_panoptic_png(ids))
         pan_records.append({"image_id": record["id"], "file_name": name,
                             "segments_info": segments})
     out.mkdir(parents=True, exist_ok=True)

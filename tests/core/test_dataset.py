@@ -10,6 +10,7 @@ from clutterkit.dataset import (
     Instance,
     Sample,
     check,
+    encode_panoptic_png,
     encode_png,
     ids_to_rgb,
     make_manifest,
@@ -76,9 +77,15 @@ def test_round_trip_through_pycocotools(tmp_path):
     assert {a["image_id"] for a in val["annotations"]} == {2}
 
 
-def test_panoptic_png_id_encoding_round_trips():
+def test_panoptic_png_id_encoding_round_trips(tmp_path):
     ids = np.array([[0, 1, 255], [256, 65536 + 3, 70000]])
     assert np.array_equal(rgb_to_ids(ids_to_rgb(ids)), ids)
+    # The fast panoptic encoder writes the very PNG of the RGB route, for int32 and int64 ids.
+    for dtype in (np.int32, np.int64):
+        png = encode_panoptic_png(ids.astype(dtype))
+        assert png == encode_png(ids_to_rgb(ids))
+        (tmp_path / "p.png").write_bytes(png)
+        assert np.array_equal(rgb_to_ids(read_png(tmp_path / "p.png")), ids)
 
 
 def _edit(root, split, fn):
