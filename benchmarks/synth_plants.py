@@ -2,10 +2,12 @@
 
 Prints: images/s at --workers 1 and 2 and their ratio (target ≥ 1.8×); the ratio of
 generation time to the encode-only bound — the time to PNG-encode the same images and
-panoptic PNGs, RLE-encode the same masks and write the same JSON (target ≤ 1.5×); and peak
-memory (peak RSS, VmHWM) of generation at two --num values, which must not grow with --num.
+panoptic PNGs, RLE-encode the same masks and write the same JSON, with the encoders the
+writer itself uses (``encode_png``, ``encode_panoptic_png``, ``encode_rle``), from arrays
+already in memory (target ≤ 1.5×); and peak memory (peak RSS, VmHWM) of generation at two
+--num values, which must not grow with --num.
 
-    python benchmarks/synth_plants.py [--num 60] [--size 640]
+    python benchmarks/synth_plants.py [--num 150] [--size 640]
 """
 
 from __future__ import annotations
@@ -80,7 +82,7 @@ def peak_memory_mb(num: int, size: int, out: Path) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--num", type=int, default=60)
+    parser.add_argument("--num", type=int, default=150)
     parser.add_argument("--size", type=int, default=640)
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_plants_"))

@@ -574,9 +574,10 @@ class _Placed:
     def full(self, shape: tuple[int, int], crop: np.ndarray) -> np.ndarray:
         """``crop`` (this instance's window) on a full (H, W) bool frame, Fortran-ordered
         because that is what pycocotools' RLE encoder reads without a copy."""
-        out = np.zeros(shape, bool, order="F")
-        out[self.window] = crop
-        return out
+        columns = np.zeros(shape[::-1], np.uint8)  # C-ordered (W, H) = the frame's columns
+        rows, cols = self.window
+        columns[cols, rows] = cv2.transpose(crop.view(np.uint8))  # row copies, no gather
+        return columns.T.view(bool)
 
 
 @dataclass

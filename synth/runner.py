@@ -221,7 +221,7 @@ def run(generator: Generator, options: RunOptions,
             with ProcessPoolExecutor(options.workers, mp_context=context,
                                      initializer=_init_worker,
                                      initargs=(generator, out, options.seed, plan, splits)) as pool:
-                chunk = max(1, min(8, len(todo) // (4 * options.workers)))
+                chunk = 2  # small chunks, so that both workers finish at nearly the same time
                 _consume(pool.map(_generate_one, todo, chunksize=chunk), bar, flagged, on_progress)
     # Flags of images done before an interruption are read back from their parts.
     flagged = sorted(set(flagged) | _flags_of(out, [i for i in indices if i in done]))
