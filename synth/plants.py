@@ -203,6 +203,12 @@ def _to_byte_range(values: np.ndarray) -> np.ndarray:
     return np.minimum(np.maximum(values, 0.0), 255.0)
 
 
+def _gain_table(gain: float) -> np.ndarray:
+    """The uint8 lookup table (256,) that multiplies pixel values by ``gain``, rounded and
+    clipped to 0..255."""
+    return np.clip(np.round(np.arange(256) * gain), 0, 255).astype(np.uint8)
+
+
 def _tangents(line: np.ndarray) -> np.ndarray:
     """Tangents (K, 2) of a polyline (K >= 2, K, 2): ``np.gradient(line, axis=0)`` without
     its generality (central differences inside, one-sided at the ends)."""
@@ -233,11 +239,13 @@ def _leaf_polygon(base: np.ndarray, direction: float, length: float, width: floa
 
 
 def procedural_cutting(rng: np.random.Generator, scale_px: float, remains: bool,
-                       back_side: bool, angle_deg: float, scale: float) -> Cutout:
+                       back_side: bool, angle_deg: float, scale: float,
+                       gain: float = 1.0) -> Cutout:
     """Draw a *Vaccinium*-like cutting (or a Remains piece) at its final pose.
 
     ``scale_px``: image size / 640. ``angle_deg``: rotation (counter-clockwise in the image
     as displayed, i.e. about +z with y down). The back side is mirrored and lighter.
+    ``gain`` scales every colour (the image's brightness, as the camera saw it).
     """
     s = scale_px * scale
     kind = "cutting"
@@ -295,7 +303,9 @@ def procedural_cutting(rng: np.random.Generator, scale_px: float, remains: bool,
         base_green = base_green * 0.55 + _BACK_TINT
     stem_col = (_BARK if rng.random() < 0.5 else _GREEN_BARK) + rng.normal(0, 8, 3)
     shades = _to_byte_range(base_green * rng.uniform(0.85, 1.15, (n, 1)))
-    ribs = _to_byte_range(shades * (1.25 if back_side else 0.75))
+    ribs = _to_byte_range(shades * (1.25 if back_side else 0.75) * gain)
+    shades = _to_byte_range(shades * gain)
+    stem_col = stem_col * gain
     # Pose: mirror (back side), rotate, then shift into a tight crop; one transform for
     # every point: the stem centreline, petiole ends and leaf outlines.
     rot = math.radians(angle_deg)
@@ -496,11 +506,13 @@ def _load_labelme(folder: Path, categories: list[str]) -> list[Cutout]:
 # ----------------------------------------------------------------------------- backgrounds
 
 
-def procedural_background(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+def procedural_background(rng: np.random.Generator, height: int, width: int,
+                          gain: float = 1.0) -> np.ndarray:
     """A belt- or table-like flat surface: RGB uint8 (H, W, 3).
 
-    Base colour, low-frequency mottling, fine grain, optional belt weave lines and a linear
-    lighting gradient in a random direction. Built at 1/4 resolution and upsampled.
+    Base colour (times ``gain``, the image's brightness), low-frequency mottling, fine
+    grain (uniform, unit variance), optional belt weave lines and a linear lighting gradient
+    in a random direction. Built at 1/4 resolution and upsampled.
     """
     kind = rng.choice(["belt", "table", "board"])
     # A grey level with a slight tint: dark belts, light wooden tables, white boards.
@@ -508,11 +520,11 @@ def procedural_background(rng: np.random.Generator, height: int, width: int) -> 
              "board": rng.uniform(185, 235)}[kind]
     tint = {"belt": rng.uniform(0.94, 1.06, 3), "table": np.array([1.08, 1.0, 0.86]),
             "board": rng.uniform(0.97, 1.03, 3)}[kind]
-    base = level * tint
+    base = level * tint * gain
     h4, w4 = max(height // 4, 8), max(width // 4, 8)
     mottle = cv2.resize(rng.normal(0, 1, (max(h4 // 8, 2), max(w4 // 8, 2))).astype(np.float32),
                         (w4, h4), interpolation=cv2.INTER_CUBIC)
-    grain = rng.normal(0, 1, (h4, w4)).astype(np.float32)
+    grain = (rng.random((h4, w4), dtype=np.float32) - 0.5) * math.sqrt(12.0)
     small = 1.0 + 0.05 * mottle + 0.03 * grain
     if kind == "belt":
         period = rng.uniform(2.0, 5.0)
@@ -692,7 +704,7 @@ class PlantGenerator:
 
     # -- sources -------------------------------------------------------------------------
 
-    def _cutout(self, rng: np.random.Generator, scale_px: float) -> Cutout:
+    def _cutout(self, rng: np.random.Generator, scale_px: float, gain: float) -> Cutout:
         cfg = self.config
         remains = rng.random() < cfg.remains_rate
         angle = rng.uniform(0.0, 360.0)
@@ -700,14 +712,17 @@ class PlantGenerator:
         back = rng.random() < cfg.back_side_rate
         if self.sources and not remains:
             src = self.sources[int(rng.integers(len(self.sources)))]
-            return transform_cutout(src, angle, scale * cfg.source_scale, back)
-        return procedural_cutting(rng, scale_px, remains, back, angle, scale)
+            cut = transform_cutout(src, angle, scale * cfg.source_scale, back)
+            cut.rgb = cv2.LUT(cut.rgb, _gain_table(gain))
+            return cut
+        return procedural_cutting(rng, scale_px, remains, back, angle, scale, gain)
 
-    def _background(self, rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+    def _background(self, rng: np.random.Generator, height: int, width: int,
+                    gain: float) -> np.ndarray:
         if self.background_files:
             path = self.background_files[int(rng.integers(len(self.background_files)))]
-            return background_from_file(path, rng, height, width)
-        return procedural_background(rng, height, width)
+            return cv2.LUT(background_from_file(path, rng, height, width), _gain_table(gain))
+        return procedural_background(rng, height, width, gain)
 
     # -- populate ------------------------------------------------------------------------
 
@@ -740,7 +755,7 @@ class PlantGenerator:
         return miss
 
     def _populate(self, rng: np.random.Generator, shape: tuple[int, int],
-                  want: str) -> tuple[_Composition, int]:
+                  want: str, gain: float = 1.0) -> tuple[_Composition, int]:
         cfg = self.config
         scale_px = min(shape) / REFERENCE_PX
         lo_n, hi_n = cfg.instances
@@ -754,7 +769,7 @@ class PlantGenerator:
         def cutout(j: int) -> Cutout | None:
             while len(pool) <= j:
                 for _ in range(100):
-                    cut = self._cutout(rng, scale_px)
+                    cut = self._cutout(rng, scale_px, gain)
                     if _fits(shape, cut):
                         break
                 else:
@@ -800,9 +815,11 @@ class PlantGenerator:
         height, width = cfg.size
         shape = (height, width)
         want = plan["occlusion"]
-        background = self._background(rng, height, width)
-        comp, attempts = self._populate(rng, shape, want)
-        image = self._render(background, comp, rng)
+        # Brightness as a camera would vary it, applied to every colour as it is made.
+        gain = float(rng.uniform(0.92, 1.08))
+        background = self._background(rng, height, width, gain)
+        comp, attempts = self._populate(rng, shape, want, gain)
+        image = self._render(background, comp)
         visible, amodal = comp.full_masks(shape)
         n = len(comp.placed)
         occluded_by = [[j for j in range(k + 1, n) if _overlap(comp.placed[k], comp.placed[j])]
@@ -840,11 +857,9 @@ class PlantGenerator:
         return Sample(image=image, instances=instances, fields=fields,
                       stuff_category_id=BACKGROUND)
 
-    def _render(self, background: np.ndarray, comp: _Composition,
-                rng: np.random.Generator) -> np.ndarray:
+    def _render(self, background: np.ndarray, comp: _Composition) -> np.ndarray:
         """Paste the cutouts bottom to top on ``background`` (RGB uint8 (H, W, 3), painted
-        in place), each with a soft drop shadow on what lies below it, then jitter the
-        global brightness as a camera would vary; returns the painted image."""
+        in place), each with a soft drop shadow on what lies below it; returns the image."""
         image = background
         cfg = self.config
         darkness = np.uint8(round(255 * min(max(cfg.shadow, 0.0), 1.0)))
@@ -860,9 +875,7 @@ class PlantGenerator:
                 cv2.multiply(region, cv2.cvtColor(keep, cv2.COLOR_GRAY2RGB), dst=region,
                              scale=1 / 255)
             cv2.copyTo(p.cut.rgb, mask, region)  # in place
-        gain = float(rng.uniform(0.92, 1.08))
-        lut = np.clip(np.round(np.arange(256) * gain), 0, 255).astype(np.uint8)
-        return cv2.LUT(image, lut, dst=image)
+        return image
 
 
 # ----------------------------------------------------------------------------- grasps
@@ -953,7 +966,9 @@ def _grasp_rects(mask: np.ndarray, line: np.ndarray, tangents: np.ndarray, ks: n
     full = np.arange(0.5, 0.5 * max(height, width), 0.5)
     for steps in (full[full <= max_width + 3.0], full):
         q = origins[:, None, :] + steps[None, :, None] * heading[:, None, :]  # (2K, S, 2)
-        xi, yi = np.round(q[..., 0]).astype(int), np.round(q[..., 1]).astype(int)
+        # A point's pixel is floor(v + 0.5): half-up, so the same in crop and image
+        # coordinates (np.round's half-to-even is not, under odd shifts).
+        xi, yi = np.floor(q[..., 0] + 0.5).astype(int), np.floor(q[..., 1] + 0.5).astype(int)
         inside = (yi >= 0) & (yi < height) & (xi >= 0) & (xi < width)
         on = flat[np.where(inside, yi * width + xi, 0)] & inside
         if (~on).any(axis=1).all():  # the whole-crop march always leaves a bounded crop

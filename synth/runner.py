@@ -13,10 +13,12 @@ parts into the COCO files → write the card → validate → remove the parts.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import multiprocessing
 import os
 import shutil
+import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -161,12 +163,37 @@ def prepare_out(out: Path, *, resume: bool, overwrite: bool, state: dict) -> tup
     return done, previous["created"]
 
 
+def keep_freed_memory() -> None:
+    """Ask glibc's allocator to keep freed memory for reuse (Linux; elsewhere a no-op).
+
+    Every image allocates tens of MB of short-lived arrays (frames, masks, id maps, PNG
+    buffers). By default glibc hands each freed block of 128 KB or more back to the kernel,
+    so the next one arrives as fresh pages that fault on first touch: about 3 ms of a 640 px
+    plant image. With blocks up to 32 MB served from the heap and the heap trimmed only
+    above 256 MB, freed pages are reused. Peak memory stays what the live arrays need.
+    """
+    global _MALLOC_TUNED
+    if _MALLOC_TUNED or not sys.platform.startswith("linux"):
+        return
+    _MALLOC_TUNED = True
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:  # not glibc (e.g. musl): leave the allocator alone
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's mallopt parameter numbers
+    libc.mallopt(m_mmap_threshold, 32 << 20)
+    libc.mallopt(m_trim_threshold, 256 << 20)
+
+
+_MALLOC_TUNED = False
+
 # Worker state: set once per process by _init_worker, read by _generate_one.
 _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(generator: Generator, out: Path, seed: int, plan: Sequence[dict],
                  splits: Sequence[str]) -> None:
+    keep_freed_memory()  # spawned workers start with the default allocator settings
     _WORKER.update(generator=generator, out=out, seed=seed, plan=plan, splits=splits)
     setup = getattr(generator, "setup", None)
     if callable(setup):

@@ -97,7 +97,11 @@ def test_ground_truth_grasps_sit_on_the_stem_with_clearance(tmp_path):
             assert mask[int(round(cy)), int(round(cx))]  # the centre is on the cutting (stem)
             p1, p2 = np.array(grasp["points"])
             assert np.linalg.norm(p1 - p2) == pytest.approx(w, abs=0.05)
-            assert not mask[int(round(p1[1])), int(round(p1[0]))] or w <= 2.5
+            # The fingertip's pixel (half-up rounding, as the generator marches) is off it;
+            # the stored point has 2 decimals, so a point on a pixel edge may be either.
+            pixels = {(int(np.floor(p1[1] + 0.5 + dy)), int(np.floor(p1[0] + 0.5 + dx)))
+                      for dy in (-0.005, 0.005) for dx in (-0.005, 0.005)}
+            assert not all(mask[y, x] for y, x in pixels) or w <= 2.5
             # The open gripper rectangle holds only a strip of stem crossing it along h.
             open_rect = [cx, cy, grasp["stem_width_px"] + 2 * cfg.clearance_px * scale,
                          h, theta]
