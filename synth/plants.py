@@ -172,32 +172,6 @@ class Cutout:
         return self._pixels
 
 
-@functools.lru_cache(maxsize=512)
-def _bezier_basis(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The quadratic Bernstein weights (n, 1) each at n evenly spaced t in [0, 1]."""
-    t = np.linspace(0.0, 1.0, n)[:, None]
-    return (1 - t) ** 2, 2 * (1 - t) * t, t**2
-
-
-def _bezier_from_origin(p1: np.ndarray, p2: np.ndarray, n: int) -> np.ndarray:
-    """n points (n, 2) of the quadratic Bézier curve with control points (0, 0), p1, p2."""
-    _, b1, b2 = _bezier_basis(n)
-    return b1 * p1 + b2 * p2
-
-
-_COUNTING = np.arange(4096, dtype=float)
-
-
-def _linspace(start: float, stop: float, num: int) -> np.ndarray:
-    """``np.linspace(start, stop, num)`` (same floats) for 2 <= num <= 4096, without its
-    generality: the stem drawing calls it once per cutting."""
-    if not 2 <= num <= len(_COUNTING):
-        return np.linspace(start, stop, num)
-    out = _COUNTING[:num] * ((stop - start) / (num - 1)) + start
-    out[-1] = stop
-    return out
-
-
 def _to_byte_range(values: np.ndarray) -> np.ndarray:
     """``np.clip(values, 0, 255)`` as two ufuncs (float colours, any shape)."""
     return np.minimum(np.maximum(values, 0.0), 255.0)
@@ -224,137 +198,181 @@ _GREEN_SD = np.array([10.0, 14.0, 8.0])
 _BACK_TINT = np.array([150.0, 175.0, 125.0]) * 0.45  # the back side is lighter and greyer
 _BARK = np.array([110.0, 80.0, 55.0])  # brown and green stems
 _GREEN_BARK = np.array([85.0, 100.0, 50.0])
-_ALTERNATE = np.where(np.arange(64) % 2 == 0, 1.0, -1.0)  # sides of successive leaves
 _LEAF_S = np.linspace(0.0, 1.0, 14)
 _LEAF_HALF = 0.5 * np.sin(np.pi * _LEAF_S) ** 0.8 * (1.0 - 0.25 * _LEAF_S)
 _LEAF_UNIT = np.stack([np.concatenate([_LEAF_S, _LEAF_S[::-1]]),
                        np.concatenate([_LEAF_HALF, -_LEAF_HALF[::-1]])], axis=1)
 
 
-def _leaf_polygon(base: np.ndarray, direction: float, length: float, width: float) -> np.ndarray:
-    """A pointed elliptic leaf from ``base`` along ``direction`` (radians): (28, 2) float."""
-    c, si = math.cos(direction), math.sin(direction)
-    local = _LEAF_UNIT * np.array([length, width])
-    return base + local @ np.array([[c, si], [-si, c]])
+def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.ndarray,
+                        back_side: np.ndarray, angle_deg: np.ndarray, scale: np.ndarray,
+                        gain: float = 1.0) -> list[Cutout]:
+    """Draw *Vaccinium*-like cuttings (or Remains pieces), one per entry, at their final poses.
 
+    ``remains``, ``back_side`` bool (C,), ``angle_deg``, ``scale`` float (C,): per cutting,
+    whether it is a Remains piece (a single leaf, a stem piece or a cutting with 1–2 leaves),
+    shows its (mirrored, lighter) back side, its rotation (degrees, counter-clockwise as
+    displayed, i.e. about +z with y down) and its size factor. ``scale_px``: image size /
+    640. ``gain`` scales every colour (the image's brightness, as the camera saw it).
 
-def procedural_cutting(rng: np.random.Generator, scale_px: float, remains: bool,
-                       back_side: bool, angle_deg: float, scale: float,
-                       gain: float = 1.0) -> Cutout:
-    """Draw a *Vaccinium*-like cutting (or a Remains piece) at its final pose.
-
-    ``scale_px``: image size / 640. ``angle_deg``: rotation (counter-clockwise in the image
-    as displayed, i.e. about +z with y down). The back side is mirrored and lighter.
-    ``gain`` scales every colour (the image's brightness, as the camera saw it).
+    Every cutting's geometry is computed in one set of array operations over all of them
+    (their points concatenated, ``owner`` naming each point's cutting); only the drawing
+    runs per cutting.
     """
-    s = scale_px * scale
-    kind = "cutting"
-    if remains:
-        kind = rng.choice(["leaf", "stem", "sparse"])
-    length = rng.uniform(120, 230) * s if kind != "stem" else rng.uniform(50, 130) * s
-    length *= 0.6 if kind == "sparse" else 1.0
-    if kind == "leaf":
-        n_leaves = 1
-    elif kind == "stem":
-        n_leaves = 0
-    elif kind == "sparse":
-        n_leaves = int(rng.integers(1, 3))
-    else:
-        n_leaves = int(rng.integers(3, 13))
-    # Stem centreline in a local frame: base at the origin, pointing along +x, slight bend.
-    bend = rng.normal(0.0, 0.10) * length
-    pts = _bezier_from_origin(np.array([0.5 * length, bend]), np.array([length, 0.35 * bend]),
-                              max(8, int(length / 4)))
-    w_base = rng.uniform(3.5, 7.0) * scale_px
-    widths = _linspace(w_base, max(2.0 * scale_px, 0.45 * w_base), len(pts))
-    tangents = _tangents(pts)
-    if kind == "leaf":
-        bases = np.zeros((1, 2))
-        directions = np.zeros(1)
-        leaf_len = rng.uniform(28, 45, 1) * s
-        petiole = np.zeros(1)
-        pts, widths = pts[: max(2, len(pts) // 12)], widths[: max(2, len(pts) // 12)]
-    else:
-        # Denser towards the tip: t = 1 - u^2 puts more leaves near t = 1.
-        ts = np.sort(1.0 - rng.uniform(0.0, 0.85, n_leaves) ** 2)
-        if n_leaves >= 5:
-            ts[-2:] = rng.uniform(0.9, 1.0, 2)
-        ks = np.minimum((ts * (len(pts) - 1)).astype(int), len(pts) - 1)
-        bases = pts[ks]
-        sides = _ALTERNATE[:n_leaves] * (1 if rng.random() < 0.5 else -1)
-        along = tangents[ks]
-        directions = (np.arctan2(along[:, 1], along[:, 0])
-                      + np.radians(rng.uniform(35, 70, n_leaves)) * sides)
-        tip = ts > 0.9
-        leaf_len = np.where(tip, rng.uniform(22, 36, n_leaves), rng.uniform(30, 55, n_leaves)) * s
-        petiole = rng.uniform(3, 7, n_leaves) * s
-    n = len(directions)
-    leaf_w = leaf_len * rng.uniform(0.38, 0.52, n)
+    remains = np.asarray(remains, bool)
+    count = len(remains)
+    if count == 0:
+        return []
+    back_side = np.asarray(back_side, bool)
+    s = scale_px * np.asarray(scale, float)
+    # Kind: 0 cutting, 1 single leaf, 2 stem piece, 3 sparse cutting (the last three: Remains).
+    kind = np.where(remains, 1 + rng.integers(0, 3, count), 0)
+    is_leaf, is_stem, is_sparse = kind == 1, kind == 2, kind == 3
+    length = np.where(is_stem, rng.uniform(50, 130, count), rng.uniform(120, 230, count)) * s
+    length = np.where(is_sparse, 0.6 * length, length)
+    n_leaves = np.select([is_leaf, is_stem, is_sparse],
+                         [1, 0, rng.integers(1, 3, count)], rng.integers(3, 13, count))
+    # Stem centrelines in local frames (base at the origin, along +x, slight bend),
+    # concatenated: n_full[i] points of cutting i from first[i] on.
+    bend = rng.normal(0.0, 0.10, count) * length
+    n_full = np.maximum(8, (length / 4).astype(int))
+    first = np.concatenate([[0], np.cumsum(n_full)[:-1]])
+    owner = np.repeat(np.arange(count), n_full)
+    t = (np.arange(owner.size) - first[owner]) / (n_full - 1)[owner]
+    control_mid = np.stack([0.5 * length, bend], axis=1)
+    control_end = np.stack([length, 0.35 * bend], axis=1)
+    pts = ((2 * (1 - t) * t)[:, None] * control_mid[owner]
+           + (t * t)[:, None] * control_end[owner])  # quadratic Bézier from the origin
+    w_base = rng.uniform(3.5, 7.0, count) * scale_px
+    w_tip = np.maximum(2.0 * scale_px, 0.45 * w_base)
+    widths = w_base[owner] + t * (w_tip - w_base)[owner]
+    tangents = np.empty_like(pts)
+    tangents[1:-1] = (pts[2:] - pts[:-2]) / 2.0
+    last = first + n_full - 1
+    tangents[first] = pts[first + 1] - pts[first]
+    tangents[last] = pts[last] - pts[last - 1]
+    # Leaves, concatenated per cutting: leaf_owner[j] is leaf j's cutting.
+    n_all = int(n_leaves.sum())
+    leaf_owner = np.repeat(np.arange(count), n_leaves)
+    leaf_first = np.concatenate([[0], np.cumsum(n_leaves)[:-1]])
+    rank = np.arange(n_all) - leaf_first[leaf_owner]
+    # Denser towards the tip: t = 1 - u^2 puts more leaves near t = 1; sorted per cutting,
+    # and with 5 or more leaves the last two sit at the very tip.
+    along = 1.0 - rng.uniform(0.0, 0.85, n_all) ** 2
+    along = along[np.lexsort((along, leaf_owner))]
+    many = np.flatnonzero(n_leaves >= 5)
+    tip_two = np.concatenate([leaf_first[many] + n_leaves[many] - 2,
+                              leaf_first[many] + n_leaves[many] - 1])
+    along[tip_two] = rng.uniform(0.9, 1.0, tip_two.size)
+    n_leaf_pts = n_full[leaf_owner]
+    at = first[leaf_owner] + np.minimum((along * (n_leaf_pts - 1)).astype(int), n_leaf_pts - 1)
+    bases = pts[at]
+    flip = np.where(rng.random(count) < 0.5, 1.0, -1.0)
+    sides = np.where(rank % 2 == 0, 1.0, -1.0) * flip[leaf_owner]
+    directions = (np.arctan2(tangents[at, 1], tangents[at, 0])
+                  + np.radians(rng.uniform(35, 70, n_all)) * sides)
+    s_leaf = s[leaf_owner]
+    leaf_len = np.where(along > 0.9, rng.uniform(22, 36, n_all), rng.uniform(30, 55, n_all)) * s_leaf
+    petiole = rng.uniform(3, 7, n_all) * s_leaf
+    # A single-leaf Remains: the leaf grows from the base of its short stem piece, along it.
+    lone = is_leaf[leaf_owner]
+    bases[lone], directions[lone], petiole[lone] = 0.0, 0.0, 0.0
+    leaf_len[lone] = rng.uniform(28, 45, int(lone.sum())) * s_leaf[lone]
+    leaf_w = leaf_len * rng.uniform(0.38, 0.52, n_all)
     cos_d, sin_d = np.cos(directions), np.sin(directions)
-    starts = bases + petiole[:, None] * np.stack([cos_d, sin_d], axis=1)
-    # Leaf outlines (n, 28, 2): the unit leaf scaled, rotated and moved to each start.
+    leaf_starts = bases + petiole[:, None] * np.stack([cos_d, sin_d], axis=1)
+    # Leaf outlines (n_all, 28, 2): the unit leaf scaled, rotated and moved to each start.
     lx = _LEAF_UNIT[:, 0] * leaf_len[:, None]
     ly = _LEAF_UNIT[:, 1] * leaf_w[:, None]
     cos, sin = cos_d[:, None], sin_d[:, None]
-    outlines = starts[:, None, :] + np.stack([lx * cos - ly * sin, lx * sin + ly * cos], axis=-1)
-    # Leaf and stem colours: front dark glossy green, back lighter and greyer (seed 3.1).
-    base_green = _GREEN + rng.normal(0, _GREEN_SD)
-    if back_side:
-        base_green = base_green * 0.55 + _BACK_TINT
-    stem_col = (_BARK if rng.random() < 0.5 else _GREEN_BARK) + rng.normal(0, 8, 3)
-    shades = _to_byte_range(base_green * rng.uniform(0.85, 1.15, (n, 1)))
-    ribs = _to_byte_range(shades * (1.25 if back_side else 0.75) * gain)
+    outlines = leaf_starts[:, None, :] + np.stack([lx * cos - ly * sin, lx * sin + ly * cos], -1)
+    # Colours: front dark glossy green, back lighter and greyer (seed 3.1); stems brown or green.
+    base_green = _GREEN + rng.normal(0.0, _GREEN_SD, (count, 3))
+    base_green = np.where(back_side[:, None], base_green * 0.55 + _BACK_TINT, base_green)
+    stem_col = (np.where((rng.random(count) < 0.5)[:, None], _BARK, _GREEN_BARK)
+                + rng.normal(0.0, 8.0, (count, 3)))
+    shades = _to_byte_range(base_green[leaf_owner] * rng.uniform(0.85, 1.15, (n_all, 1)))
+    ribs = _to_byte_range(shades * np.where(back_side[leaf_owner], 1.25, 0.75)[:, None] * gain)
     shades = _to_byte_range(shades * gain)
-    stem_col = stem_col * gain
-    # Pose: mirror (back side), rotate, then shift into a tight crop; one transform for
-    # every point: the stem centreline, petiole ends and leaf outlines.
-    rot = math.radians(angle_deg)
-    rmat = np.array([[math.cos(rot), math.sin(rot)], [-math.sin(rot), math.cos(rot)]])
-    if back_side:
-        rmat[:, 1] = -rmat[:, 1]
-    n_pts = len(pts)
-    every = np.concatenate([pts, bases, starts, outlines.reshape(-1, 2)]) @ rmat.T
-    pad = 2.0 + float(widths[0] if widths[0] >= widths[-1] else widths.max())
-    lo = every.min(axis=0)
-    shift = pad - lo
-    extent = every.max(axis=0) - lo + 2 * pad
-    w, h = int(math.ceil(extent[0])) + 1, int(math.ceil(extent[1])) + 1
-    every += shift
-    line = every[:n_pts]
-    every_px = np.round(every).astype(np.int32)
-    ends = every_px[:n_pts]
-    petioles = np.stack([every_px[n_pts:n_pts + n], every_px[n_pts + n:n_pts + 2 * n]], axis=1)
-    outlines_px = every_px[n_pts + 2 * n:].reshape(n, len(_LEAF_UNIT), 2)
-    # One label canvas: 1 = stem, 2 = petiole or leaf (drawn later, so on top).
-    canvas = np.zeros((h, w), np.uint8)
-    rgb = np.zeros((h, w, 3), np.uint8)
-    stem_rgb = _to_byte_range(stem_col).astype(int).tolist()
-    # The stem tapers in whole-pixel steps: one polyline per run of equal thickness.
-    thick = np.maximum(1, np.round(0.5 * (widths[:-1] + widths[1:]))).astype(int)
-    bounds = [0, *(np.flatnonzero(np.diff(thick)) + 1).tolist(), len(thick)]
-    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
-        seg = ends[a:b + 1]
-        width_px = int(thick[a])
-        cv2.polylines(canvas, [seg], False, 1, width_px)
-        cv2.polylines(rgb, [seg], False, stem_rgb, width_px)
-    if n:
-        petiole_px = max(1, int(round(1.5 * scale_px)))
-        cv2.polylines(canvas, list(petioles), False, 2, petiole_px)
-        cv2.polylines(rgb, list(petioles), False, stem_rgb, petiole_px)
-        cv2.fillPoly(canvas, list(outlines_px), 2)
+    stem_rgb = _to_byte_range(stem_col * gain).astype(int)
+    # A single leaf keeps only the first twelfth of its centreline, as its bit of stem.
+    n_keep = np.where(is_leaf, np.maximum(2, n_full // 12), n_full)
+    keep = (np.arange(owner.size) - first[owner]) < n_keep[owner]
+    pts, widths, owner = pts[keep], widths[keep], owner[keep]
+    first = np.concatenate([[0], np.cumsum(n_keep)[:-1]])
+    # Pose: mirror (back side), rotate, then shift each cutting into its own tight crop.
+    rot = np.radians(np.asarray(angle_deg, float))
+    cos_r, sin_r, mirror = np.cos(rot), np.sin(rot), np.where(back_side, -1.0, 1.0)
+
+    def posed(points: np.ndarray, who: np.ndarray) -> np.ndarray:
+        x, y = points[:, 0], points[:, 1] * mirror[who]
+        c, sn = cos_r[who], sin_r[who]
+        return np.stack([x * c + y * sn, y * c - x * sn], axis=1)
+
+    outline_owner = np.repeat(leaf_owner, _LEAF_UNIT.shape[0])
+    pts = posed(pts, owner)
+    bases = posed(bases, leaf_owner)
+    leaf_starts = posed(leaf_starts, leaf_owner)
+    outlines = posed(outlines.reshape(-1, 2), outline_owner)
+    every = np.concatenate([pts, outlines])
+    every_owner = np.concatenate([owner, outline_owner])
+    grouped = np.argsort(every_owner, kind="stable")
+    starts_at = np.searchsorted(every_owner[grouped], np.arange(count))
+    lo = np.minimum.reduceat(every[grouped], starts_at, axis=0)
+    hi = np.maximum.reduceat(every[grouped], starts_at, axis=0)
+    pad = 2.0 + w_base  # the widest part of a stem is its base
+    shift = pad[:, None] - lo
+    sizes = np.ceil(hi - lo + 2 * pad[:, None]).astype(int) + 1  # (count, 2): crop w, h
+    pts += shift[owner]
+    bases += shift[leaf_owner]
+    leaf_starts += shift[leaf_owner]
+    outlines = (outlines + shift[outline_owner]).reshape(n_all, _LEAF_UNIT.shape[0], 2)
+    ends_px = np.round(pts).astype(np.int32)
+    petioles_px = np.round(np.stack([bases, leaf_starts], axis=1)).astype(np.int32)
+    outlines_px = np.round(outlines).astype(np.int32)
+    petiole_px = max(1, int(round(1.5 * scale_px)))
     mid = _LEAF_UNIT.shape[0] // 2 - 1
-    leaf_bases, leaf_tips = outlines_px[:, 0].tolist(), outlines_px[:, mid].tolist()
-    for k, (shade, rib) in enumerate(zip(shades.tolist(), ribs.tolist(), strict=True)):
-        cv2.fillPoly(rgb, [outlines_px[k]], shade)
-        # Midrib: a darker (front) or lighter (back) line from base to tip.
-        cv2.line(rgb, leaf_bases[k], leaf_tips[k], rib, 1)
-    mask = canvas.astype(bool)
-    rgb = cv2.bitwise_and(rgb, rgb, mask=canvas)  # midribs may stray off the mask
-    n_real = 0 if kind == "stem" else n_leaves
-    return Cutout(rgb=rgb, mask=mask, stem=(canvas == 1) if kind != "leaf" else None,
-                  stem_line=line if kind in ("cutting", "sparse", "stem") else None,
-                  stem_width=widths if kind in ("cutting", "sparse", "stem") else None,
-                  remains=remains or n_real <= 2, leaves=n_real)
+    midribs_px = np.ascontiguousarray(outlines_px[:, [0, mid]])  # (n_all, 2, 2): base, tip
+    shades_l, ribs_l = shades.tolist(), ribs.tolist()
+    # The stem tapers in whole-pixel steps: one polyline per run of equal thickness. Runs
+    # are found once for all centrelines; pair p joins points p and p + 1.
+    thick = np.maximum(1, np.round(0.5 * (widths[:-1] + widths[1:]))).astype(int)
+    changes = np.flatnonzero(np.diff(thick)) + 1
+    run_lo = np.searchsorted(changes, first + 1)
+    run_hi = np.searchsorted(changes, first + n_keep - 1)
+    thick_l, changes_l = thick.tolist(), changes.tolist()
+    cutouts = []
+    for i in range(count):
+        w, h = sizes[i].tolist()
+        a, b = int(first[i]), int(first[i] + n_keep[i])
+        la, lb = int(leaf_first[i]), int(leaf_first[i] + n_leaves[i])
+        # One label canvas: 1 = stem, 2 = petiole, leaf or midrib (drawn later, on top).
+        canvas = np.zeros((h, w), np.uint8)
+        bounds = [a, *changes_l[run_lo[i]:run_hi[i]], b - 1]
+        for r0, r1 in zip(bounds[:-1], bounds[1:], strict=False):
+            cv2.polylines(canvas, [ends_px[r0:r1 + 1]], False, 1, thick_l[r0])
+        if lb > la:
+            cv2.polylines(canvas, list(petioles_px[la:lb]), False, 2, petiole_px)
+        # Stem and petioles share one colour: paint it wherever the canvas is drawn so far.
+        rgb = np.zeros((h, w, 3), np.uint8)
+        cv2.add(rgb, (*stem_rgb[i].tolist(), 0), dst=rgb, mask=canvas)
+        if lb > la:
+            cv2.polylines(canvas, list(midribs_px[la:lb]), False, 2, 1)
+            for k in range(la, lb):
+                # One leaf per call: fillPoly given several polygons leaves their overlap
+                # empty (even-odd rule), which would punch holes where leaves overlap.
+                cv2.fillPoly(canvas, [outlines_px[k]], 2)
+                cv2.fillPoly(rgb, [outlines_px[k]], shades_l[k])
+                # Midrib: a darker (front) or lighter (back) line from base to tip.
+                cv2.line(rgb, midribs_px[k, 0].tolist(), midribs_px[k, 1].tolist(), ribs_l[k], 1)
+        with_stem = not is_leaf[i]
+        n_real = 0 if is_stem[i] else int(n_leaves[i])
+        cutouts.append(Cutout(rgb=rgb, mask=canvas.astype(bool),
+                              stem=(canvas == 1) if with_stem else None,
+                              stem_line=pts[a:b] if with_stem else None,
+                              stem_width=widths[a:b] if with_stem else None,
+                              remains=bool(remains[i]) or n_real <= 2, leaves=n_real))
+    return cutouts
 
 
 def transform_cutout(src: Cutout, angle_deg: float, scale: float, mirror: bool) -> Cutout:
@@ -704,18 +722,29 @@ class PlantGenerator:
 
     # -- sources -------------------------------------------------------------------------
 
-    def _cutout(self, rng: np.random.Generator, scale_px: float, gain: float) -> Cutout:
+    def _draw_cutouts(self, rng: np.random.Generator, scale_px: float, count: int,
+                      gain: float) -> list[Cutout]:
+        """``count`` new instances: Remains at ``remains_rate``, the rest procedural cuttings
+        or, with ``--source``, the user's instances; each rotated, scaled and maybe mirrored."""
         cfg = self.config
-        remains = rng.random() < cfg.remains_rate
-        angle = rng.uniform(0.0, 360.0)
-        scale = rng.uniform(*cfg.scale)
-        back = rng.random() < cfg.back_side_rate
-        if self.sources and not remains:
-            src = self.sources[int(rng.integers(len(self.sources)))]
-            cut = transform_cutout(src, angle, scale * cfg.source_scale, back)
+        remains = rng.random(count) < cfg.remains_rate
+        angle = rng.uniform(0.0, 360.0, count)
+        scale = rng.uniform(*cfg.scale, count)
+        back = rng.random(count) < cfg.back_side_rate
+        from_source = ~remains if self.sources else np.zeros(count, bool)
+        drawn = iter(procedural_cuttings(rng, scale_px, remains[~from_source], back[~from_source],
+                                         angle[~from_source], scale[~from_source], gain))
+        picks = rng.integers(len(self.sources), size=count) if self.sources else None
+        cutouts = []
+        for i in range(count):
+            if not from_source[i]:
+                cutouts.append(next(drawn))
+                continue
+            cut = transform_cutout(self.sources[int(picks[i])], float(angle[i]),
+                                   float(scale[i]) * cfg.source_scale, bool(back[i]))
             cut.rgb = cv2.LUT(cut.rgb, _gain_table(gain))
-            return cut
-        return procedural_cutting(rng, scale_px, remains, back, angle, scale, gain)
+            cutouts.append(cut)
+        return cutouts
 
     def _background(self, rng: np.random.Generator, height: int, width: int,
                     gain: float) -> np.ndarray:
@@ -767,15 +796,15 @@ class PlantGenerator:
         pool: list[Cutout] = []
 
         def cutout(j: int) -> Cutout | None:
-            while len(pool) <= j:
-                for _ in range(100):
-                    cut = self._cutout(rng, scale_px, gain)
-                    if _fits(shape, cut):
-                        break
-                else:
-                    return None
-                pool.append(cut)
-            return pool[j]
+            # Grow the pool in batches (one array pass draws them all): at least up to j,
+            # and at once to this attempt's instance count.
+            for _ in range(100):
+                if len(pool) > j:
+                    return pool[j]
+                needed = max(j + 1, n_target) - len(pool)
+                pool.extend(c for c in self._draw_cutouts(rng, scale_px, needed, gain)
+                            if _fits(shape, c))
+            return pool[j] if len(pool) > j else None
 
         for attempts in range(1, cfg.max_attempts + 1):
             n_target = int(rng.integers(lo_n, hi_n + 1))

@@ -13,6 +13,7 @@ from clutterkit.synth.plants import (
     SINGULARIZED,
     TARGET,
     build_generator,
+    procedural_cuttings,
 )
 from clutterkit.synth.runner import RunOptions, run
 
@@ -190,3 +191,23 @@ def test_config_presets_load_and_generate(tmp_path):
         plan = gen.plan(4, 0)
         sample = gen.generate(0, np.random.default_rng([0, 0]), plan[0])
         assert sample.instances and sample.fields["oos"]
+
+
+def test_procedural_cuttings_paint_exactly_their_masks():
+    """Every painted pixel is in the mask and every mask pixel is painted: no holes where a
+    cutting's own leaves overlap, no colour outside the mask; stems lie inside masks."""
+    rng = np.random.default_rng(3)
+    count = 40
+    remains = rng.random(count) < 0.3
+    cuts = procedural_cuttings(rng, 0.5, remains, rng.random(count) < 0.5,
+                               rng.uniform(0, 360, count), rng.uniform(0.8, 1.2, count))
+    assert len(cuts) == count
+    for cut, piece in zip(cuts, remains, strict=True):
+        assert cut.rgb.shape[:2] == cut.mask.shape
+        assert np.array_equal(cut.rgb.any(axis=2), cut.mask)
+        assert cut.remains or not piece
+        if cut.stem is not None:
+            assert not (cut.stem & ~cut.mask).any() and cut.stem.any()
+            inside = (cut.stem_line >= 0).all() and (cut.stem_line[:, ::-1] < cut.mask.shape).all()
+            assert inside and len(cut.stem_width) == len(cut.stem_line)
+        assert cut.leaves is not None and (cut.leaves <= 2 or not cut.remains or piece)
