@@ -37,7 +37,6 @@ def synthetic_dataset(root: Path, num: int, size: int) -> Path:
     from clutterkit.dataset import (
         Instance,
         Sample,
-        atomic_write_json,
         make_manifest,
         write_annotations,
         write_sample,
@@ -70,7 +69,6 @@ def synthetic_dataset(root: Path, num: int, size: int) -> Path:
         parts.append(write_sample(root, index, split, Sample(image=image, instances=instances)))
     manifest = make_manifest("bench-shapes", None, 0, cats, {"train": num, "val": 2})
     write_annotations(root, manifest, parts)
-    atomic_write_json(root / "dataset.json", manifest)
     return root
 
 

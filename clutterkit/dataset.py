@@ -42,7 +42,7 @@ import numpy as np
 
 from clutterkit import __version__
 from clutterkit.errors import UserError
-from clutterkit.masks import encode_rle, mask_bbox, rle_areas_and_boxes, rle_bbox
+from clutterkit.masks import encode_rle, mask_bbox, rle_areas_and_boxes, rle_bbox, rle_bytes
 
 FORMAT_NAME = "clutterkit-dataset"
 FORMAT_VERSION = 1
@@ -228,7 +228,8 @@ def write_sample(out: Path, index: int, split: str, sample: Sample) -> dict:
     stuff_id = len(kept) + 1 if sample.stuff_category_id is not None else 0
     panoptic_ids = np.full((height, width), stuff_id, np.int32)
     segments = []
-    visible_rles = [encode_rle(sample.instances[k].visible.astype(bool, copy=False)) for k in kept]
+    visibles = [sample.instances[k].visible.astype(bool, copy=False) for k in kept]
+    visible_rles = [encode_rle(visible) for visible in visibles]
     amodal_rles = [encode_rle(sample.instances[k].amodal.astype(bool, copy=False))
                    for k in kept if sample.instances[k].amodal is not None]
     areas, boxes = rle_areas_and_boxes(visible_rles + amodal_rles)
@@ -251,8 +252,7 @@ def write_sample(out: Path, index: int, split: str, sample: Sample) -> dict:
         annotations.append(ann)
         segment_id = new + 1
         x, y, w, h = (int(v) for v in box)
-        visible = inst.visible.astype(bool, copy=False)
-        panoptic_ids[y:y + h, x:x + w][visible[y:y + h, x:x + w]] = segment_id
+        panoptic_ids[y:y + h, x:x + w][visibles[new][y:y + h, x:x + w]] = segment_id
         segments.append({"id": segment_id, "category_id": int(inst.category_id),
                          "area": area, "bbox": box, "iscrowd": 0})
     # Each segment wrote exactly its area; fewer covered pixels than that means a later
@@ -363,6 +363,7 @@ def write_annotations(out: Path, manifest: dict, parts: Iterable[dict]) -> dict[
                       files["annotations"], things)
             _assemble(ann_dir / f"panoptic_{split}.json", head, files["images"],
                       files["panoptic"], manifest["categories"])
+    atomic_write_json(out / MANIFEST, manifest)  # last: its presence marks a finished dataset
     return counts
 
 
@@ -587,7 +588,6 @@ def merge(inputs: list[Path], out: Path) -> dict[str, int]:
                              first.get("seed") if same else None, first["categories"], counts,
                              created=first["created"], **keep, **extra)
     write_annotations(out, manifest, staged)
-    atomic_write_json(out / MANIFEST, manifest)
     return counts
 
 
@@ -717,12 +717,8 @@ def _check_image(ds: Dataset, split: str, image: dict, anns: list[dict],
             problems.append(f"{where}: annotation {ann['id']} mask size {seg['size']} != image {size}")
             continue
         checked.append(ann)
-        rles.append(_bytes_rle(seg))
-    if not rles:
-        visible_areas = boxes = []
-    else:  # pycocotools takes lists: one call per measure for the whole image
-        visible_areas = mask_utils.area(rles).tolist()
-        boxes = mask_utils.toBbox(rles).tolist()
+        rles.append(rle_bytes(seg))
+    visible_areas, boxes = rle_areas_and_boxes(rles)
     for ann, area, box in zip(checked, visible_areas, boxes, strict=True):
         if int(area) != int(ann.get("area", -1)):
             problems.append(f"{where}: annotation {ann['id']} area {ann.get('area')} != mask "
@@ -740,7 +736,7 @@ def _check_image(ds: Dataset, split: str, image: dict, anns: list[dict],
     for k, ann in enumerate(checked):
         if "amodal_segmentation" not in ann or not visible_areas[k]:
             continue
-        shared = mask_utils.merge([rles[k], _bytes_rle(ann["amodal_segmentation"])], intersect=True)
+        shared = mask_utils.merge([rles[k], rle_bytes(ann["amodal_segmentation"])], intersect=True)
         if int(mask_utils.area(shared)) != int(visible_areas[k]):
             problems.append(f"{where}: visible mask of annotation {ann['id']} is not inside its "
                             "amodal mask")
@@ -759,10 +755,6 @@ def _check_image(ds: Dataset, split: str, image: dict, anns: list[dict],
     if found != listed:
         problems.append(f"{where}: panoptic PNG ids {sorted(found)} != JSON ids {sorted(listed)}")
     return problems
-
-
-def _bytes_rle(rle: dict) -> dict:
-    return {"size": list(rle["size"]), "counts": rle["counts"].encode("ascii")}
 
 
 def validate(root: str | Path, *, max_images: int | None = None, workers: int = 1,

@@ -19,13 +19,26 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 
+def _ones(mask: np.ndarray) -> np.ndarray:
+    """A (H, W) mask as uint8 0/1: a view of a bool mask (same layout), else a new array."""
+    return mask.view(np.uint8) if mask.dtype == bool else (mask != 0).view(np.uint8)
+
+
+def rle_bytes(rle: dict) -> dict:
+    """A compressed RLE with the bytes counts pycocotools' C functions take (str or bytes
+    counts in; the same dict back when they are bytes already)."""
+    counts = rle["counts"]
+    if isinstance(counts, str):
+        return {"size": list(rle["size"]), "counts": counts.encode("ascii")}
+    return rle
+
+
 def encode_rle(mask: np.ndarray) -> dict:
     """Compressed COCO RLE of a (H, W) mask: ``{"size": [H, W], "counts": str}``.
 
     A Fortran-ordered bool mask is encoded without a copy (pycocotools reads columns).
     """
-    ones = mask.view(np.uint8) if mask.dtype == bool else (mask != 0).astype(np.uint8)
-    rle = mask_utils.encode(np.asfortranarray(ones))
+    rle = mask_utils.encode(np.asfortranarray(_ones(mask)))
     rle["counts"] = rle["counts"].decode("ascii")
     return rle
 
@@ -35,8 +48,7 @@ def rle_areas_and_boxes(rles: Sequence[dict]) -> tuple[list[int], list[list[floa
     counts), in one pycocotools call each."""
     if not rles:
         return [], []
-    raw = [{"size": r["size"], "counts": r["counts"].encode("ascii")}
-           if isinstance(r["counts"], str) else r for r in rles]
+    raw = [rle_bytes(r) for r in rles]
     return ([int(a) for a in mask_utils.area(raw)],
             [[float(v) for v in box] for box in mask_utils.toBbox(raw)])
 
@@ -45,23 +57,17 @@ def decode_rle(rle: dict) -> np.ndarray:
     """Decode a COCO RLE (compressed with str/bytes counts, or uncompressed) to bool (H, W)."""
     if isinstance(rle.get("counts"), list):
         rle = mask_utils.frPyObjects(rle, *rle["size"])
-    elif isinstance(rle.get("counts"), str):
-        rle = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
-    return mask_utils.decode(rle).astype(bool)
+    return mask_utils.decode(rle_bytes(rle)).astype(bool)
 
 
 def rle_area(rle: dict) -> int:
     """Pixel count of a compressed RLE (str or bytes counts)."""
-    if isinstance(rle["counts"], str):
-        rle = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
-    return int(mask_utils.area(rle))
+    return int(mask_utils.area(rle_bytes(rle)))
 
 
 def rle_bbox(rle: dict) -> list[float]:
     """Tight COCO box ``[x, y, w, h]`` of a compressed RLE (str or bytes counts)."""
-    if isinstance(rle["counts"], str):
-        rle = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
-    return [float(v) for v in mask_utils.toBbox(rle)]
+    return [float(v) for v in mask_utils.toBbox(rle_bytes(rle))]
 
 
 def mask_bbox(mask: np.ndarray) -> list[float]:
@@ -70,7 +76,7 @@ def mask_bbox(mask: np.ndarray) -> list[float]:
     OpenCV's ``boundingRect`` of the non-zero pixels; a Fortran-ordered mask is read as its
     (C-ordered) transpose rather than copied.
     """
-    ones = mask.view(np.uint8) if mask.dtype == bool else (mask != 0).view(np.uint8)
+    ones = _ones(mask)
     if ones.size == 0:
         return [0.0, 0.0, 0.0, 0.0]
     if ones.flags.f_contiguous and not ones.flags.c_contiguous:
@@ -87,8 +93,7 @@ def convex_hull_points(mask: np.ndarray) -> np.ndarray | None:
     The hull is taken over pixel corners' centres as OpenCV sees them (its contours), and
     spans every part of a mask split in several pieces.
     """
-    ones = mask.view(np.uint8) if mask.dtype == bool else (mask != 0).astype(np.uint8)
-    contours, _ = cv2.findContours(ones, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    contours, _ = cv2.findContours(_ones(mask), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return None
     return cv2.convexHull(np.concatenate(contours, axis=0)).reshape(-1, 2)

@@ -35,7 +35,7 @@ from pycocotools import mask as mask_utils
 
 from clutterkit.dataset import read_json, read_results
 from clutterkit.errors import UserError
-from clutterkit.masks import decode_rle
+from clutterkit.masks import decode_rle, rle_bytes
 
 IOU_THRESHOLDS = tuple(round(0.5 + 0.05 * i, 2) for i in range(10))
 """COCO's IoU thresholds 0.50:0.05:0.95 (seed 000 Table 1 columns)."""
@@ -81,12 +81,6 @@ def load_results(path: Path, gt: dict) -> list[dict]:
     See :func:`clutterkit.dataset.read_results`; an empty list is a valid result.
     """
     return read_results(path, gt["images"], gt["categories"])
-
-
-def _bytes_rle(rle: dict) -> dict:
-    counts = rle["counts"]
-    return {"size": rle["size"], "counts": counts.encode("ascii") if isinstance(counts, str)
-            else counts}
 
 
 # ----------------------------------------------------------------------------- AP (Table 1)
@@ -224,7 +218,7 @@ def mask_iou_matrix(pred_rles: list[dict], gt_rles: list[dict]) -> np.ndarray:
     """IoU (P, G) float64 between predicted and GT compressed RLEs of one image (Eq. 12)."""
     if not pred_rles or not gt_rles:
         return np.zeros((len(pred_rles), len(gt_rles)))
-    ious = mask_utils.iou([_bytes_rle(r) for r in pred_rles], [_bytes_rle(r) for r in gt_rles],
+    ious = mask_utils.iou([rle_bytes(r) for r in pred_rles], [rle_bytes(r) for r in gt_rles],
                           [0] * len(gt_rles))
     return np.asarray(ious, dtype=np.float64).reshape(len(pred_rles), len(gt_rles))
 

@@ -41,6 +41,7 @@ import yaml
 
 from clutterkit.dataset import read_results
 from clutterkit.errors import UserError, handle_user_errors
+from clutterkit.masks import rle_bytes
 
 GRASP_CATEGORY_NAMES: tuple[str, ...] = ("Target Cutting", "Singularized Cutting")
 """The plant classes grasps are detected for (seed 002 §3.4)."""
@@ -111,11 +112,8 @@ def _match(preds: list[tuple[int, dict]], anns: list[dict], min_iou: float
     if not preds or not anns:
         return {}
 
-    def rle(seg: dict) -> dict:
-        return {"size": seg["size"], "counts": seg["counts"].encode("ascii")}
-
-    iou = mask_utils.iou([rle(p["segmentation"]) for _, p in preds],
-                         [rle(a["segmentation"]) for a in anns], [0] * len(anns))
+    iou = mask_utils.iou([rle_bytes(p["segmentation"]) for _, p in preds],
+                         [rle_bytes(a["segmentation"]) for a in anns], [0] * len(anns))
     iou = np.asarray(iou, np.float64).reshape(len(preds), len(anns))
     taken: set[int] = set()
     matched = {}

@@ -45,7 +45,6 @@ from clutterkit.dataset import (
     Dataset,
     Instance,
     Sample,
-    atomic_write_json,
     iter_parts,
     make_manifest,
     read_png,
@@ -296,7 +295,6 @@ def augment_dataset(source: Path, out: Path, *, copies: int, seed: int,
         if key in ds.manifest:
             manifest[key] = ds.manifest[key]
     write_annotations(out, manifest, parts)
-    atomic_write_json(out / MANIFEST, manifest)
     return counts
 
 

@@ -158,18 +158,16 @@ class Cutout:
     stem_width: np.ndarray | None = None
     remains: bool = False
     leaves: int | None = None
-    _pixels: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @functools.cached_property
     def area(self) -> int:
         """Pixels of the (amodal) mask."""
         return int(np.count_nonzero(self.mask))
 
+    @functools.cached_property
     def pixels(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(ys, xs)`` int arrays of the mask's pixels in row-major order (computed once)."""
-        if self._pixels is None:
-            self._pixels = np.nonzero(self.mask)
-        return self._pixels
+        """``(ys, xs)`` int arrays of the mask's pixels in row-major order."""
+        return np.nonzero(self.mask)
 
 
 def _to_byte_range(values: np.ndarray) -> np.ndarray:
@@ -183,13 +181,24 @@ def _gain_table(gain: float) -> np.ndarray:
     return np.clip(np.round(np.arange(256) * gain), 0, 255).astype(np.uint8)
 
 
-def _tangents(line: np.ndarray) -> np.ndarray:
-    """Tangents (K, 2) of a polyline (K >= 2, K, 2): ``np.gradient(line, axis=0)`` without
-    its generality (central differences inside, one-sided at the ends)."""
-    out = np.empty_like(line)
-    out[1:-1] = (line[2:] - line[:-2]) / 2.0
-    out[0] = line[1] - line[0]
-    out[-1] = line[-1] - line[-2]
+def _offsets(sizes: np.ndarray) -> np.ndarray:
+    """Where each of consecutive runs of ``sizes`` (C,) items starts: (C,) int."""
+    return np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+
+
+def _tangents(points: np.ndarray, first: np.ndarray | None = None,
+              sizes: np.ndarray | None = None) -> np.ndarray:
+    """Tangents (K, 2) of polylines concatenated in ``points`` (K, 2): polyline i is
+    ``points[first[i]:first[i] + sizes[i]]``, each of 2 or more points (default: one
+    polyline). Central differences inside, one-sided at each polyline's ends, as
+    ``np.gradient`` gives per polyline."""
+    if first is None:
+        first, sizes = np.array([0]), np.array([len(points)])
+    out = np.empty_like(points)
+    out[1:-1] = (points[2:] - points[:-2]) / 2.0
+    last = first + sizes - 1
+    out[first] = points[first + 1] - points[first]
+    out[last] = points[last] - points[last - 1]
     return out
 
 
@@ -236,7 +245,7 @@ def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.n
     # concatenated: n_full[i] points of cutting i from first[i] on.
     bend = rng.normal(0.0, 0.10, count) * length
     n_full = np.maximum(8, (length / 4).astype(int))
-    first = np.concatenate([[0], np.cumsum(n_full)[:-1]])
+    first = _offsets(n_full)
     owner = np.repeat(np.arange(count), n_full)
     t = (np.arange(owner.size) - first[owner]) / (n_full - 1)[owner]
     control_mid = np.stack([0.5 * length, bend], axis=1)
@@ -246,15 +255,11 @@ def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.n
     w_base = rng.uniform(3.5, 7.0, count) * scale_px
     w_tip = np.maximum(2.0 * scale_px, 0.45 * w_base)
     widths = w_base[owner] + t * (w_tip - w_base)[owner]
-    tangents = np.empty_like(pts)
-    tangents[1:-1] = (pts[2:] - pts[:-2]) / 2.0
-    last = first + n_full - 1
-    tangents[first] = pts[first + 1] - pts[first]
-    tangents[last] = pts[last] - pts[last - 1]
+    tangents = _tangents(pts, first, n_full)
     # Leaves, concatenated per cutting: leaf_owner[j] is leaf j's cutting.
     n_all = int(n_leaves.sum())
     leaf_owner = np.repeat(np.arange(count), n_leaves)
-    leaf_first = np.concatenate([[0], np.cumsum(n_leaves)[:-1]])
+    leaf_first = _offsets(n_leaves)
     rank = np.arange(n_all) - leaf_first[leaf_owner]
     # Denser towards the tip: t = 1 - u^2 puts more leaves near t = 1; sorted per cutting,
     # and with 5 or more leaves the last two sit at the very tip.
@@ -299,7 +304,7 @@ def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.n
     n_keep = np.where(is_leaf, np.maximum(2, n_full // 12), n_full)
     keep = (np.arange(owner.size) - first[owner]) < n_keep[owner]
     pts, widths, owner = pts[keep], widths[keep], owner[keep]
-    first = np.concatenate([[0], np.cumsum(n_keep)[:-1]])
+    first = _offsets(n_keep)
     # Pose: mirror (back side), rotate, then shift each cutting into its own tight crop.
     rot = np.radians(np.asarray(angle_deg, float))
     cos_r, sin_r, mirror = np.cos(rot), np.sin(rot), np.where(back_side, -1.0, 1.0)
@@ -735,6 +740,7 @@ class PlantGenerator:
         drawn = iter(procedural_cuttings(rng, scale_px, remains[~from_source], back[~from_source],
                                          angle[~from_source], scale[~from_source], gain))
         picks = rng.integers(len(self.sources), size=count) if self.sources else None
+        brightness = _gain_table(gain)
         cutouts = []
         for i in range(count):
             if not from_source[i]:
@@ -742,7 +748,7 @@ class PlantGenerator:
                 continue
             cut = transform_cutout(self.sources[int(picks[i])], float(angle[i]),
                                    float(scale[i]) * cfg.source_scale, bool(back[i]))
-            cut.rgb = cv2.LUT(cut.rgb, _gain_table(gain))
+            cut.rgb = cv2.LUT(cut.rgb, brightness)
             cutouts.append(cut)
         return cutouts
 
@@ -761,7 +767,7 @@ class PlantGenerator:
         if placed and rng.random() < overlap_bias:
             # Centre the new instance on a random pixel of a random earlier instance.
             other = placed[int(rng.integers(len(placed)))]
-            ys, xs = other.cut.pixels()
+            ys, xs = other.cut.pixels
             j = int(rng.integers(ys.size))
             cy, cx = other.y + ys[j], other.x + xs[j]
             y = min(max(int(cy - h // 2 + rng.integers(-h // 4, h // 4 + 1)), 0), shape[0] - h)
@@ -886,10 +892,9 @@ class PlantGenerator:
         return Sample(image=image, instances=instances, fields=fields,
                       stuff_category_id=BACKGROUND)
 
-    def _render(self, background: np.ndarray, comp: _Composition) -> np.ndarray:
-        """Paste the cutouts bottom to top on ``background`` (RGB uint8 (H, W, 3), painted
-        in place), each with a soft drop shadow on what lies below it; returns the image."""
-        image = background
+    def _render(self, image: np.ndarray, comp: _Composition) -> np.ndarray:
+        """Paste the cutouts bottom to top on ``image`` (the background, RGB uint8 (H, W, 3),
+        painted in place), each with a soft drop shadow on what lies below it; returns it."""
         cfg = self.config
         darkness = np.uint8(round(255 * min(max(cfg.shadow, 0.0), 1.0)))
         for p in comp.placed:

@@ -163,6 +163,9 @@ def prepare_out(out: Path, *, resume: bool, overwrite: bool, state: dict) -> tup
     return done, previous["created"]
 
 
+_MALLOC_TUNED = False  # keep_freed_memory has run in this process
+
+
 def keep_freed_memory() -> None:
     """Ask glibc's allocator to keep freed memory for reuse (Linux; elsewhere a no-op).
 
@@ -183,9 +186,6 @@ def keep_freed_memory() -> None:
     m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's mallopt parameter numbers
     libc.mallopt(m_mmap_threshold, 32 << 20)
     libc.mallopt(m_trim_threshold, 256 << 20)
-
-
-_MALLOC_TUNED = False
 
 # Worker state: set once per process by _init_worker, read by _generate_one.
 _WORKER: dict[str, Any] = {}
@@ -268,7 +268,6 @@ def run(generator: Generator, options: RunOptions,
             n_instances += len(part["annotations"])
             yield part
     write_annotations(out, manifest, parts_with_stats())
-    atomic_write_json(out / MANIFEST, manifest)
     write_card(out, manifest, stats)
     # write_sample checked each panoptic array before encoding it: no need to re-read PNGs.
     validate(out, workers=options.workers, panoptic_pixels=False)

@@ -49,7 +49,6 @@ def make_dataset(root, n=3):
     counts = {s: sum(p["split"] == s for p in parts) for s in splits}
     manifest = make_manifest("test", {"a": 1}, 0, CATS, counts)
     write_annotations(root, manifest, parts)
-    (root / "dataset.json").write_text(json.dumps(manifest))
     return root
 
 

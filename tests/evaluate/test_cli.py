@@ -38,7 +38,6 @@ def inputs(tmp_path_factory):
             stuff_category_id=2)))
     manifest = make_manifest("toy", {}, 0, CATS, {"test": 2})
     write_annotations(root / "D", manifest, parts)
-    (root / "D" / "dataset.json").write_text(json.dumps(manifest))
     dataset = Dataset(root / "D")
     gt, pan = dataset.load("test"), dataset.load("test", "panoptic")
     pred = root / "P"

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
@@ -40,7 +38,6 @@ def make_split(root):
             np.zeros((64, 64, 3), np.uint8), instances, fields={"occlusion": level})))
     manifest = make_manifest("toy", {}, 0, CATS, {"test": len(scenes)})
     write_annotations(root, manifest, parts)
-    (root / "dataset.json").write_text(json.dumps(manifest))
     return Dataset(root).load("test")
 
 
@@ -73,7 +70,6 @@ def test_without_amodal_masks_amodal_is_none(tmp_path):
         [Instance(1, box(0, 10, 0, 10)), Instance(1, box(5, 20, 10, 20))]))]
     manifest = make_manifest("toy", {}, 0, CATS, {"test": 1})
     write_annotations(tmp_path, manifest, parts)
-    (tmp_path / "dataset.json").write_text(json.dumps(manifest))
     stats = occlusion_statistics(Dataset(tmp_path).load("test"))
     assert stats["all_images"]["amodal"] is None
     assert stats["per_image"][0]["occlusion"] == "unspecified"

@@ -117,7 +117,6 @@ def make_dataset(root):
         parts.append(write_sample(root, i, "test", sample))
     manifest = make_manifest("toy", {}, 0, CATS, {"test": 3})
     write_annotations(root, manifest, parts)
-    (root / "dataset.json").write_text(json.dumps(manifest))
     return Dataset(root)
 
 

@@ -53,7 +53,6 @@ def make_dataset(root, scenes):
         parts.append(write_sample(root, i, "test", sample))
     manifest = make_manifest("toy", {}, 0, CATS, {"test": len(scenes)})
     write_annotations(root, manifest, parts)
-    (root / "dataset.json").write_text(json.dumps(manifest))
     return Dataset(root).load("test")
 
 

@@ -59,7 +59,6 @@ def make_dataset(root: Path, generator="plants") -> Dataset:
             fields={"occlusion": "complex" if i == 3 else "normal"}, stuff_category_id=5)))
     manifest = make_manifest(generator, {"num": 4}, 7, CATS, {"test": 4})
     write_annotations(root, manifest, parts)
-    (root / "dataset.json").write_text(json.dumps(manifest))
     (root / "card.md").write_text("# Toy plants\n\nA tiny set for tests.\n\n## Structure\n\n"
                                   "images/ ...\n\n## Uses\n\nnone\n")
     return Dataset(root)
@@ -262,7 +261,6 @@ def test_split_without_any_gt_is_a_clear_result(tmp_path):
              for i in range(2)]
     manifest = make_manifest("plants", {}, 0, CATS, {"test": 2})
     write_annotations(tmp_path / "D", manifest, parts)
-    (tmp_path / "D" / "dataset.json").write_text(json.dumps(manifest))
     (tmp_path / "P").mkdir()
     square = np.zeros((32, 32), bool)
     square[2:9, 2:9] = True

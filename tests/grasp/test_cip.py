@@ -256,7 +256,6 @@ def _tiny_dataset(root):
     from clutterkit.dataset import (
         Instance,
         Sample,
-        atomic_write_json,
         make_manifest,
         write_annotations,
         write_sample,
@@ -278,7 +277,6 @@ def _tiny_dataset(root):
     part = write_sample(root, 0, "test", sample)
     manifest = make_manifest("plants", None, 0, categories, {"test": 1})
     write_annotations(root, manifest, [part])
-    atomic_write_json(root / "dataset.json", manifest)
     return cutting, other
 
 

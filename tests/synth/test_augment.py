@@ -12,7 +12,6 @@ from clutterkit.dataset import (
     Dataset,
     Instance,
     Sample,
-    atomic_write_json,
     make_manifest,
     validate,
     write_annotations,
@@ -97,7 +96,6 @@ def make_dataset(root):
         parts.append(write_sample(root, index, split, sample))
     manifest = make_manifest("ycb", {"k": 1}, 0, cats, {"train": 2, "val": 1, "test": 0})
     write_annotations(root, manifest, parts)
-    atomic_write_json(root / MANIFEST, manifest)
     validate(root)
 
 

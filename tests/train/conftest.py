@@ -17,7 +17,6 @@ import torch
 from clutterkit.dataset import (
     Instance,
     Sample,
-    atomic_write_json,
     make_manifest,
     write_annotations,
     write_sample,
@@ -79,7 +78,6 @@ def build_dataset(root: Path, *, num_train: int = 8, num_val: int = 2, num_test:
                              {"train": num_train, "val": num_val, "test": num_test},
                              created="2026-01-01T00:00:00Z")
     write_annotations(root, manifest, parts)
-    atomic_write_json(root / "dataset.json", manifest)
     return root
 
 

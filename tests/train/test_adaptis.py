@@ -18,7 +18,6 @@ import torch.nn.functional as F
 from clutterkit.dataset import (
     Instance,
     Sample,
-    atomic_write_json,
     check,
     make_manifest,
     write_annotations,
@@ -259,7 +258,6 @@ def test_eval_outputs_and_panoptic_pass_the_validator(stage2, data, tmp_path):
     assert total > 0, "the trained model found no instance at all"
     manifest = make_manifest("adaptis-test", None, 0, categories, {"test": 3})
     write_annotations(tmp_path, manifest, parts)
-    atomic_write_json(tmp_path / "dataset.json", manifest)
     assert check(tmp_path) == []
 
 
