@@ -281,13 +281,9 @@ class TrainingDiverged(UserError):
 
 def load_checkpoint(path: str | Path) -> dict:
     """Read a clutterkit checkpoint on CPU; UserError naming the file when it is not one."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"checkpoint {path}: no such file")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # torch raises several types for bad files
-        raise UserError(f"checkpoint {path}: not a readable torch file ({err})") from None
+    from clutterkit.train.models import load_torch_file
+
+    ckpt = load_torch_file(path, "checkpoint", weights_only=False)
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise UserError(f"checkpoint {path}: not a clutterkit checkpoint (no "
                         f"format={CHECKPOINT_FORMAT!r}); for torchvision weights use --weights")

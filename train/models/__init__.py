@@ -62,6 +62,38 @@ BUILDERS: dict[str, Callable[..., nn.Module]] = {name: _lazy_builder(name) for n
 """Model name → ``build(num_classes, in_channels, config) -> nn.Module`` (lazy import)."""
 
 
+def model_config(cls: type, config: object) -> object:
+    """The model config ``cls`` from itself, a dict of its fields (checked; errors name the
+    key ``model.<field>``) or None (defaults); checked by its ``check()`` when it has one.
+    Every model's ``as_config`` is this."""
+    from clutterkit.config import build as build_config
+
+    if isinstance(config, dict):
+        return build_config(cls, config, prefix="model.")  # build checks the instance
+    if config is None:
+        config = cls()
+    elif not isinstance(config, cls):
+        raise TypeError(f"expected {cls.__name__}, dict or None, got {type(config).__name__}")
+    check = getattr(config, "check", None)
+    if callable(check):
+        check()
+    return config
+
+
+def load_torch_file(path, what: str, *, weights_only: bool):
+    """``torch.load`` a file on CPU; UserError ``"<what> <path>: ..."`` when it is missing or
+    not a readable torch file. ``weights_only``: tensors and plain containers only."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{what} {path}: no such file")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=weights_only)
+    except Exception as err:  # torch raises several types for bad files
+        raise UserError(f"{what} {path}: not a readable torch file ({err})") from None
+
+
 def read_state_dict(path) -> dict:
     """The tensors of a checkpoint file, for a model's ``load_weights``.
 
@@ -72,13 +104,7 @@ def read_state_dict(path) -> dict:
     """
     import torch
 
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"--weights {path}: no such file")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises several types for bad files
-        raise UserError(f"--weights {path}: not a readable torch checkpoint ({err})") from None
+    blob = load_torch_file(path, "--weights", weights_only=True)
     state = blob
     if isinstance(blob, dict):
         for key in ("model", "state_dict"):

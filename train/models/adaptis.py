@@ -63,7 +63,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from clutterkit.errors import UserError
-from clutterkit.train.models import read_state_dict
+from clutterkit.train.models import model_config, read_state_dict
 
 # ----------------------------------------------------------------------------- config
 
@@ -845,16 +845,7 @@ Config = AdaptISConfig
 
 def as_config(config: AdaptISConfig | dict | None) -> AdaptISConfig:
     """An :class:`AdaptISConfig` from itself, a dict of fields (checked) or None (defaults)."""
-    if config is None:
-        config = AdaptISConfig()
-    elif isinstance(config, dict):
-        from clutterkit.config import build as build_config
-
-        config = build_config(AdaptISConfig, config, prefix="model.")
-    elif not isinstance(config, AdaptISConfig):
-        raise TypeError(f"expected AdaptISConfig, dict or None, got {type(config).__name__}")
-    config.check()
-    return config
+    return model_config(AdaptISConfig, config)
 
 
 def build_adaptis(num_classes: int, in_channels: int = 3,

@@ -42,9 +42,8 @@ from torchvision.models.detection.transform import GeneralizedRCNNTransform
 from torchvision.ops.feature_pyramid_network import LastLevelMaxPool
 from torchvision.ops.misc import FrozenBatchNorm2d
 
-from clutterkit.config import build as build_config
 from clutterkit.errors import UserError
-from clutterkit.train.models import read_state_dict
+from clutterkit.train.models import model_config, read_state_dict
 
 IMAGENET_MEAN = [0.485, 0.456, 0.406]
 IMAGENET_STD = [0.229, 0.224, 0.225]
@@ -109,13 +108,7 @@ class Config:
 
 def as_config(config: Config | dict | None) -> Config:
     """A :class:`Config` from itself, a dict of fields (checked) or None (defaults)."""
-    if config is None:
-        return Config()
-    if isinstance(config, Config):
-        return config
-    if isinstance(config, dict):
-        return build_config(Config, config, prefix="model.")
-    raise TypeError(f"expected maskrcnn Config, dict or None, got {type(config).__name__}")
+    return model_config(Config, config)
 
 
 class InputSizeTransform(GeneralizedRCNNTransform):

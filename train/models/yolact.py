@@ -44,9 +44,8 @@ from torch import Tensor, nn
 from torchvision.ops import DeformConv2d, batched_nms, box_iou
 from torchvision.ops.misc import FrozenBatchNorm2d
 
-from clutterkit.config import build as build_config
 from clutterkit.errors import UserError
-from clutterkit.train.models import read_state_dict
+from clutterkit.train.models import model_config, read_state_dict
 
 BOX_VARIANCES = (0.1, 0.2)
 """SSD box-coding variances (centre, size), as in YOLACT (notes §1 Prediction head)."""
@@ -795,13 +794,7 @@ Config = YolactConfig
 def as_config(config: YolactConfig | dict | None) -> YolactConfig:
     """A :class:`YolactConfig` from itself, a dict of fields (checked, keys ``model.*`` in
     errors) or None (defaults)."""
-    if config is None:
-        return YolactConfig()
-    if isinstance(config, YolactConfig):
-        return config
-    if isinstance(config, dict):
-        return build_config(YolactConfig, config, prefix="model.")
-    raise TypeError(f"expected YolactConfig, dict or None, got {type(config).__name__}")
+    return model_config(YolactConfig, config)
 
 
 def build_yolact(num_classes: int, in_channels: int = 3,
@@ -811,7 +804,6 @@ def build_yolact(num_classes: int, in_channels: int = 3,
     fused, 4 rgbd, 1 depth). ``cfg``: a config, a dict of its fields, or None = YOLACT++
     R50-550 with a random backbone (nothing is downloaded)."""
     cfg = as_config(cfg)
-    cfg.check()
     if num_classes < 2:
         raise UserError(f"YOLACT needs at least one thing class (num_classes {num_classes}, "
                         "background included)")
