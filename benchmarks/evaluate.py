@@ -45,8 +45,9 @@ def generate(out: Path, num: int, size: int) -> None:
 
 def noisy_predictions(data: Path, pred: Path, seed: int = 0) -> int:
     """Write ``pred/results.json`` and ``pred/panoptic*`` from the GT with noise."""
-    from clutterkit.dataset import Dataset, atomic_write_bytes, encode_panoptic_png
+    from clutterkit.dataset import Dataset, encode_panoptic_png
     from clutterkit.masks import decode_rle, encode_rle, mask_bbox
+    from clutterkit.outdir import atomic_write_bytes
 
     rng = np.random.default_rng(seed)
     ds = Dataset(data)

@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from clutterkit.dataset import Dataset, atomic_write_bytes, encode_panoptic_png, encode_png
+from clutterkit.dataset import Dataset, encode_panoptic_png, encode_png
 from clutterkit.masks import decode_rle, encode_rle
+from clutterkit.outdir import atomic_write_bytes
 from clutterkit.synth.plants import build_generator
 from clutterkit.synth.runner import RunOptions, run
 

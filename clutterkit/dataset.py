@@ -43,6 +43,7 @@ import numpy as np
 from clutterkit import __version__
 from clutterkit.errors import UserError
 from clutterkit.masks import encode_rle, mask_bbox, rle_areas_and_boxes, rle_bbox, rle_bytes
+from clutterkit.outdir import atomic_write_bytes, atomic_write_json
 
 FORMAT_NAME = "clutterkit-dataset"
 FORMAT_VERSION = 1
@@ -59,47 +60,7 @@ class DatasetError(UserError):
     """A dataset directory that is missing, malformed or fails validation."""
 
 
-# ----------------------------------------------------------------------------- atomic I/O
-
-
-def _file_mode() -> int:
-    """The mode a plain ``open()`` would give a new file under the current umask."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-_FILE_MODE = _file_mode()
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder and a rename.
-
-    The file gets the usual permissions (0666 less the umask), not mkstemp's 0600.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, _FILE_MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Atomic UTF-8 text write (see :func:`atomic_write_bytes`)."""
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def atomic_write_json(path: Path, obj: Any, *, compact: bool = False) -> None:
-    """Atomic JSON write, keys in insertion order, indented for people (``compact``: for
-    machines, no whitespace)."""
-    text = json.dumps(obj, separators=(",", ":")) if compact else json.dumps(obj, indent=1)
-    atomic_write_text(path, text + "\n")
+# ----------------------------------------------------------------------------- JSON and PNG I/O
 
 
 def read_json(path: Path, error: type[UserError] = UserError) -> Any:

@@ -35,14 +35,7 @@ import yaml
 
 from clutterkit import __version__
 from clutterkit.config import to_dict
-from clutterkit.dataset import (
-    Dataset,
-    atomic_write_bytes,
-    atomic_write_json,
-    atomic_write_text,
-    read_json,
-    utc_now,
-)
+from clutterkit.dataset import Dataset, read_json, utc_now
 from clutterkit.errors import UserError
 from clutterkit.evaluate.grablines import GrabLineConfig, grab_line_accuracy
 from clutterkit.evaluate.occlusion import SEED_TABLE1, occlusion_statistics
@@ -56,6 +49,7 @@ from clutterkit.evaluate.quality import (
     load_timing,
     mask_quality,
 )
+from clutterkit.outdir import atomic_write_bytes, atomic_write_json, atomic_write_text
 
 SEED_000_TABLE1 = {
     "YRGBD": [0.7407, 0.7407, 0.7407, 0.7321, 0.7321, 0.7321, 0.7219, 0.6566, 0.3150, 0.00,

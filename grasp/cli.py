@@ -199,8 +199,9 @@ def plants_command(
 ) -> None:
     """Detect stem grasps of Target and Singularized cuttings (CIP, seed 002 §3.4)."""
     from clutterkit.config import load_config, to_dict
-    from clutterkit.dataset import Dataset, atomic_write_json, atomic_write_text
+    from clutterkit.dataset import Dataset
     from clutterkit.grasp.cip import CIPConfig
+    from clutterkit.outdir import atomic_write_json, atomic_write_text
 
     cip_config = load_config(CIPConfig, config, list(set_))
     out = Path(out)

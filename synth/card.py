@@ -17,7 +17,8 @@ from string import Template
 
 import yaml
 
-from clutterkit.dataset import MANIFEST, SPLITS, atomic_write_text, iter_parts, read_manifest
+from clutterkit.dataset import MANIFEST, SPLITS, iter_parts, read_manifest
+from clutterkit.outdir import atomic_write_text
 
 # Seed 002, Table 1: mean OoS (bbox, convex) of reference datasets.
 TABLE1_REFERENCE = [

@@ -236,7 +236,8 @@ def fuse_command(
     out.mkdir(parents=True, exist_ok=True)
     history: list[np.ndarray] = []
     alphas = []
-    from clutterkit.dataset import atomic_write_bytes, encode_png
+    from clutterkit.dataset import encode_png
+    from clutterkit.outdir import atomic_write_bytes
 
     for rgb_path, depth_path in pairs:
         image, z = _read_pair(rgb_path, depth_path, depth_scale)

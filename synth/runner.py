@@ -31,7 +31,6 @@ from clutterkit.dataset import (
     MANIFEST,
     SPLITS,
     Sample,
-    atomic_write_json,
     image_stem,
     make_manifest,
     utc_now,
@@ -40,6 +39,7 @@ from clutterkit.dataset import (
     write_sample,
 )
 from clutterkit.errors import UserError
+from clutterkit.outdir import atomic_write_json
 from clutterkit.rng import assign_exact, image_rng
 
 PARTS = ".parts"

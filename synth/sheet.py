@@ -7,9 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from clutterkit.dataset import Dataset, atomic_write_bytes, encode_png
+from clutterkit.dataset import Dataset, encode_png
 from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle
+from clutterkit.outdir import atomic_write_bytes
 
 TILE = 256
 # Distinct class colours (RGB), cycled for datasets with many classes.

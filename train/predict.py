@@ -32,9 +32,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from clutterkit.dataset import atomic_write_bytes, atomic_write_json, encode_panoptic_png
+from clutterkit.dataset import encode_panoptic_png
 from clutterkit.errors import UserError
 from clutterkit.masks import encode_rle, mask_bbox
+from clutterkit.outdir import atomic_write_bytes, atomic_write_json
 
 
 def _to_numpy_detections(output: dict, orig_hw: tuple[int, int], input_hw: tuple[int, int],
