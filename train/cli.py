@@ -1,18 +1,36 @@
 """Commands of clutterkit.train: ``clutterkit train <model>`` and ``clutterkit predict``.
 
-``clutterkit train <model> --data D --out R [--config F] [--set k=v] [--input fused]
-[--device auto] [--resume]`` exists for every model in
+``clutterkit train <model> -d D -o R [-c F] [--set k=v] [--input fused] [--device auto]
+[--seed 0] [--resume | --overwrite]`` exists for every model in
 :data:`clutterkit.train.models.MODELS`. Under ``torchrun --nproc_per_node=N -m
 clutterkit.cli train ...`` the same command trains with DistributedDataParallel.
+
+Precedence of training settings, highest last: the config's defaults, ``--config FILE``,
+``--set key=value``, then the typed flags a user gave (``--input``, ``--device``, ``--seed``,
+``--workers``), passed on as typed values. A resumed run starts from its own
+``R/config.yaml`` and keeps its seed.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
+from click.core import ParameterSource
 
-from clutterkit.errors import handle_user_errors
+from clutterkit.errors import UserError, handle_user_errors
+from clutterkit.options import (
+    CONFIG,
+    DEVICE,
+    OVERWRITE,
+    QUIET,
+    RESUME,
+    SEED,
+    SET,
+    data_option,
+    out_option,
+)
 
 train_app = typer.Typer(no_args_is_help=True,
                         help="Train a segmentation model on a clutterkit dataset.")
@@ -24,58 +42,92 @@ MODEL_HELP = {
 }
 
 
-def _train(model_name: str, *, data: Path, out: Path, config: Path | None, sets: list[str],
-           input_kind: str | None, device: str | None, weights: Path | None, seed: int | None,
-           workers: int | None, resume: bool, overwrite: bool, quiet: bool) -> None:
-    from clutterkit.config import load_config
+def _given(ctx: typer.Context, name: str) -> bool:
+    """True when the user typed option ``name`` (not its default)."""
+    return ctx.get_parameter_source(name) not in (ParameterSource.DEFAULT, None)
+
+
+def train_config(model_name: str, *, out: Path, config: Path | None, sets: list[str],
+                 flags: dict, resume: bool):
+    """The resolved TrainConfig of a ``train`` command (see the module doc for precedence).
+
+    ``flags``: the typed flags the user gave (``input``, ``device``, ``seed``, ``workers``).
+    """
+    from clutterkit.config import build, load_config, to_dict
     from clutterkit.train.data import input_channels
-    from clutterkit.train.engine import run_training, train_config_class
+    from clutterkit.train.engine import train_config_class
 
     cls = train_config_class(model_name)
-    if input_kind is not None:
-        input_channels(input_kind)  # a clear "--input X" error before the config's
+    if "input" in flags:
+        input_channels(flags["input"])  # a clear "--input X" error before the config's
     if resume and config is None and (out / "config.yaml").is_file():
         config = out / "config.yaml"  # a resumed run continues with its own config
-    flags = [f"{key}={value}" for key, value in (("input", input_kind), ("device", device),
-                                                 ("seed", seed), ("workers", workers))
-             if value is not None]
-    cfg = load_config(cls, config, flags + list(sets))
+    cfg = load_config(cls, config, list(sets))
+    if resume and "seed" in flags and flags["seed"] != cfg.seed:
+        raise UserError(f"--seed {flags['seed']}: the run in {out} was trained with seed "
+                        f"{cfg.seed}; a resumed run keeps its seed (drop --seed)")
+    if flags:
+        cfg = build(cls, {**to_dict(cfg), **flags})
+    return cfg
+
+
+def _train(ctx: typer.Context, model_name: str, *, data: Path, out: Path, config: Path | None,
+           sets: list[str], input_kind: str | None, device: str, weights: Path | None,
+           seed: int, workers: int | None, resume: bool, overwrite: bool, quiet: bool) -> None:
+    from clutterkit.train.engine import run_training
+
+    flags: dict = {}
+    if input_kind is not None:
+        flags["input"] = input_kind
+    if workers is not None:
+        flags["workers"] = workers
+    if _given(ctx, "device"):
+        flags["device"] = device
+    if _given(ctx, "seed"):
+        flags["seed"] = seed
+    cfg = train_config(model_name, out=out, config=config, sets=sets, flags=flags,
+                       resume=resume)
     if weights is not None:
         cfg.model.weights = str(weights)
     summary = run_training(model_name, data, out, cfg, resume=resume, overwrite=overwrite,
                            progress=not quiet)
     best = summary["best_mAP"]
     best_text = f", best val mask mAP {best:.4f}" if best is not None else ""
+    skipped = summary["skipped_annotations"]
+    skipped_text = ""
+    if skipped["train"] or skipped["val"]:
+        skipped_text = (f"; skipped {skipped['train'] + skipped['val']} annotations of "
+                        f"categories that are not thing categories of the dataset (train "
+                        f"{skipped['train']}, val {skipped['val']})")
     typer.echo(f"trained {model_name} for {summary['step']} steps in {summary['seconds']:.0f} s "
                f"on {summary['world_size']} process(es): final loss {summary['loss']:.4f}"
-               f"{best_text}; run: {out}")
+               f"{best_text}{skipped_text}; run: {out}")
 
 
 def _add_train_command(model_name: str) -> None:
     @handle_user_errors
     def command(
-        data: Path = typer.Option(..., "--data", "-d", help="Dataset folder (train split; val "
-                                  "split for validation)."),
-        out: Path = typer.Option(..., "--out", "-o", help="Run folder to write."),
-        config: Path | None = typer.Option(None, "--config", "-c", help="YAML config "
-                                           "(e.g. configs/train/maskrcnn.yaml)."),
-        set_: list[str] = typer.Option([], "--set", help="Override a key, e.g. --set lr=0.01 "
-                                       "--set model.backbone=resnet18; repeatable."),
-        input_kind: str | None = typer.Option(None, "--input", help="rgb|fused|depth|rgbd."),
-        device: str | None = typer.Option(None, "--device", help="auto|cpu|cuda."),
+        ctx: typer.Context,
+        data: Path = data_option("Dataset folder (train split; val_split for validation)."),
+        out: Path = out_option("Run folder to write."),
+        config: Path | None = CONFIG,
+        set_: list[str] = SET,
+        input_kind: str | None = typer.Option(None, "--input", help="rgb|fused|depth|rgbd "
+                                              "(default: the config's, rgb)."),
+        device: str = DEVICE,
         weights: Path | None = typer.Option(None, "--weights", help="Start from a torchvision/"
                                             "COCO checkpoint (class heads re-initialised)."),
-        seed: int | None = typer.Option(None, "--seed", help="Run seed."),
-        workers: int | None = typer.Option(None, "--workers", "-j", help="Data workers per "
-                                           "process."),
-        resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from "
-                                    "checkpoints/last.pt."),
-        overwrite: bool = typer.Option(False, "--overwrite", help="Replace the run in --out."),
-        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+        seed: int = SEED,
+        workers: int | None = typer.Option(None, "--workers", "-j", min=0, help="DataLoader "
+                                           "processes per training process, 0 = load in the "
+                                           "main process (default: the config's, 2)."),
+        resume: bool = RESUME,
+        overwrite: bool = OVERWRITE,
+        quiet: bool = QUIET,
     ) -> None:
-        _train(model_name, data=data, out=out, config=config, sets=set_, input_kind=input_kind,
-               device=device, weights=weights, seed=seed, workers=workers, resume=resume,
-               overwrite=overwrite, quiet=quiet)
+        _train(ctx, model_name, data=data, out=out, config=config, sets=set_,
+               input_kind=input_kind, device=device, weights=weights, seed=seed,
+               workers=workers, resume=resume, overwrite=overwrite, quiet=quiet)
 
     command.__name__ = f"train_{model_name}"
     command.__doc__ = MODEL_HELP.get(model_name, f"Train {model_name}.")
@@ -85,44 +137,55 @@ def _add_train_command(model_name: str) -> None:
 @handle_user_errors
 def predict_command(
     run: Path = typer.Argument(..., help="Run folder written by `clutterkit train`."),
-    data: Path | None = typer.Option(None, "--data", "-d", help="Dataset (default: the one "
-                                     "the run trained on)."),
+    data: Path | None = data_option("Dataset (default: the one the run trained on).",
+                                    required=False),
     split: str = typer.Option("test", "--split", help="Split to predict."),
-    out: Path = typer.Option(..., "--out", "-o", help="Prediction folder to write."),
+    out: Path = out_option("Prediction folder to write."),
     checkpoint: str = typer.Option("auto", "--checkpoint", help="best|last|auto|FILE (auto = "
                                    "best when present, else last)."),
-    score_threshold: float = typer.Option(0.05, "--score-threshold", help="Drop detections "
-                                          "below this score."),
-    panoptic_threshold: float | None = typer.Option(None, "--panoptic-threshold", help="Score "
-                                                    "a detection needs to enter panoptic/ "
-                                                    "(default: the model's, 0.5; AdaptIS 0)."),
-    device: str = typer.Option("auto", "--device", help="auto|cpu|cuda."),
-    max_images: int = typer.Option(0, "--max-images", help="Predict at most this many images "
-                                   "(0 = all)."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace --out."),
+    score_threshold: float | None = typer.Option(
+        None, "--score-threshold", min=0.0, help="Keep detections scoring at least this. "
+        "Default: the run's score_threshold, the one its validation scored with (0: every "
+        "detection the model returns after its own candidate threshold, e.g. Mask R-CNN's "
+        "model.box_score_thresh 0.05), so a model with a non-zero validation AP never predicts "
+        "nothing and --ap reproduces the AP that train logged."),
+    panoptic_threshold: float | None = typer.Option(None, "--panoptic-threshold", min=0.0,
+                                                    help="Score a detection needs to enter "
+                                                    "panoptic/ (default: the model's, 0.5; "
+                                                    "AdaptIS 0)."),
+    device: str = DEVICE,
+    num: int = typer.Option(0, "--num", "-n", "--max-images", min=0, help="Predict at most "
+                            "this many images, the first by image id (0 = the whole split)."),
+    overwrite: bool = OVERWRITE,
     ap: bool = typer.Option(False, "--ap", help="Also print the COCO mask AP table of the "
-                            "split (AP per IoU 0.50:0.95 and per class)."),
+                            "split (AP per IoU 0.50:0.95 and per class) and the box AP."),
+    quiet: bool = QUIET,
 ) -> None:
     """Predict a split: COCO results.json, panoptic/ + panoptic.json, timing.json."""
     from clutterkit.train.predict import predict_run
 
+    for flag, value in (("--score-threshold", score_threshold),
+                        ("--panoptic-threshold", panoptic_threshold)):
+        if value is not None and not math.isfinite(value):
+            raise UserError(f"{flag} {value}: expected a finite number")
     summary = predict_run(run, data, split, out, checkpoint=checkpoint,
                           score_threshold=score_threshold, panoptic_threshold=panoptic_threshold,
-                          device=device, overwrite=overwrite, max_images=max_images)
+                          device=device, overwrite=overwrite, max_images=num,
+                          progress=not quiet, ap=ap)
     timing = summary["timing"]
     fps = f"{timing['fps']:.1f} FPS" if timing["fps"] else "no images"
     typer.echo(f"predicted {summary['images']} images, {summary['detections']} detections "
-               f"({fps} on {timing['device']}); results: {out / 'results.json'}")
+               f"(score ≥ {summary['score_threshold']:g}; {fps} on {timing['device']}); "
+               f"results: {out / 'results.json'}")
     if ap:
-        import json
+        from clutterkit.evaluate.coco import format_ap_table
 
-        from clutterkit.evaluate.coco import coco_eval, format_ap_table
-
-        panoptic = json.loads((out / "panoptic.json").read_text())
-        results = json.loads((out / "results.json").read_text())
-        gt = Path(summary["data"]) / "annotations" / f"instances_{split}.json"
-        ids = [im["id"] for im in panoptic["images"]]
-        typer.echo(format_ap_table(coco_eval(gt, results, "segm", img_ids=ids)))
+        metrics = summary["metrics"]
+        typer.echo(format_ap_table(metrics["segm"]))
+        box = metrics["bbox"]
+        if box["mAP"] is not None:
+            typer.echo(f"bbox AP {box['mAP']:.4f}  AP50 {box['AP50']:.4f}  "
+                       f"AP75 {box['AP75']:.4f}")
 
 
 def register(app: typer.Typer) -> None:

@@ -23,6 +23,17 @@ The run folder ``R/``::
     R/checkpoints/last.pt    every ckpt_every steps and at the end
     R/checkpoints/best.pt    the best validation mask mAP so far
 
+:func:`run_training` claims ``R/`` through :func:`clutterkit.outdir.claim_dir` (kind ``run``)
+after every check has passed (the data's train and val splits read, the config built, the
+checkpoint to resume from read and its checksum verified), so a failed start touches nothing;
+``--overwrite`` replaces only a run folder. Every file is written atomically (log lines are
+appended); checkpoints carry a checksum (:mod:`clutterkit.train.checkpoint`).
+
+Validation scores the way ``clutterkit predict --ap`` does (one rule,
+:func:`clutterkit.train.predict.score_results`): detections with score ≥ ``score_threshold``
+on the first ``val_max_images`` images of ``val_split``, so ``predict --split val --ap`` on
+the step's checkpoint prints the AP this log holds.
+
 Determinism: the run seed fixes the model's initialisation (``torch.manual_seed(seed)`` once,
 before building it), the sample order (epoch e is ``randperm`` with seed ``seed + e``) and
 the augmentation (``default_rng([seed, epoch, index])``); every step re-seeds torch's global
@@ -35,13 +46,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 import torch
@@ -51,10 +59,17 @@ from torch import nn
 from clutterkit import __version__
 from clutterkit.config import to_dict
 from clutterkit.errors import UserError
+from clutterkit.outdir import atomic_write_text, check_dir, claim_dir
 from clutterkit.train import dist
+from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
 from clutterkit.train.data import collate
+from clutterkit.train.sampler import EpochKeyed, StepBatchSampler
 
-CHECKPOINT_FORMAT = "clutterkit-checkpoint"
+__all__ = ["CHECKPOINT_FORMAT", "RUN_OWNED", "EpochKeyed", "StepBatchSampler", "TrainConfig",
+           "fit", "load_checkpoint", "read_log", "run_training", "train_config_class"]
+
+RUN_OWNED = ("config.yaml", "run.json", "log.jsonl", "checkpoints")
+"""What ``clutterkit train`` writes in a run folder (``--overwrite`` deletes these only)."""
 
 
 @dataclass
@@ -69,49 +84,55 @@ class TrainConfig:
 
     optimizer: Literal["sgd", "adamw"] = "sgd"
     """SGD with momentum (thesis) or AdamW."""
-    lr: float = 0.001
+    lr: float = field(default=0.001, metadata={"min": 0.0})
     """Peak learning rate (thesis LEARNING_RATE 0.001)."""
-    momentum: float = 0.9
+    momentum: float = field(default=0.9, metadata={"min": 0.0, "max": 1.0})
     """SGD momentum (thesis LEARNING_MOMENTUM 0.9); ignored by AdamW."""
-    weight_decay: float = 1e-4
+    weight_decay: float = field(default=1e-4, metadata={"min": 0.0})
     """L2 weight decay (thesis WEIGHT_DECAY 1e-4)."""
-    warmup_steps: int = 100
+    warmup_steps: int = field(default=100, metadata={"min": 0})
     """Steps of linear warm-up from ``warmup_factor``·lr to lr."""
-    warmup_factor: float = 0.001
+    warmup_factor: float = field(default=0.001, metadata={"min": 0.0, "max": 1.0})
     """Learning-rate factor at step 0 of the warm-up (torchvision reference: 1/1000)."""
     schedule: Literal["multistep", "cosine", "constant"] = "multistep"
     """After warm-up: ×gamma at each milestone, cosine decay to 0, or constant."""
     milestones: list[float] = field(default_factory=lambda: [0.75, 0.9])
     """Multistep milestones as fractions of max_steps."""
-    gamma: float = 0.1
+    gamma: float = field(default=0.1, metadata={"min": 0.0, "max": 1.0})
     """Multistep decay factor."""
-    clip_grad_norm: float = 5.0
+    clip_grad_norm: float = field(default=5.0, metadata={"min": 0.0})
     """Gradient clipping by global L2 norm (thesis GRADIENT_CLIP_NORM 5.0); 0 = off."""
     amp: bool = True
     """Mixed precision (float16 autocast + GradScaler) on CUDA; CPU runs always use float32."""
-    batch_size: int = 4
+    batch_size: int = field(default=4, metadata={"min": 1})
     """Images per step per process (thesis BATCH_SIZE 4)."""
-    workers: int = 2
+    workers: int = field(default=2, metadata={"min": 0})
     """DataLoader worker processes per training process (0 = load in the main process)."""
-    seed: int = 0
+    seed: int = field(default=0, metadata={"min": 0})
     """Run seed: model init, sample order, augmentation, per-step torch RNG."""
-    max_steps: int = 1000
+    max_steps: int = field(default=1000, metadata={"min": 1})
     """Optimizer steps of the run."""
-    log_every: int = 10
+    log_every: int = field(default=10, metadata={"min": 1})
     """Write a log.jsonl line every this many steps (and at the last step)."""
-    val_every: int = 200
+    val_every: int = field(default=200, metadata={"min": 0})
     """Validate (COCO mask and box AP on ``val_split``) every this many steps; 0 = never."""
     val_split: str = "val"
-    """Split used for validation."""
-    val_max_images: int = 0
+    """Split used for validation; it must exist and be readable (set val_every 0 to train
+    without validation)."""
+    val_max_images: int = field(default=0, metadata={"min": 0})
     """Validate on at most this many images (0 = the whole split)."""
-    ckpt_every: int = 200
+    score_threshold: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    """Validation keeps detections scoring ≥ this, and ``clutterkit predict`` uses it as its
+    default, so both score alike. 0 keeps every detection the model returns (each model already
+    drops its own weak candidates: Mask R-CNN ``model.box_score_thresh``, YOLACT++
+    ``model.score_threshold`` before re-scoring), which COCO AP, a ranking measure, rewards."""
+    ckpt_every: int = field(default=200, metadata={"min": 1})
     """Write checkpoints/last.pt every this many steps (and at the end)."""
     input: Literal["rgb", "fused", "depth", "rgbd"] = "rgb"
     """Model input channels: rgb, fused (F-RGBD), depth, rgbd (4 channels)."""
     augment: Literal["none", "flip", "thesis"] = "none"
     """Training augmentation: none, horizontal flip, or the thesis's Table 3.1 pipeline."""
-    input_size: int = 448
+    input_size: int = field(default=448, metadata={"min": 0})
     """Square input side in pixels (thesis IMAGE_MIN/MAX_DIM 448, square); 0 = keep sizes."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """auto = CUDA when available, else CPU."""
@@ -177,61 +198,6 @@ def make_optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
 # ----------------------------------------------------------------------------- data order
 
 
-class StepBatchSampler(torch.utils.data.Sampler):
-    """Batches of ``(epoch, index)`` keys for steps ``start_step .. max_steps-1`` of one rank.
-
-    Epoch e orders the dataset by ``randperm(n)`` seeded with ``seed + e``, pads it to a
-    multiple of ``world_size`` (wrapping round, like DistributedSampler) and gives rank r the
-    entries r, r + world, …; each step takes the next ``batch_size`` of them, the last batch
-    of an epoch may be shorter. The keys carry the epoch so augmentation can depend on it.
-    """
-
-    def __init__(self, num_items: int, batch_size: int, *, seed: int, start_step: int,
-                 max_steps: int, rank: int = 0, world_size: int = 1):
-        self.num_items, self.batch_size = num_items, batch_size
-        self.seed, self.start_step, self.max_steps = seed, start_step, max_steps
-        self.rank, self.world_size = rank, world_size
-        self.per_rank = math.ceil(num_items / world_size)
-        self.steps_per_epoch = math.ceil(self.per_rank / batch_size)
-
-    def order(self, epoch: int) -> list[int]:
-        """This rank's dataset indices for ``epoch``."""
-        generator = torch.Generator().manual_seed(self.seed + epoch)
-        perm = torch.randperm(self.num_items, generator=generator).tolist()
-        total = self.per_rank * self.world_size
-        perm = (perm * math.ceil(total / len(perm)))[:total]
-        return perm[self.rank::self.world_size]
-
-    def __iter__(self) -> Iterator[list[tuple[int, int]]]:
-        cached_epoch, order = -1, []
-        for step in range(self.start_step, self.max_steps):
-            epoch, batch = divmod(step, self.steps_per_epoch)
-            if epoch != cached_epoch:
-                cached_epoch, order = epoch, self.order(epoch)
-            chunk = order[batch * self.batch_size:(batch + 1) * self.batch_size]
-            yield [(epoch, i) for i in chunk]
-
-    def __len__(self) -> int:
-        return max(self.max_steps - self.start_step, 0)
-
-
-class EpochKeyed(torch.utils.data.Dataset):
-    """Wrap a dataset so ``wrapped[(epoch, i)]`` calls ``set_epoch(epoch)`` (if any) then ``[i]``."""
-
-    def __init__(self, dataset):
-        self.dataset = dataset
-
-    def __len__(self) -> int:
-        return len(self.dataset)
-
-    def __getitem__(self, key: tuple[int, int]):
-        epoch, index = key
-        set_epoch = getattr(self.dataset, "set_epoch", None)
-        if callable(set_epoch):
-            set_epoch(epoch)
-        return self.dataset[index]
-
-
 # ----------------------------------------------------------------------------- helpers
 
 
@@ -267,27 +233,8 @@ def unwrap(model: nn.Module) -> nn.Module:
     return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
 
 
-def atomic_torch_save(obj: Any, path: Path) -> None:
-    """``torch.save`` to a temp file beside ``path``, then rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 class TrainingDiverged(UserError):
     """A non-finite loss stopped the run."""
-
-
-def load_checkpoint(path: str | Path) -> dict:
-    """Read a clutterkit checkpoint on CPU; UserError naming the file when it is not one."""
-    from clutterkit.train.models import load_torch_file
-
-    ckpt = load_torch_file(path, "checkpoint", weights_only=False)
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise UserError(f"checkpoint {path}: not a clutterkit checkpoint (no "
-                        f"format={CHECKPOINT_FORMAT!r}); for torchvision weights use --weights")
-    return ckpt
 
 
 def read_log(path: Path) -> list[dict]:
@@ -300,29 +247,26 @@ def read_log(path: Path) -> list[dict]:
 def _trim_log(path: Path, step: int) -> None:
     """Drop log records after ``step`` (steps a crashed run did past its last checkpoint)."""
     kept = [r for r in read_log(path) if r.get("step", 0) <= step]
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
-    os.replace(tmp, path)
+    atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in kept))
 
 
 # ----------------------------------------------------------------------------- validation
 
 
 def evaluate(model: nn.Module, dataset, device: torch.device, *, max_images: int = 0,
-             amp: bool = False) -> dict:
-    """COCO mask and box AP of ``model`` on a SegmentationDataset.
+             amp: bool = False, score_threshold: float = 0.0) -> dict:
+    """COCO mask and box AP of ``model`` on a SegmentationDataset, scored as ``predict --ap``
+    scores (:func:`clutterkit.train.predict.score_results`).
 
     Returns ``{"segm": coco_eval(...), "bbox": coco_eval(...)}`` (see
     :func:`clutterkit.evaluate.coco.coco_eval`). Leaves the model in eval mode.
     """
-    from clutterkit.evaluate.coco import coco_eval
-    from clutterkit.train.predict import predict_dataset
+    from clutterkit.train.predict import predict_dataset, score_results
 
-    results, _ = predict_dataset(model, dataset, device, score_threshold=0.0,
+    results, _ = predict_dataset(model, dataset, device, score_threshold=score_threshold,
                                  max_images=max_images, amp=amp)
     ids = [im["id"] for im in dataset.images][: max_images or None]
-    return {"segm": coco_eval(dataset.gt, results, "segm", img_ids=ids),
-            "bbox": coco_eval(dataset.gt, results, "bbox", img_ids=ids)}
+    return score_results(dataset.gt, results, ids)
 
 
 def _val_record(step: int, metrics: dict) -> dict:
@@ -360,12 +304,14 @@ class _Progress:
 
 def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str | Path, *,
         resume: bool = False, meta: dict | None = None, progress: bool = False,
-        stop_after: int | None = None) -> dict:
+        stop_after: int | None = None, resume_checkpoint: dict | None = None) -> dict:
     """Train ``model`` for ``cfg.max_steps`` steps; log, validate and checkpoint into ``out_dir``.
 
     ``train_data``: a torch Dataset of sample dicts (``set_epoch`` is honoured).
     ``val_data``: a SegmentationDataset or None. ``resume``: continue from
-    ``out_dir/checkpoints/last.pt`` (optimizer, scheduler, scaler and step restored).
+    ``out_dir/checkpoints/last.pt`` (optimizer, scheduler, scaler and step restored; its
+    checksum verified), or from ``resume_checkpoint`` when the caller has read it already.
+    ``fit`` writes into ``out_dir`` without claiming it: :func:`run_training` claims first.
     ``meta``: extra JSON-able fields stored in every checkpoint (model name, categories…).
     ``stop_after``: end after this many total steps (as if interrupted; checkpoint written).
     Under ``torchrun`` the model is wrapped in DistributedDataParallel; only rank 0 logs,
@@ -385,22 +331,27 @@ def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str |
     scaler = torch.amp.GradScaler("cuda", enabled=amp)
     start_step, best_map = 0, -1.0
     if resume:
-        if not last_path.is_file():
-            raise UserError(f"--resume: {last_path} does not exist (nothing to resume; start "
-                            "without --resume)")
-        ckpt = load_checkpoint(last_path)
-        model.load_state_dict(ckpt["model"])
+        ckpt = resume_checkpoint
+        if ckpt is None:
+            if not last_path.is_file():
+                raise UserError(f"--resume: {last_path} does not exist (nothing to resume; "
+                                "start without --resume)")
+            ckpt = load_checkpoint(last_path)
+        try:
+            model.load_state_dict(ckpt["model"])
+        except RuntimeError as err:
+            raise UserError(f"--resume: {last_path} does not fit this model and config "
+                            f"({str(err).splitlines()[0]})") from None
         optimizer.load_state_dict(ckpt["optimizer"])
         scheduler.load_state_dict(ckpt["scheduler"])
         scaler.load_state_dict(ckpt["scaler"])
         start_step, best_map = int(ckpt["step"]), float(ckpt.get("best_mAP", -1.0))
     if info.is_main:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+        atomic_write_text(out / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
         if resume:
             _trim_log(log_path, start_step)
         else:
-            log_path.write_text("")
+            atomic_write_text(log_path, "")
     train_model = model
     if dist.active():
         train_model = nn.parallel.DistributedDataParallel(
@@ -416,7 +367,7 @@ def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str |
         generator=torch.Generator().manual_seed(cfg.seed), persistent_workers=False)
 
     def checkpoint(step: int, path: Path) -> None:
-        atomic_torch_save({
+        save_checkpoint({
             "format": CHECKPOINT_FORMAT, "clutterkit_version": __version__, "step": step,
             "model": unwrap(model).state_dict(), "optimizer": optimizer.state_dict(),
             "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(),
@@ -488,7 +439,8 @@ def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str |
             if val_data is not None and cfg.val_every and (step % cfg.val_every == 0 or finished):
                 if info.is_main:
                     metrics = evaluate(unwrap(model), val_data, device,
-                                       max_images=cfg.val_max_images, amp=amp)
+                                       max_images=cfg.val_max_images, amp=amp,
+                                       score_threshold=cfg.score_threshold)
                     with open(log_path, "a") as fh:
                         fh.write(json.dumps(_val_record(step, metrics)) + "\n")
                     value = metrics["segm"]["mAP"]
@@ -514,30 +466,61 @@ def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str |
 # ----------------------------------------------------------------------------- from the CLI
 
 
-def prepare_run_dir(out: Path, *, resume: bool, overwrite: bool) -> None:
-    """Refuse a non-empty ``out`` unless ``resume`` or ``overwrite`` (which deletes a run only)."""
-    if resume and overwrite:
-        raise UserError("--resume and --overwrite exclude each other")
-    if resume:
-        if not (out / "checkpoints" / "last.pt").is_file():
-            raise UserError(f"--resume: {out} holds no checkpoints/last.pt to continue from")
-        return
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise UserError(f"--out {out}: folder exists and is not empty; pass --resume to "
-                            "continue the run or --overwrite to replace it")
-        if not ((out / "config.yaml").is_file() or (out / "log.jsonl").is_file()):
-            raise UserError(f"--overwrite: {out} is not a clutterkit run (no config.yaml or "
-                            "log.jsonl); refusing to delete it")
-        shutil.rmtree(out)
+def skipped_annotations(dataset) -> dict[int, int]:
+    """``{category_id: count}`` of a SegmentationDataset's split annotations that no thing
+    category holds (unknown ids, stuff), which training and validation leave out."""
+    known = dataset.category_to_label
+    counts: dict[int, int] = {}
+    for ann in dataset.gt["annotations"]:
+        if ann.get("category_id") not in known and not ann.get("iscrowd", 0):
+            counts[ann.get("category_id")] = counts.get(ann.get("category_id"), 0) + 1
+    return counts
+
+
+def validation_set(data: str | Path, cfg: TrainConfig):
+    """The SegmentationDataset ``cfg.val_split`` of ``data``, or None when ``val_every`` is 0.
+
+    A split that cannot be read or holds no images is an error (never a silent run without
+    validation): the message says how to turn validation off.
+    """
+    from clutterkit.train.data import SegmentationDataset
+
+    if not cfg.val_every:
+        return None
+    try:
+        return SegmentationDataset(data, cfg.val_split, input_kind=cfg.input,
+                                   input_size=cfg.input_size)
+    except UserError as err:
+        raise UserError(f"validation (val_split {cfg.val_split!r}): {err}; name a split the "
+                        "dataset has (--set val_split=...) or train without validation "
+                        "(--set val_every=0)") from None
+
+
+def _claim_run(out: Path, data: str | Path, *, resume: bool, overwrite: bool):
+    """Claim ``out`` on rank 0 (the others learn the outcome); the Claim or None elsewhere."""
+    info = dist.env_info()
+    claim, failure = None, None
+    if info.is_main:
+        try:
+            claim = claim_dir(out, "run", owned=RUN_OWNED, resume=resume, overwrite=overwrite,
+                              inputs=[data], legacy="config.yaml")
+        except UserError as err:
+            failure = str(err)
+    failure = dist.broadcast_object(failure)
+    if failure is not None:
+        raise UserError(failure)
+    return claim
 
 
 def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainConfig, *,
                  resume: bool = False, overwrite: bool = False, progress: bool = True) -> dict:
-    """``clutterkit train <model_name>``: datasets, model, distributed setup, then :func:`fit`.
+    """``clutterkit train <model_name>``: checks, datasets, model, claim of ``out``, :func:`fit`.
 
-    ``cfg`` must carry the model's sub-config (:func:`train_config_class`). Returns fit's
-    summary plus ``"world_size"``.
+    ``cfg`` must carry the model's sub-config (:func:`train_config_class`). Everything that
+    can fail on the user's input (data, val split, model config, the checkpoint to resume
+    from, the state of ``out``) is checked before ``out`` is touched. Returns fit's summary
+    plus ``"world_size"`` and ``"skipped_annotations"`` (``{"train": n, "val": n}``:
+    annotations of categories the model does not learn).
     """
     from clutterkit.train.data import SegmentationDataset
     from clutterkit.train.models import BUILDERS
@@ -545,23 +528,25 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
     out = Path(out)
     info = dist.env_info()
     device = resolve_device(cfg.device, info)
+    check_dir(out, "run", owned=RUN_OWNED, resume=resume, overwrite=overwrite, inputs=[data],
+              legacy="config.yaml")
+    resume_checkpoint = None
+    if resume:
+        last = out / "checkpoints" / "last.pt"
+        if not last.is_file():
+            raise UserError(f"--resume: {out} holds no checkpoints/last.pt to continue from")
+        resume_checkpoint = load_checkpoint(last)
+    train = SegmentationDataset(data, "train", input_kind=cfg.input, input_size=cfg.input_size,
+                                augment=cfg.augment, seed=cfg.seed)
+    val = validation_set(data, cfg)
+    skipped = {"train": sum(skipped_annotations(train).values()),
+               "val": sum(skipped_annotations(val).values()) if val is not None else 0}
+    torch.manual_seed(cfg.seed)
+    model = BUILDERS[model_name](train.num_classes, train.channels, cfg.model)
     info = dist.init(device.type)
+    claim = None
     try:
-        if info.is_main:
-            prepare_run_dir(out, resume=resume, overwrite=overwrite)
-        dist.barrier()
-        train = SegmentationDataset(data, "train", input_kind=cfg.input,
-                                    input_size=cfg.input_size, augment=cfg.augment,
-                                    seed=cfg.seed)
-        val = None
-        if cfg.val_every:
-            try:
-                val = SegmentationDataset(data, cfg.val_split, input_kind=cfg.input,
-                                          input_size=cfg.input_size)
-            except UserError:
-                val = None  # no images in the val split: train without validation
-        torch.manual_seed(cfg.seed)
-        model = BUILDERS[model_name](train.num_classes, train.channels, cfg.model)
+        claim = _claim_run(out, data, resume=resume, overwrite=overwrite)
         meta = {"model_name": model_name, "data": str(Path(data).resolve()),
                 "num_classes": train.num_classes, "in_channels": train.channels,
                 "input": cfg.input, "input_size": cfg.input_size,
@@ -569,15 +554,18 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
                 "label_to_category": {str(k): v for k, v in train.label_to_category.items()},
                 "world_size": info.world_size}
         if info.is_main:
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "run.json").write_text(json.dumps(
-                {**meta, "clutterkit_version": __version__, "validation": val is not None},
-                indent=1) + "\n")
+            from clutterkit.outdir import atomic_write_json
+
+            atomic_write_json(out / "run.json", {**meta, "clutterkit_version": __version__,
+                                                 "validation": val is not None,
+                                                 "skipped_annotations": skipped})
         summary = fit(model, train, val, cfg, out, resume=resume, meta=meta,
-                      progress=progress)
+                      progress=progress, resume_checkpoint=resume_checkpoint)
         summary["world_size"] = info.world_size
+        summary["skipped_annotations"] = skipped
         return summary
     finally:
+        if claim is not None:
+            claim.release()
         dist.barrier()
         dist.shutdown()
-

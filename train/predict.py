@@ -17,12 +17,20 @@
 Models run on the training input (``input`` channels at ``input_size``²); boxes are scaled
 and masks (probabilities) bilinearly resized back to the stored image size, then
 thresholded at 0.5. An image without detections is a valid result.
+
+One scoring rule: ``predict`` keeps detections scoring ≥ the run's ``score_threshold``
+(unless ``--score-threshold`` says otherwise), runs the model as validation did (float16
+autocast only on CUDA for a run trained with ``amp``) and computes AP with
+:func:`score_results`, the function validation uses; so ``predict --split val --ap`` on a
+checkpoint prints the AP ``train`` logged for that checkpoint's step.
+
+Every check (checkpoint readable and intact, split readable, first image readable, categories
+as trained) runs before ``P`` is claimed (:func:`clutterkit.outdir.claim_dir`, kind
+``predictions``); ``--overwrite`` replaces only a predictions folder.
 """
 
 from __future__ import annotations
 
-import json
-import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -32,10 +40,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from clutterkit.dataset import encode_panoptic_png
+from clutterkit.dataset import encode_panoptic_png, read_json
 from clutterkit.errors import UserError
 from clutterkit.masks import encode_rle, mask_bbox
-from clutterkit.outdir import atomic_write_bytes, atomic_write_json
+from clutterkit.outdir import atomic_write_bytes, atomic_write_json, claim_dir
+
+PREDICTIONS_OWNED = ("results.json", "panoptic", "panoptic.json", "timing.json", "predict.json")
+"""What ``clutterkit predict`` writes in its folder (``--overwrite`` deletes these only)."""
 
 
 def _to_numpy_detections(output: dict, orig_hw: tuple[int, int], input_hw: tuple[int, int],
@@ -130,6 +141,17 @@ def predict_dataset(model: nn.Module, dataset, device: torch.device, *,
     return results, times
 
 
+def score_results(gt, results: list[dict], img_ids: list[int]) -> dict:
+    """The one AP rule of validation and ``predict --ap``: ``{"segm": ..., "bbox": ...}``, each
+    :func:`clutterkit.evaluate.coco.coco_eval` of ``results`` (COCO result dicts, as
+    :func:`coco_results` makes them) on the images ``img_ids`` of ``gt`` (a COCO dict, a
+    pycocotools COCO or an instances JSON path)."""
+    from clutterkit.evaluate.coco import coco_eval
+
+    return {"segm": coco_eval(gt, results, "segm", img_ids=img_ids),
+            "bbox": coco_eval(gt, results, "bbox", img_ids=img_ids)}
+
+
 def panoptic_segments(dets: dict, shape: tuple[int, int], *, threshold: float,
                       stuff_category_id: int | None) -> tuple[np.ndarray, list[dict]]:
     """Non-overlapping panoptic ids (H, W) int32 and segments_info from score-sorted detections.
@@ -204,20 +226,44 @@ def model_from_checkpoint(ckpt: dict) -> nn.Module:
         if key in model_cfg:
             model_cfg[key] = None
     model = BUILDERS[name](meta["num_classes"], meta["in_channels"], model_cfg)
-    model.load_state_dict(ckpt["model"])
+    try:
+        model.load_state_dict(ckpt["model"])
+    except RuntimeError as err:
+        raise UserError(f"checkpoint of {name!r}: its weights do not fit the model its config "
+                        f"describes ({str(err).splitlines()[0]})") from None
     return model
 
 
+def default_score_threshold(ckpt: dict) -> float:
+    """The score threshold ``predict`` uses unless told: the one the run validated with
+    (``score_threshold`` of its config; 0 for runs from before it existed, whose validation
+    kept every detection)."""
+    return float((ckpt.get("config") or {}).get("score_threshold", 0.0))
+
+
+def _progress(items, total: int, enabled: bool):
+    """``items`` behind a rich progress bar on stderr (or as they are)."""
+    if not enabled:
+        return items
+    from rich.console import Console
+    from rich.progress import track
+
+    return track(items, total=total, description="predict", console=Console(stderr=True))
+
+
 def predict_run(run: str | Path, data: str | Path | None, split: str, out: str | Path, *,
-                checkpoint: str = "auto", score_threshold: float = 0.05,
+                checkpoint: str = "auto", score_threshold: float | None = None,
                 panoptic_threshold: float | None = None, device: str = "auto",
-                overwrite: bool = False, max_images: int = 0) -> dict:
+                overwrite: bool = False, max_images: int = 0, progress: bool = False,
+                ap: bool = False) -> dict:
     """``clutterkit predict``: write results.json, panoptic/, panoptic.json, timing.json to ``out``.
 
-    ``data`` defaults to the dataset the run trained on. ``panoptic_threshold`` defaults to
-    the model module's ``PANOPTIC_THRESHOLD`` (0.5 when it has none; AdaptIS, whose masks
-    are already selected and non-overlapping, uses 0). Returns
-    ``{"images", "detections", "timing", "out", "data"}``.
+    ``data`` defaults to the dataset the run trained on. ``score_threshold`` defaults to the
+    run's (:func:`default_score_threshold`). ``panoptic_threshold`` defaults to the model
+    module's ``PANOPTIC_THRESHOLD`` (0.5 when it has none; AdaptIS, whose masks are already
+    selected and non-overlapping, uses 0). ``max_images`` 0 = the whole split. Returns
+    ``{"images", "detections", "timing", "out", "data", "score_threshold"}`` and, with ``ap``,
+    ``"metrics"``: :func:`score_results` of the predicted images.
     """
     from clutterkit.train.data import SegmentationDataset
     from clutterkit.train.engine import load_checkpoint, resolve_device
@@ -230,19 +276,16 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
         data = meta.get("data")
         if not data:
             raise UserError("--data: not given and the checkpoint records no dataset")
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise UserError(f"--out {out}: folder exists and is not empty; pass --overwrite")
-        if not (out / "results.json").is_file():
-            raise UserError(f"--overwrite: {out} holds no results.json; refusing to delete it")
-        shutil.rmtree(out)
     dataset = SegmentationDataset(data, split, input_kind=meta["input"],
                                   input_size=meta["input_size"])
     trained = [c["id"] for c in meta["categories"]]
     if [c["id"] for c in dataset.categories] != trained:
         raise UserError(f"--data {data}: thing categories {[c['id'] for c in dataset.categories]} "
                         f"differ from the ones the model was trained on {trained}")
+    if score_threshold is None:
+        score_threshold = default_score_threshold(ckpt)
     torch_device = resolve_device(device)
+    amp = bool((ckpt.get("config") or {}).get("amp")) and torch_device.type == "cuda"
     model = model_from_checkpoint(ckpt)
     if panoptic_threshold is None:
         from clutterkit.train.models import model_module
@@ -250,36 +293,47 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
         panoptic_threshold = getattr(model_module(meta["model_name"]), "PANOPTIC_THRESHOLD", 0.5)
     stuff = [c["id"] for c in dataset.ds.categories if not c.get("isthing", 1)]
     stuff_id = stuff[0] if len(stuff) == 1 else None
-
-    results, times, pan_records = [], [], []
-    for record, dets, ms in iter_predictions(model, dataset, torch_device,
-                                             score_threshold=score_threshold,
-                                             max_images=max_images, warmup=2):
-        results.extend(coco_results(record["id"], dets))
-        times.append(ms)
-        ids, segments = panoptic_segments(dets, (record["height"], record["width"]),
-                                          threshold=panoptic_threshold, stuff_category_id=stuff_id)
-        name = Path(record["file_name"]).with_suffix(".png").name
-        atomic_write_bytes(out / "panoptic" / name, encode_panoptic_png(ids))
-        pan_records.append({"image_id": record["id"], "file_name": name,
-                            "segments_info": segments})
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "results.json", results)
-    images = dataset.images[: len(pan_records)]
-    atomic_write_json(out / "panoptic.json", {"info": {"description": "clutterkit predictions"},
-                                              "licenses": [], "images": images,
-                                              "annotations": pan_records,
-                                              "categories": dataset.ds.categories})
-    timing = timing_summary(times, torch_device, meta["input_size"])
-    atomic_write_json(out / "timing.json", timing)
-    atomic_write_json(out / "predict.json", {
-        "checkpoint": str(ckpt_path), "step": ckpt.get("step"), "model": meta.get("model_name"),
-        "data": str(data), "split": split, "score_threshold": score_threshold,
-        "panoptic_threshold": panoptic_threshold, "input": meta["input"]})
-    return {"images": len(pan_records), "detections": len(results), "timing": timing,
-            "out": str(out), "data": str(data)}
+    dataset[0]  # the first image decodes: a broken dataset fails before --out is touched
+    claim = claim_dir(out, "predictions", owned=PREDICTIONS_OWNED, overwrite=overwrite,
+                      inputs=[data, run, ckpt_path], legacy="results.json")
+    try:
+        count = len(dataset) if not max_images else min(max_images, len(dataset))
+        results, times, pan_records = [], [], []
+        stream = iter_predictions(model, dataset, torch_device, score_threshold=score_threshold,
+                                  max_images=max_images, amp=amp, warmup=2)
+        for record, dets, ms in _progress(stream, count, progress):
+            results.extend(coco_results(record["id"], dets))
+            times.append(ms)
+            ids, segments = panoptic_segments(dets, (record["height"], record["width"]),
+                                              threshold=panoptic_threshold,
+                                              stuff_category_id=stuff_id)
+            name = Path(record["file_name"]).with_suffix(".png").name
+            atomic_write_bytes(out / "panoptic" / name, encode_panoptic_png(ids))
+            pan_records.append({"image_id": record["id"], "file_name": name,
+                                "segments_info": segments})
+        atomic_write_json(out / "results.json", results)
+        images = dataset.images[: len(pan_records)]
+        atomic_write_json(out / "panoptic.json", {
+            "info": {"description": "clutterkit predictions"}, "licenses": [], "images": images,
+            "annotations": pan_records, "categories": dataset.ds.categories})
+        timing = timing_summary(times, torch_device, meta["input_size"])
+        atomic_write_json(out / "timing.json", timing)
+        atomic_write_json(out / "predict.json", {
+            "checkpoint": str(ckpt_path), "step": ckpt.get("step"),
+            "model": meta.get("model_name"), "data": str(data), "split": split,
+            "score_threshold": score_threshold, "panoptic_threshold": panoptic_threshold,
+            "input": meta["input"], "amp": amp})
+    finally:
+        claim.release()
+    summary = {"images": len(pan_records), "detections": len(results), "timing": timing,
+               "out": str(out), "data": str(data), "score_threshold": score_threshold}
+    if ap:
+        summary["metrics"] = score_results(dataset.gt, results, [im["id"] for im in images])
+    return summary
 
 
 def load_results_file(path: str | Path) -> list[dict]:
-    """Read a ``results.json`` (list of COCO result dicts)."""
-    return json.loads(Path(path).read_text())
+    """Read a ``results.json`` (list of COCO result dicts); UserError naming the file when it
+    is missing or not JSON. To check it against a split, use
+    :func:`clutterkit.dataset.read_results`."""
+    return read_json(Path(path))
