@@ -36,11 +36,16 @@ SHARD = typer.Option(None, "--shard", help="Generate only shard k of N (k/N, 1-b
 RESUME = typer.Option(False, "--resume", help="Continue an interrupted run in --out.")
 OVERWRITE = typer.Option(False, "--overwrite", help="Replace the dataset in --out.")
 QUIET = typer.Option(False, "--quiet", "-q", help="No progress bar.")
+BACKEND = typer.Option("local", "--backend", help="local (this machine's --workers processes) "
+                       "or ray (Ray tasks; pip install 'clutterkit[ray]').")
+ADDRESS = typer.Option(None, "--address", help="--backend ray: the cluster, auto or "
+                       "ray://HOST:PORT (default: a local Ray with --workers CPUs).")
 
 
 def run_generator(name: str, *, out: Path, num: int, seed: int, workers: int,
                   config: Path | None, sets: list[str], shard: str | None, resume: bool,
-                  overwrite: bool, quiet: bool, **options) -> None:
+                  overwrite: bool, quiet: bool, backend: str = "local",
+                  address: str | None = None, **options) -> None:
     """Build generator ``name`` and run it; prints the one-line summary."""
     from clutterkit.synth.runner import RunOptions, parse_shard, run
 
@@ -50,7 +55,8 @@ def run_generator(name: str, *, out: Path, num: int, seed: int, workers: int,
     summary = run(generator, RunOptions(out=Path(out), num=num, seed=seed, workers=workers,
                                         shard=parse_shard(shard), resume=resume,
                                         overwrite=overwrite, split_ratios=ratios,
-                                        progress=not quiet))
+                                        progress=not quiet, backend=backend,
+                                        address=address))
     typer.echo(summary.line())
 
 
@@ -60,6 +66,7 @@ def plants_command(
     out: Path = OUT, num: int = NUM, seed: int = SEED, workers: int = WORKERS,
     config: Path | None = CONFIG, set_: list[str] = SET, shard: str | None = SHARD,
     resume: bool = RESUME, overwrite: bool = OVERWRITE, quiet: bool = QUIET,
+    backend: str = BACKEND, address: str | None = ADDRESS,
     source: str | None = typer.Option(None, "--source", help="Instances from annotated real "
                                       "images: coco:FILE or labelme:DIR (default: built-in "
                                       "procedural cuttings)."),
@@ -68,7 +75,7 @@ def plants_command(
 ) -> None:
     run_generator("plants", out=out, num=num, seed=seed, workers=workers, config=config,
                   sets=set_, shard=shard, resume=resume, overwrite=overwrite, quiet=quiet,
-                  source=source, backgrounds=backgrounds)
+                  backend=backend, address=address, source=source, backgrounds=backgrounds)
 
 
 def _add_plain_generator(name: str) -> None:
@@ -79,9 +86,11 @@ def _add_plain_generator(name: str) -> None:
         out: Path = OUT, num: int = NUM, seed: int = SEED, workers: int = WORKERS,
         config: Path | None = CONFIG, set_: list[str] = SET, shard: str | None = SHARD,
         resume: bool = RESUME, overwrite: bool = OVERWRITE, quiet: bool = QUIET,
+        backend: str = BACKEND, address: str | None = ADDRESS,
     ) -> None:
         run_generator(name, out=out, num=num, seed=seed, workers=workers, config=config,
-                      sets=set_, shard=shard, resume=resume, overwrite=overwrite, quiet=quiet)
+                      sets=set_, shard=shard, resume=resume, overwrite=overwrite, quiet=quiet,
+                      backend=backend, address=address)
 
     command.__name__ = f"{name}_command"
     synth_app.command(name, help=GENERATORS[name])(command)

@@ -75,6 +75,8 @@ class RunOptions:
     overwrite: bool = False
     split_ratios: tuple[float, float, float] = (8.0, 1.0, 1.0)
     progress: bool = True
+    backend: str = "local"  # "local": this machine's processes; "ray": Ray tasks (ray_backend.py)
+    address: str | None = None  # ray only: None starts a local Ray; "auto", "ray://HOST:PORT"
 
 
 @dataclass
@@ -221,6 +223,14 @@ def run(generator: Generator, options: RunOptions,
         raise UserError(f"--num {options.num}: need at least 1 image")
     if options.workers < 1:
         raise UserError(f"--workers {options.workers}: need at least 1")
+    if options.backend not in ("local", "ray"):
+        raise UserError(f"--backend {options.backend!r}: expected local or ray")
+    if options.address is not None and options.backend != "ray":
+        raise UserError(f"--address {options.address}: only with --backend ray")
+    if options.backend == "ray":  # a missing Ray fails in one line, before --out is touched
+        from clutterkit.synth.ray_backend import import_ray
+
+        import_ray()
     out = Path(options.out)
     config = to_dict(generator.config)
     shard_text = f"{options.shard[0]}/{options.shard[1]}" if options.shard else None
@@ -239,7 +249,16 @@ def run(generator: Generator, options: RunOptions,
     flagged: list[str] = []
     progress = _progress_bar(options.progress, len(indices), len(indices) - len(todo))
     with progress as bar:
-        if options.workers == 1 or len(todo) <= 1:
+        if options.backend == "ray" and todo:
+            from contextlib import closing
+
+            from clutterkit.synth.ray_backend import generate_on_ray
+
+            with closing(generate_on_ray(generator, out, options.seed, plan, splits, todo,
+                                         address=options.address,
+                                         num_cpus=options.workers)) as results:
+                _consume(results, bar, flagged, on_progress)
+        elif options.workers == 1 or len(todo) <= 1:
             _init_worker(generator, out, options.seed, plan, splits)
             results = map(_generate_one, todo)
             _consume(results, bar, flagged, on_progress)
