@@ -11,6 +11,7 @@ fills it while writing the COCO files and ``clutterkit card D`` re-reads a finis
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from string import Template
@@ -19,6 +20,17 @@ import yaml
 
 from clutterkit.dataset import MANIFEST, SPLITS, iter_parts, read_manifest
 from clutterkit.outdir import atomic_write_text
+
+
+@dataclass
+class CardConfig:
+    """Data-card settings a generator's config may carry (``--set card.license=…``)."""
+
+    license: str | None = None
+    """The card's ``license`` (an SPDX-style id, e.g. ``cc-by-4.0``). None: ``cc-by-4.0``
+    for built-in procedural data; for data cut from user sources, ``other``, described as
+    inheriting the sources' licences (the user must check them)."""
+
 
 # Seed 002, Table 1: mean OoS (bbox, convex) of reference datasets.
 TABLE1_REFERENCE = [
@@ -74,6 +86,18 @@ LIMITATIONS = {
     ],
 }
 
+SOURCED_PLANT_LIMITATIONS = [
+    "Instances cut from the sources' photographs keep their own lighting, camera and "
+    "resolution (scaled by `source_scale`); their masks are the sources' annotations, "
+    "rasterised as their format prescribes. Remains pieces (when drawn) are procedural, "
+    "flat-coloured.",
+    "Composites are 2-D: no perspective, lighting interaction or contact between instances; "
+    "shadows are a soft darkening of what lies below only.",
+    "Instances cut from user images have no stem geometry, so they carry `grasp: null`.",
+    "Occlusion classes (with `source_labels: roles`) follow the seed's rules on the composite; "
+    "with `source_labels: keep` the categories are the sources' labels.",
+]
+
 EXTRA_FIELDS = {
     "image": {
         "oos": "overlap of sum per Eq. 1 of seed 002: `bbox` and `convex` over the visible "
@@ -92,6 +116,8 @@ EXTRA_FIELDS = {
                                          "the copy number",
         "fusion": "cucumbers: the α and depth range used for the F-RGBD image",
         "pile": "cucumbers: cucumbers dropped, in the box, settled, physics steps",
+        "distractors": "plants: unannotated objects pasted under the instances (present "
+                       "when `distractors.count` is above 0)",
     },
     "annotation": {
         "amodal_segmentation": "compressed RLE of the full shape, hidden parts included",
@@ -100,6 +126,16 @@ EXTRA_FIELDS = {
         "occluded_by": "ids of the annotations lying on top of this one",
         "depth_rank": "0 = nearest the camera (pasted last)",
         "leaves": "number of leaves of a procedural cutting (null for user instances)",
+        "source / source_label": "plants with `--source`: index into `dataset.json` "
+                                 "`sources` and the label the instance had there (null for "
+                                 "procedural pieces)",
+        "blend": "plants, when a blending other than `none` has weight: how the instance "
+                 "was pasted (`none`, `gaussian`, `box`, `motion`, `poisson`); pixels only, "
+                 "masks are exact",
+        "truncation": "plants, when `truncation.rate` is above 0: share of the full shape "
+                      "outside the image. COCO masks are image-sized, so "
+                      "`amodal_segmentation`, `amodal_area` and `visible_fraction` cover the "
+                      "part inside the image; the full area is amodal_area / (1 − truncation)",
         "grasp": "stem grasp: `points` (two fingertips, px), `rect` `[cx, cy, w, h, theta_deg]` "
                  "(w across the stem, theta of the w axis from the x axis, y down), "
                  "`stem_width_px`, `clearance_px`; null when no place qualifies",
@@ -133,6 +169,13 @@ class CardStats:
         self.n_flagged = 0
         self.grasps = 0
         self.grasp_candidates = 0
+        self.blends: dict[str, int] = {}
+        self.truncated = 0
+        self.truncation_sum = 0.0
+        self.truncation_seen = False
+        self.distractors: int | None = None
+        self.sourced = 0
+        self.source_seen = False
 
     def add(self, part: dict) -> None:
         """Add one part (see :func:`clutterkit.dataset.write_sample`)."""
@@ -144,6 +187,18 @@ class CardStats:
             if "grasp" in ann:
                 self.grasp_candidates += 1
                 self.grasps += ann["grasp"] is not None
+            if "blend" in ann:
+                self.blends[ann["blend"]] = self.blends.get(ann["blend"], 0) + 1
+            if "truncation" in ann:
+                self.truncation_seen = True
+                if ann["truncation"] > 0:
+                    self.truncated += 1
+                    self.truncation_sum += float(ann["truncation"])
+            if "source" in ann:
+                self.source_seen = True
+                self.sourced += ann["source"] is not None
+        if "distractors" in image:
+            self.distractors = (self.distractors or 0) + int(image["distractors"])
         self.instances_hist[len(anns)] = self.instances_hist.get(len(anns), 0) + 1
         level = image.get("occlusion", "unknown")
         self.levels[level] = self.levels.get(level, 0) + 1
@@ -178,19 +233,100 @@ def _size_category(n: int) -> str:
     return "100K<n<1M"
 
 
+def source_records(manifest: dict) -> list[dict]:
+    """The instance and distractor sources of a dataset: ``dataset.json``'s ``sources``
+    list, or (a manifest written without it) one ``{"format", "path", "use"}`` record per
+    ``source`` / ``distractors.source`` spec in the resolved config."""
+    if manifest.get("sources"):
+        return list(manifest["sources"])
+    config = manifest.get("config") or {}
+    specs = config.get("source") or []
+    specs = [specs] if isinstance(specs, str) else list(specs)
+    records = [{"use": "instances", "spec": s} for s in specs]
+    distractor = (config.get("distractors") or {}).get("source")
+    if distractor:
+        records.append({"use": "distractors", "spec": distractor})
+    for record in records:
+        kind, _, path = str(record.pop("spec")).partition(":")
+        record.update(format=kind, path=path)
+    return records
+
+
+def card_license(manifest: dict, records: list[dict]) -> tuple[str, str | None]:
+    """``(license, license_name)`` of the card header: ``card.license`` from the config
+    when set; else ``cc-by-4.0`` for data made from nothing but clutterkit's own procedural
+    pieces, and ``other`` with a name saying it inherits the sources' licences otherwise."""
+    chosen = ((manifest.get("config") or {}).get("card") or {}).get("license")
+    if chosen:
+        return str(chosen), None
+    if not records:
+        return "cc-by-4.0", None
+    named = sorted({name for r in records for name in r.get("licenses", [])})
+    detail = f" ({'; '.join(named)})" if named else ""
+    return "other", f"inherits the sources' licence{detail}"
+
+
+def _provenance(records: list[dict], stats: CardStats, licence: str,
+                licence_name: str | None) -> str:
+    n_ann = sum(sum(c.values()) for c in stats.per_class.values())
+    if not records:
+        return ("Every instance is drawn by clutterkit itself (procedural; no external "
+                f"images). Licence: `{licence}`.")
+    rows = ["| use | format | path | images | instances read | skipped |",
+            "|---|---|---|---|---|---|"]
+    for r in records:
+        skipped = ", ".join(f"{k} {v}" for k, v in (r.get("skipped") or {}).items()) or "–"
+        if "instances" not in r:
+            skipped = "(counts not recorded in dataset.json)"
+        rows.append(f"| {r.get('use', 'instances')} | {r['format']} | `{r['path']}` | "
+                    f"{r.get('images', '–')} | {r.get('instances', '–')} | {skipped} |")
+    lines = ["Instances are cut from the user's annotated images below; nothing here is "
+             "clutterkit's own but the composition.", "", *rows, ""]
+    if stats.source_seen:
+        lines.append(f"Of the {n_ann} annotated instances, {stats.sourced} come from the "
+                     f"sources and {n_ann - stats.sourced} are procedural Remains pieces.")
+    lines.append(f"Licence: `{licence}`" + (f", {licence_name}" if licence_name else "")
+                 + ". The images and masks of the sources keep their own licence: check it "
+                 "before sharing this dataset (or set `--set card.license=…`).")
+    return "\n".join(lines)
+
+
+def _realism(stats: CardStats) -> str:
+    n_ann = sum(sum(c.values()) for c in stats.per_class.values())
+    if stats.blends:
+        modes = ", ".join(f"{k} {v}" for k, v in sorted(stats.blends.items()))
+        blend = f"per-instance blending ({modes} instances); masks are the exact shapes"
+    else:
+        blend = "hard paste (`none`) for every instance"
+    if stats.truncation_seen:
+        mean = stats.truncation_sum / stats.truncated if stats.truncated else 0.0
+        trunc = (f"{stats.truncated} of {n_ann} instances run across the image border "
+                 f"(mean {mean:.2f} of their shape outside)")
+    else:
+        trunc = "none (every instance lies inside the image)"
+    distract = ("none" if stats.distractors is None
+                else f"{stats.distractors} unannotated objects under the instances")
+    return f"- Blending: {blend}.\n- Truncation: {trunc}.\n- Distractors: {distract}."
+
+
 def render_card(manifest: dict, stats: CardStats) -> str:
     """The card's Markdown text (see the module doc)."""
     generator = manifest["generator"]
     n_images = sum(stats.images.values())
+    records = source_records(manifest)
+    licence, licence_name = card_license(manifest, records)
     header = {
         "pretty_name": f"clutterkit {generator}",
-        "license": "cc-by-4.0",
+        "license": licence,
+        **({"license_name": licence_name} if licence_name else {}),
         "task_categories": ["image-segmentation", "object-detection"],
         "task_ids": ["instance-segmentation", "panoptic-segmentation"],
-        "annotations_creators": ["machine-generated"],
+        "annotations_creators": (["found", "machine-generated"] if records
+                                 else ["machine-generated"]),
         "language_creators": ["machine-generated"],
         "size_categories": [_size_category(n_images)],
-        "source_datasets": ["original"],
+        "source_datasets": ([f"extended|{r['format']}:{r['path']}" for r in records]
+                            if records else ["original"]),
         "tags": ["synthetic", "robotic-grasping", "occlusion", "amodal", generator],
         "configs": [{"config_name": "default", "data_files": [
             {"split": s, "path": f"annotations/instances_{s}.json"} for s in SPLITS
@@ -255,6 +391,9 @@ def render_card(manifest: dict, stats: CardStats) -> str:
     for record, entries in EXTRA_FIELDS.items():
         fields += [f"| {record} | `{k}` | {v} |" for k, v in entries.items()]
     seed_file, seed_title = SOURCE_WORKS.get(generator, ("", ""))
+    limitations = LIMITATIONS.get(generator, [])
+    if generator == "plants" and any(r.get("use", "instances") == "instances" for r in records):
+        limitations = SOURCED_PLANT_LIMITATIONS
     config_yaml = yaml.safe_dump(manifest.get("config"), sort_keys=False).strip()
     values = {
         "yaml_header": yaml.safe_dump(header, sort_keys=False).strip(),
@@ -273,7 +412,10 @@ def render_card(manifest: dict, stats: CardStats) -> str:
         "flagged": flagged,
         "grasps": grasps,
         "fields": "\n".join(fields),
-        "limitations": "\n".join(f"- {t}" for t in LIMITATIONS.get(generator, [])) or "- –",
+        "limitations": "\n".join(f"- {t}" for t in limitations) or "- –",
+        "provenance": _provenance(records, stats, licence, licence_name),
+        "realism": _realism(stats) if generator == "plants" else "Not a cut-and-paste "
+                   "generator: objects are rendered, not pasted.",
         "config_yaml": config_yaml,
         "seed_title": seed_title,
         "seed_file": seed_file,
@@ -297,4 +439,5 @@ def write_card(root: str | Path, manifest: dict | None = None,
     return path
 
 
-__all__ = ["CardStats", "render_card", "write_card", "MANIFEST"]
+__all__ = ["CardConfig", "CardStats", "card_license", "render_card", "source_records",
+           "write_card", "MANIFEST"]

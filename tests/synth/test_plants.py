@@ -13,8 +13,8 @@ from clutterkit.synth.plants import (
     SINGULARIZED,
     TARGET,
     build_generator,
-    procedural_cuttings,
 )
+from clutterkit.synth.cuttings import procedural_cuttings
 from clutterkit.synth.runner import RunOptions, run
 
 
