@@ -8,6 +8,10 @@ already in memory (target ≤ 1.5×); and peak memory (peak RSS, VmHWM) of gener
 --num values, which must not grow with --num.
 
     python benchmarks/synth_plants.py [--num 150] [--size 640]
+
+With ``--backend ray`` it prints instead: images/s of ``--backend ray`` on a local 2-CPU Ray
+against the 2-worker process pool, the two interleaved in one run, and their ratio (target
+≥ 0.9×); Ray is started (and its two workers warmed) once, before the timed runs.
 """
 
 from __future__ import annotations
@@ -42,11 +46,36 @@ print(int(hwm.split()[1]) / 1024)
 """
 
 
-def generate(out: Path, num: int, size: int, workers: int) -> float:
+def generate(out: Path, num: int, size: int, workers: int, backend: str = "local") -> float:
     gen = build_generator(None, [f"size=[{size},{size}]"])
     start = time.perf_counter()
-    run(gen, RunOptions(out=out, num=num, seed=0, workers=workers, progress=False))
+    run(gen, RunOptions(out=out, num=num, seed=0, workers=workers, progress=False,
+                        backend=backend))
     return time.perf_counter() - start
+
+
+def ray_vs_pool(num: int, size: int, tmp: Path, rounds: int = 2) -> None:
+    """Print --backend ray (local Ray, 2 CPUs) vs the 2-worker pool, interleaved."""
+    import logging
+
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.WARNING)
+    try:
+        generate(tmp / "warm", 8, size, 2, backend="ray")
+        pool, on_ray = [], []
+        for r in range(rounds):
+            for backend, times in (("local", pool), ("ray", on_ray)):
+                times.append(generate(tmp / f"{backend}{r}", num, size, 2, backend=backend))
+                shutil.rmtree(tmp / f"{backend}{r}")
+    finally:
+        ray.shutdown()
+    print(f"plant generator, {num} images at {size}x{size}, {rounds} interleaved rounds")
+    for name, times in (("pool, 2 workers", pool), ("ray, 2 CPUs    ", on_ray)):
+        runs = ", ".join(f"{t:.2f}" for t in times)
+        print(f"  {name}: {num / min(times):7.2f} images/s  (runs: {runs} s)")
+    print(f"  ray / pool throughput (best runs): {min(pool) / min(on_ray):.2f}x   "
+          f"(target >= 0.9x)")
 
 
 def encode_bound(dataset: Path, scratch: Path) -> float:
@@ -85,9 +114,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num", type=int, default=150)
     parser.add_argument("--size", type=int, default=640)
+    parser.add_argument("--backend", choices=("local", "ray"), default="local",
+                        help="ray: time --backend ray against the process pool instead")
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_plants_"))
     try:
+        if args.backend == "ray":
+            ray_vs_pool(args.num, args.size, tmp)
+            return
         t1 = generate(tmp / "w1", args.num, args.size, 1)
         t2 = generate(tmp / "w2", args.num, args.size, 2)
         bound = encode_bound(tmp / "w1", tmp / "bound")
