@@ -50,7 +50,8 @@ class BlendConfig:
     poisson: float = field(default=0.0, metadata={"min": 0.0})
     """Weight of Poisson blending (OpenCV ``seamlessClone``)."""
     gaussian_sigma_px: float = field(default=1.0, metadata={"min": 0.1})
-    """Gaussian standard deviation; the kernel spans ±2 sigma (5×5 at 1 px, as the peer)."""
+    """Gaussian standard deviation (at least 0.5 px after scaling); the kernel spans ±2 sigma
+    (5×5 at 1 px, as the peer's)."""
     box_px: int = field(default=3, metadata={"min": 2})
     """Box kernel side (3×3 in the peer)."""
     motion_px: tuple[int, int] = (3, 9)
@@ -128,7 +129,7 @@ def draw_blends(rng: np.random.Generator, cfg: BlendConfig, count: int,
     modes = rng.choice(len(BLEND_MODES), size=count, p=cfg.weights())
     lengths = rng.integers(cfg.motion_px[0], cfg.motion_px[1] + 1, count)
     angles = rng.uniform(0.0, 180.0, count)
-    return [Blend(BLEND_MODES[m], max(2, int(round(n * scale_px))), float(a))
+    return [Blend(BLEND_MODES[m], max(3, int(round(n * scale_px))), float(a))
             for m, n, a in zip(modes.tolist(), lengths.tolist(), angles.tolist(), strict=True)]
 
 
@@ -137,13 +138,15 @@ def _odd(value: float, least: int = 3) -> int:
 
 
 def motion_kernel(length: int, angle_deg: float) -> np.ndarray:
-    """A normalised line kernel, float32 (k, k) with k = ``length`` made odd: a 1-px line
-    through the centre at ``angle_deg`` (from the x axis, y down), summing to 1."""
+    """A normalised line kernel, float32 (k, k) with k = ``length`` (at least 3) made odd: an
+    anti-aliased 1-px line of ``length`` px through the centre at ``angle_deg`` (from the x
+    axis, y down), summing to 1."""
     size = _odd(length)
     kernel = np.zeros((size, size), np.float32)
     c = size // 2
     t = math.radians(angle_deg)
-    dx, dy = math.cos(t) * (length - 1) / 2, math.sin(t) * (length - 1) / 2
+    half = (max(length, 3) - 1) / 2
+    dx, dy = math.cos(t) * half, math.sin(t) * half
     cv2.line(kernel, (int(round(c - dx)), int(round(c - dy))),
              (int(round(c + dx)), int(round(c + dy))), 1.0, 1, cv2.LINE_AA)
     return kernel / kernel.sum()
@@ -153,7 +156,7 @@ def blend_kernel(blend: Blend, cfg: BlendConfig, scale_px: float) -> np.ndarray 
     """The convolution kernel of a blur mode, float32 (k, k) summing to 1, or None for
     ``none`` and ``poisson``."""
     if blend.mode == "gaussian":
-        sigma = max(cfg.gaussian_sigma_px * scale_px, 0.3)
+        sigma = max(cfg.gaussian_sigma_px * scale_px, 0.5)
         g = cv2.getGaussianKernel(_odd(4 * sigma + 1), sigma, cv2.CV_32F)
         return g @ g.T
     if blend.mode == "box":
@@ -213,7 +216,7 @@ def _soft(image: np.ndarray, cut: Cutout, y: int, x: int, kernel: np.ndarray) ->
 def _poisson(region: np.ndarray, cut: Cutout) -> None:
     """Poisson-blend ``cut`` into ``region`` (its window, RGB uint8, in place) with
     ``cv2.seamlessClone``: the instance's gradients inside its mask, the region's colours on
-    the mask's boundary. Both are padded by 2 px (edge pixels repeated) so a mask touching
+    the mask's boundary; pixels outside the mask are left as they were. Both are padded by 2 px (edge pixels repeated) so a mask touching
     its window (or the image border) stays inside OpenCV's working rectangle."""
     pad = 2
     source = region.copy()
@@ -225,8 +228,10 @@ def _poisson(region: np.ndarray, cut: Cutout) -> None:
                               cv2.BORDER_CONSTANT)
     bx, by, bw, bh = cv2.boundingRect(mask)
     centre = (bx + bw // 2, by + bh // 2)  # seamlessClone puts the mask's box centre here
-    out = cv2.seamlessClone(src, dst, mask, centre, cv2.NORMAL_CLONE)
-    np.copyto(region, out[pad:-pad, pad:-pad])
+    out = cv2.seamlessClone(src, dst, mask, centre, cv2.NORMAL_CLONE)  # zeroes mask's rim
+    # OpenCV re-solves the whole bounding box (off by a level or two outside the mask):
+    # keep its result inside the mask only.
+    np.copyto(region, out[pad:-pad, pad:-pad], where=cut.mask[..., None])
 
 
 def truncated_position(rng: np.random.Generator, cut: Cutout, shape: tuple[int, int],

@@ -7,6 +7,7 @@ import pytest
 from clutterkit.dataset import Dataset
 from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle
+from clutterkit.synth.cuttings import procedural_cuttings
 from clutterkit.synth.plants import (
     OCCLUDED,
     REMAINS,
@@ -14,7 +15,6 @@ from clutterkit.synth.plants import (
     TARGET,
     build_generator,
 )
-from clutterkit.synth.cuttings import procedural_cuttings
 from clutterkit.synth.runner import RunOptions, run
 
 
