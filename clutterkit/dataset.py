@@ -42,7 +42,7 @@ import numpy as np
 
 from clutterkit import __version__
 from clutterkit.errors import UserError
-from clutterkit.masks import encode_rle, mask_bbox, rle_areas_and_boxes, rle_bbox, rle_bytes
+from clutterkit.masks import encode_rle, mask_bbox, rle_areas_and_boxes, rle_bbox
 from clutterkit.outdir import atomic_write_bytes, atomic_write_json
 
 FORMAT_NAME = "clutterkit-dataset"
@@ -64,11 +64,19 @@ class DatasetError(UserError):
 
 
 def read_json(path: Path, error: type[UserError] = UserError) -> Any:
-    """Parse a JSON file; a bad file raises ``error`` naming the file, line and problem."""
+    """Parse a UTF-8 JSON file; a file that cannot be read, is not UTF-8 or is not valid
+    JSON raises ``error`` (one line) naming the file and the problem."""
     try:
-        return json.loads(Path(path).read_text())
+        return json.loads(Path(path).read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise error(f"{path}: not UTF-8 text (byte 0x{err.object[err.start]:02x} at offset "
+                    f"{err.start})") from None
     except json.JSONDecodeError as err:
         raise error(f"{path}: not valid JSON ({err.msg} at line {err.lineno})") from None
+    except RecursionError:
+        raise error(f"{path}: JSON nested too deeply") from None
+    except OSError as err:
+        raise error(f"{path}: cannot read it ({err.strerror or err})") from None
 
 
 def encode_png(array: np.ndarray) -> bytes:
@@ -265,10 +273,38 @@ def read_manifest(root: Path) -> dict:
     if not path.is_file():
         raise DatasetError(f"{root}: not a clutterkit dataset (no {MANIFEST})")
     manifest = read_json(path, error=DatasetError)
+    if not isinstance(manifest, dict):
+        raise DatasetError(f"{path}: expected a JSON object, got {type(manifest).__name__} "
+                           f"{str(manifest)[:30]}")
     for key in ("generator", "categories", "splits"):
         if key not in manifest:
             raise DatasetError(f"{path}: missing field {key!r}")
+    _check_manifest_shape(path, manifest)
     return manifest
+
+
+def _is_count(value: Any, least: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= least
+
+
+def _check_manifest_shape(path: Path, manifest: dict) -> None:
+    """The fields every reader relies on: ``categories`` objects with unique integer ids
+    ≥ 1 and a str ``name``; ``splits`` a mapping of split name to image count ≥ 0."""
+    cats = manifest["categories"]
+    if not isinstance(cats, list) or not all(isinstance(c, dict) for c in cats):
+        raise DatasetError(f"{path}: 'categories' must be a list of objects")
+    for k, cat in enumerate(cats):
+        if not _is_count(cat.get("id"), 1):
+            raise DatasetError(f"{path}: categories[{k}] id {str(cat.get('id'))[:30]!r} is not "
+                               "an integer >= 1")
+        if not isinstance(cat.get("name"), str):
+            raise DatasetError(f"{path}: category {cat['id']} has no str 'name'")
+    if len({c["id"] for c in cats}) != len(cats):
+        raise DatasetError(f"{path}: category ids repeated")
+    splits = manifest["splits"]
+    if not isinstance(splits, dict) or not all(_is_count(v, 0) for v in splits.values()):
+        raise DatasetError(f"{path}: 'splits' must map split names to image counts >= 0, e.g. "
+                           '{"train": 80, "val": 10, "test": 10}')
 
 
 # ----------------------------------------------------------------------------- COCO writer
@@ -511,217 +547,19 @@ def iter_parts(root: Path) -> Iterator[dict]:
                "annotations": out_anns, "segments_info": segs}
 
 
-# ----------------------------------------------------------------------------- merge
+# ----------------------------------------------------------------------------- moved names
 
 
-def merge(inputs: list[Path], out: Path) -> dict[str, int]:
-    """Merge datasets into ``out``: images renumbered in input order, ids re-assigned.
+def __getattr__(name: str) -> Any:
+    """``check`` and ``validate`` (clutterkit/validate.py) and ``merge`` (clutterkit/merge.py)
+    stay importable from here, with one implementation each. They are loaded on first use
+    (PEP 562) because both modules import this one."""
+    if name in ("check", "validate"):
+        from clutterkit import validate as validator
 
-    Merging the shards ``1/N … N/N`` of one run, in order, gives the same bytes as the run
-    itself. Inputs must share generator and categories. Returns the counts per split.
-    """
-    manifests = [read_manifest(Path(d)) for d in inputs]
-    first = manifests[0]
-    for d, m in zip(inputs, manifests, strict=True):
-        if m["generator"] != first["generator"] or m["categories"] != first["categories"]:
-            raise DatasetError(f"{d}: generator or categories differ from {inputs[0]}; "
-                               "only datasets of one generator and category set can be merged")
-    out = Path(out)
-    position = 0
-    staged = []
-    for d in inputs:
-        for part in iter_parts(Path(d)):
-            old_stem = image_stem(part["index"])
-            new_stem = image_stem(position)
-            _copy_image_files(Path(d), out, part, old_stem, new_stem)
-            part = _rename_part(part, old_stem, new_stem)
-            part["index"] = position
-            staged.append(part)  # parts are small: no masks, only RLE strings
-            position += 1
-    same = all(m.get("seed") == first.get("seed") and m.get("config") == first.get("config")
-               for m in manifests)
-    counts = {s: sum(1 for p in staged if p["split"] == s) for s in SPLITS}
-    extra = {} if same else {"merged_from": [
-        {"path": str(d), "seed": m.get("seed"), "config": m.get("config")}
-        for d, m in zip(inputs, manifests, strict=True)]}
-    keep = {k: first[k] for k in ("split_ratios",) if k in first and same}
-    manifest = make_manifest(first["generator"], first.get("config") if same else None,
-                             first.get("seed") if same else None, first["categories"], counts,
-                             created=first["created"], **keep, **extra)
-    write_annotations(out, manifest, staged)
-    return counts
+        return getattr(validator, name)
+    if name == "merge":
+        from clutterkit.merge import merge
 
-
-def _copy_image_files(src: Path, dst: Path, part: dict, old: str, new: str) -> None:
-    for folder in ["images", "panoptic"] + [v.split("/")[0] for k, v in part["image"].items()
-                                             if k.endswith("_file")]:
-        target = dst / folder / f"{new}.png"
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src / folder / f"{old}.png", target)
-
-
-def _rename_part(part: dict, old: str, new: str) -> dict:
-    image = dict(part["image"])
-    for key, value in image.items():
-        if key == "file_name" or key.endswith("_file"):
-            image[key] = value.replace(old, new)
-    return {**part, "image": image}
-
-
-# ----------------------------------------------------------------------------- validation
-
-
-def check(root: str | Path, *, max_images: int | None = None, workers: int = 1,
-          panoptic_pixels: bool = True) -> list[str]:
-    """All problems of a dataset directory as one-line strings (empty list = valid).
-
-    Checks: the manifest; pycocotools loads every split; image, annotation and category ids
-    start at 1 and are unique across splits; categories carry ``isthing``; masks are
-    compressed RLE with str counts whose area and box match ``area`` and ``bbox``; the visible
-    masks of an image never overlap; visible ⊆ amodal; each panoptic PNG's segment ids equal
-    its JSON's. ``max_images`` limits the per-image pixel checks (None = all); ``workers``
-    > 1 runs them in that many processes. ``panoptic_pixels=False`` skips re-reading the
-    panoptic PNGs (only their presence is checked): the generation runner does so, because
-    :func:`write_sample` has checked the very array it encoded.
-    """
-    root = Path(root)
-    try:
-        ds = Dataset(root)
-    except DatasetError as err:
-        return [str(err)]
-    problems: list[str] = []
-    for cat in ds.categories:
-        if "isthing" not in cat:
-            problems.append(f"{MANIFEST}: category {cat.get('id')} has no 'isthing'")
-        if int(cat.get("id", 0)) < 1:
-            problems.append(f"{MANIFEST}: category id {cat.get('id')} < 1")
-    seen_images: set[int] = set()
-    seen_anns: set[int] = set()
-    checked = 0
-    jobs: list[tuple] = []
-    for split in SPLITS:
-        path = ds.instances_path(split)
-        if not path.is_file():
-            problems.append(f"{path}: missing")
-            continue
-        try:
-            coco = ds.coco(split)
-            pan = ds.load(split, "panoptic")
-        except Exception as err:  # pycocotools raises assorted errors on bad files
-            problems.append(f"{path}: pycocotools cannot load it ({err})")
-            continue
-        for cat in coco.dataset.get("categories", []) + pan.get("categories", []):
-            if "isthing" not in cat:
-                problems.append(f"{split}: category {cat.get('id')} has no 'isthing'")
-            if int(cat.get("id", 0)) < 1:
-                problems.append(f"{split}: category id {cat.get('id')} < 1")
-        for key in ("info", "licenses"):
-            if key not in coco.dataset:
-                problems.append(f"{path}: missing {key!r}")
-        for image in coco.dataset["images"]:
-            if image["id"] < 1:
-                problems.append(f"{path}: image id {image['id']} < 1")
-            if image["id"] in seen_images:
-                problems.append(f"{path}: image id {image['id']} repeated")
-            seen_images.add(image["id"])
-        for ann in coco.dataset["annotations"]:
-            if ann["id"] < 1:
-                problems.append(f"{path}: annotation id {ann['id']} < 1")
-            if ann["id"] in seen_anns:
-                problems.append(f"{path}: annotation id {ann['id']} repeated")
-            seen_anns.add(ann["id"])
-            if ann["image_id"] not in coco.imgs:
-                problems.append(f"{path}: annotation {ann['id']} names unknown image "
-                                f"{ann['image_id']}")
-        pan_by_image = {p["image_id"]: p for p in pan.get("annotations", [])}
-        for image in coco.dataset["images"]:
-            if max_images is not None and checked >= max_images:
-                break
-            checked += 1
-            anns = sorted(coco.imgToAnns.get(image["id"], []), key=lambda a: a["id"])
-            jobs.append((split, image, anns, pan_by_image.get(image["id"]), panoptic_pixels))
-    if workers > 1 and len(jobs) > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            chunk = max(1, len(jobs) // (4 * workers))
-            for found in pool.map(_check_job, [(ds, *job) for job in jobs], chunksize=chunk):
-                problems.extend(found)
-    else:
-        for job in jobs:
-            problems.extend(_check_image(ds, *job))
-    return problems
-
-
-def _check_job(args: tuple) -> list[str]:
-    return _check_image(*args)
-
-
-def _check_image(ds: Dataset, split: str, image: dict, anns: list[dict],
-                 pan: dict | None, panoptic_pixels: bool = True) -> list[str]:
-    """Pixel checks of one image, on RLE (pycocotools) except the panoptic PNG."""
-    from pycocotools import mask as mask_utils
-
-    where = f"{split} image {image['id']}"
-    problems = []
-    size = [image["height"], image["width"]]
-    checked, rles = [], []
-    for ann in anns:
-        seg = ann.get("segmentation")
-        if not isinstance(seg, dict) or not isinstance(seg.get("counts"), str):
-            problems.append(f"{where}: annotation {ann['id']} segmentation is not compressed "
-                            "RLE with str counts")
-            continue
-        if list(seg["size"]) != size:
-            problems.append(f"{where}: annotation {ann['id']} mask size {seg['size']} != image {size}")
-            continue
-        checked.append(ann)
-        rles.append(rle_bytes(seg))
-    visible_areas, boxes = rle_areas_and_boxes(rles)
-    for ann, area, box in zip(checked, visible_areas, boxes, strict=True):
-        if int(area) != int(ann.get("area", -1)):
-            problems.append(f"{where}: annotation {ann['id']} area {ann.get('area')} != mask "
-                            f"area {int(area)}")
-        if [round(v) for v in box] != [round(v) for v in ann.get("bbox", [])]:
-            problems.append(f"{where}: annotation {ann['id']} bbox is not the visible mask's")
-    # Disjoint masks ⇔ their union's area is the sum of their areas; only then is the
-    # pairwise IoU needed, to name the overlapping pair.
-    if len(rles) > 1 and int(mask_utils.area(mask_utils.merge(rles))) != sum(visible_areas):
-        iou = mask_utils.iou(rles, rles, [0] * len(rles))
-        np.fill_diagonal(iou, 0.0)
-        for i, j in zip(*np.nonzero(np.triu(iou) > 0), strict=True):
-            problems.append(f"{where}: visible masks of annotations {checked[i]['id']} and "
-                            f"{checked[j]['id']} overlap")
-    for k, ann in enumerate(checked):
-        if "amodal_segmentation" not in ann or not visible_areas[k]:
-            continue
-        shared = mask_utils.merge([rles[k], rle_bytes(ann["amodal_segmentation"])], intersect=True)
-        if int(mask_utils.area(shared)) != int(visible_areas[k]):
-            problems.append(f"{where}: visible mask of annotation {ann['id']} is not inside its "
-                            "amodal mask")
-    if pan is None:
-        problems.append(f"{where}: no panoptic record")
-        return problems
-    png = ds.root / "panoptic" / pan["file_name"]
-    if not png.is_file():
-        problems.append(f"{where}: panoptic PNG {png} missing")
-        return problems
-    if not panoptic_pixels:
-        return problems
-    ids = ds.read_panoptic(image)
-    found = set(np.flatnonzero(np.bincount(ids.ravel())).tolist()) - {0}
-    listed = {s["id"] for s in pan["segments_info"]}
-    if found != listed:
-        problems.append(f"{where}: panoptic PNG ids {sorted(found)} != JSON ids {sorted(listed)}")
-    return problems
-
-
-def validate(root: str | Path, *, max_images: int | None = None, workers: int = 1,
-             panoptic_pixels: bool = True) -> None:
-    """Raise :class:`DatasetError` listing the problems of a dataset, if any (see :func:`check`)."""
-    problems = check(root, max_images=max_images, workers=workers, panoptic_pixels=panoptic_pixels)
-    if problems:
-        more = f" (and {len(problems) - 5} more)" if len(problems) > 5 else ""
-        raise DatasetError(f"{root}: invalid dataset: " + "; ".join(problems[:5]) + more)
+        return merge
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,6 +33,128 @@ def rle_bytes(rle: dict) -> dict:
     return rle
 
 
+def parse_rle_counts(counts: str | bytes) -> np.ndarray:
+    """Run lengths of a compressed COCO RLE ``counts`` string: int64 (K,), checked.
+
+    The format is pycocotools' (``maskApi.c`` ``rleToString``): each number is written in
+    5-bit groups, least significant first, as the characters ``chr(48 + group)``, with
+    0x20 set on every group but a number's last and 0x10 of the last group its sign; from
+    the fourth number on, each is stored as its difference to the number two places earlier.
+    Runs alternate 0s and 1s in column-major order, starting with 0s.
+
+    Raises ``ValueError`` naming the first problem: a character outside ``'0'..'o'``, a
+    number cut off at the end, a number of more than 7 groups, or a negative run. Pure
+    numpy, so a malformed string fails here in microseconds instead of sending
+    pycocotools' C parser past the end of the string.
+    """
+    raw = counts.encode("ascii", "replace") if isinstance(counts, str) else bytes(counts)
+    runs, _bounds, problems = _parse_counts([raw])
+    if problems[0]:
+        raise ValueError(problems[0])
+    return runs
+
+
+def _parse_counts(strings: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
+    """Decode many counts strings in one pass of array operations.
+
+    Returns the runs of all strings concatenated (int64; a malformed string's runs are
+    left out or meaningless), the offsets (n + 1,) of each string's runs in them, and per
+    string None or its first problem.
+    """
+    problems: list[str | None] = [None] * len(strings)
+    if not strings:
+        return np.zeros(0, np.int64), np.zeros(1, np.int64), problems
+    lengths = np.array([len(raw) for raw in strings], np.int64)
+    string_end = np.cumsum(lengths)
+    chars = np.frombuffer(b"".join(strings), np.uint8) - np.uint8(48)  # wraps below '0'
+    for where in np.flatnonzero(chars > 63):
+        k = int(np.searchsorted(string_end, where, side="right"))
+        at = int(where - string_end[k] + lengths[k])
+        problems[k] = problems[k] or (f"character {strings[k][at:at + 1]!r} at {at} is not "
+                                      "an RLE character ('0'..'o')")
+    nonempty = np.flatnonzero(lengths)
+    for k in nonempty[chars[string_end[nonempty] - 1] & 0x20 != 0]:
+        problems[k] = problems[k] or "the last number is cut off (its last character continues it)"
+    if any(problems):  # drop the malformed strings, so every kept string ends a number
+        keep = np.repeat(np.array([p is None for p in problems]), lengths)
+        chars = chars[keep]
+        lengths = np.where([p is None for p in problems], lengths, 0)
+        string_end = np.cumsum(lengths)
+    ends = np.flatnonzero(chars & 0x20 == 0)
+    starts = np.concatenate(([0], ends[:-1] + 1))
+    digits = ends - starts + 1
+    groups = chars & 0x1F
+    values = groups[starts].astype(np.int64)
+    for place in range(1, min(int(digits.max(initial=1)), 8)):
+        longer = np.flatnonzero(digits > place)
+        values[longer] |= groups[starts[longer] + place].astype(np.int64) << (5 * place)
+    negative = (groups[ends] & 0x10) != 0
+    values[negative] -= np.left_shift(1, 5 * np.minimum(digits[negative], 8))
+    bounds = np.searchsorted(ends, np.concatenate(([0], string_end)))  # numbers per string
+    # The k-th number of a string (k = 0, 1, …) is a difference to number k - 2 for k > 2,
+    # so each parity chain of a string's runs is a cumulative sum.
+    runs = values
+    for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+        np.cumsum(values[lo + 1:hi:2], out=runs[lo + 1:hi:2])
+        np.cumsum(values[lo + 2:hi:2], out=runs[lo + 2:hi:2])
+    for at in np.flatnonzero(digits > 7):
+        k = int(np.searchsorted(bounds, at, side="right")) - 1
+        problems[k] = "a number of more than 7 characters (at most 7 fit a run)"
+    for at in np.flatnonzero(runs < 0):
+        k = int(np.searchsorted(bounds, at, side="right")) - 1
+        problems[k] = problems[k] or "a run is negative"
+    return runs, bounds, problems
+
+
+def rle_problems(rles: Sequence[object], size: tuple[int, int]) -> list[str | None]:
+    """What is wrong with each of ``rles`` as the compressed RLE of an (H, W) = ``size``
+    mask: per RLE None (valid) or a one-line problem.
+
+    A valid one is ``{"size": [H, W], "counts": str}`` whose counts parse
+    (:func:`parse_rle_counts`) into runs covering exactly H·W pixels. Checked without
+    pycocotools and in one pass of array operations for all of them, so it is cheap and
+    safe to call on untrusted input before pycocotools sees it.
+    """
+    problems: list[str | None] = []
+    strings = []
+    for rle in rles:
+        problems.append(_rle_shape_problem(rle, size))
+        if problems[-1] is None:
+            strings.append(rle["counts"].encode("ascii", "replace"))
+    runs, bounds, parsed = _parse_counts(strings)
+    covered = np.diff(np.concatenate(([0], np.cumsum(runs)))[bounds])
+    want = size[0] * size[1]
+    found = iter(zip(parsed, covered, strict=True))
+    for k, problem in enumerate(problems):
+        if problem is None:
+            counts_problem, pixels = next(found)
+            if counts_problem:
+                problems[k] = f"counts are malformed: {counts_problem}"
+            elif int(pixels) != want:
+                problems[k] = (f"counts cover {int(pixels)} pixels, not {size[0]}x{size[1]} "
+                               f"= {want}")
+    return problems
+
+
+def rle_problem(rle: object, size: tuple[int, int]) -> str | None:
+    """:func:`rle_problems` for one RLE."""
+    return rle_problems([rle], size)[0]
+
+
+def _rle_shape_problem(rle: object, size: tuple[int, int]) -> str | None:
+    if not isinstance(rle, dict):
+        return f"is not an RLE object ({type(rle).__name__})"
+    if not isinstance(rle.get("counts"), str):
+        return "is not compressed RLE with str counts"
+    rle_size = rle.get("size")
+    if (not isinstance(rle_size, (list, tuple)) or len(rle_size) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in rle_size)):
+        return f"size {str(rle_size)[:40]} is not [height, width]"
+    if list(rle_size) != list(size):
+        return f"mask size {list(rle_size)} != image {list(size)}"
+    return None
+
+
 def encode_rle(mask: np.ndarray) -> dict:
     """Compressed COCO RLE of a (H, W) mask: ``{"size": [H, W], "counts": str}``.
 
@@ -165,14 +287,6 @@ def hull_crop(crop: np.ndarray) -> np.ndarray:
     if hull is not None:
         cv2.fillConvexPoly(out, hull, 1)
     return out.view(bool) | crop
-
-
-def oos_convex(masks: Sequence[np.ndarray]) -> float:
-    """Eq. 1 over the rasterised convex hulls of the given full-frame (visible) masks."""
-    if not masks:
-        return 0.0
-    crops = [crop_of(m) for m in masks]
-    return oos_from_crops([(hull_crop(c), y, x) for c, y, x in crops if c.any()], masks[0].shape)
 
 
 OOS_METRICS = ("bbox", "convex", "amodal")

@@ -7,53 +7,19 @@ from pycocotools.coco import COCO
 from clutterkit.dataset import (
     Dataset,
     DatasetError,
-    Instance,
-    Sample,
     check,
     encode_panoptic_png,
     encode_png,
     ids_to_rgb,
-    make_manifest,
     read_png,
     rgb_to_ids,
     validate,
-    write_annotations,
-    write_sample,
 )
 from clutterkit.masks import decode_rle, encode_rle
 
-CATS = [{"id": 1, "name": "thing", "supercategory": "x", "isthing": 1},
-        {"id": 2, "name": "background", "supercategory": "x", "isthing": 0}]
 
-
-def rect(shape, y0, x0, y1, x1):
-    m = np.zeros(shape, bool)
-    m[y0:y1, x0:x1] = True
-    return m
-
-
-def make_dataset(root, n=3):
-    """Images with two overlapping rectangles (the second on top) and a depth channel."""
-    shape = (32, 40)
-    parts = []
-    splits = ["train", "val", "test"]
-    for i in range(n):
-        bottom, top = rect(shape, 2, 2, 20, 20), rect(shape, 10 + i, 10, 28, 30)
-        sample = Sample(
-            image=np.full(shape + (3,), 40 * i, np.uint8),
-            instances=[Instance(1, bottom & ~top, bottom, {"occluded_by": [1], "depth_rank": 1}),
-                       Instance(1, top, top, {"occluded_by": [], "depth_rank": 0})],
-            channels={"depth": np.full(shape, 500 + i, np.uint16)},
-            fields={"occlusion": "normal"}, stuff_category_id=2)
-        parts.append(write_sample(root, i, splits[i % 3], sample))
-    counts = {s: sum(p["split"] == s for p in parts) for s in splits}
-    manifest = make_manifest("test", {"a": 1}, 0, CATS, counts)
-    write_annotations(root, manifest, parts)
-    return root
-
-
-def test_round_trip_through_pycocotools(tmp_path):
-    root = make_dataset(tmp_path / "d")
+def test_round_trip_through_pycocotools(toy_dataset):
+    root = toy_dataset
     validate(root)
     coco = COCO(str(root / "annotations" / "instances_train.json"))
     ann_ids = coco.getAnnIds(imgIds=[1])
@@ -94,28 +60,33 @@ def _edit(root, split, fn):
     path.write_text(json.dumps(data))
 
 
-def test_validate_catches_id_zero(tmp_path):
-    root = make_dataset(tmp_path / "d")
+def test_validate_catches_id_zero(toy_dataset):
+    root = toy_dataset
     _edit(root, "train", lambda d: d["annotations"][0].update(id=0))
-    assert any("annotation id 0 < 1" in p for p in check(root))
+    assert "instances_train.json: annotations[0] id 0 is not an integer >= 1" in check(root)
     with pytest.raises(DatasetError):
         validate(root)
 
 
-def test_validate_catches_overlapping_visible_masks(tmp_path):
-    root = make_dataset(tmp_path / "d")
+def test_validate_catches_overlapping_visible_masks(toy_dataset, box_mask):
+    root = toy_dataset
 
     def overlap(d):
         first = d["annotations"][0]
-        full = rect((32, 40), 2, 2, 20, 20)  # the bottom one's full shape overlaps the top
+        full = box_mask(2, 20, 2, 20)  # the bottom one's full shape overlaps the top
         first["segmentation"] = encode_rle(full)
         first["area"] = int(full.sum())
     _edit(root, "train", overlap)
-    assert any("visible masks of annotations 1 and 2 overlap" in p for p in check(root))
+    problems = check(root)
+    assert "train image 1: visible masks of annotations 1 and 2 overlap" in problems
+    # The panoptic record still holds the old area of segment 1.
+    assert problems == ["panoptic_train.json: image 1: segment 1 is not annotation 1 (category "
+                        "and area must match)",
+                        "train image 1: visible masks of annotations 1 and 2 overlap"]
 
 
-def test_validate_catches_visible_outside_amodal(tmp_path):
-    root = make_dataset(tmp_path / "d")
+def test_validate_catches_visible_outside_amodal(toy_dataset):
+    root = toy_dataset
 
     def shrink(d):
         ann = d["annotations"][1]
@@ -123,22 +94,23 @@ def test_validate_catches_visible_outside_amodal(tmp_path):
         amodal[:, :15] = False
         ann["amodal_segmentation"] = encode_rle(amodal)
     _edit(root, "train", shrink)
-    assert any("not inside its amodal mask" in p for p in check(root))
+    assert check(root) == ["train image 1: visible mask of annotation 2 is not inside its "
+                           "amodal mask"]
 
 
-def test_validate_catches_panoptic_id_mismatch(tmp_path):
-    root = make_dataset(tmp_path / "d")
+def test_validate_catches_panoptic_id_mismatch(toy_dataset):
+    root = toy_dataset
     png = root / "panoptic" / "000000.png"
     ids = rgb_to_ids(read_png(png))
     ids[0, 0] = 9
     png.write_bytes(encode_png(ids_to_rgb(ids)))
-    assert any("panoptic PNG ids" in p for p in check(root))
+    assert check(root) == ["train image 1: panoptic PNG ids [1, 2, 3, 9] != JSON ids [1, 2, 3]"]
 
 
-def test_validate_catches_missing_isthing(tmp_path):
-    root = make_dataset(tmp_path / "d")
+def test_validate_catches_missing_isthing(toy_dataset):
+    root = toy_dataset
     _edit(root, "train", lambda d: d["categories"][0].pop("isthing"))
-    assert any("no 'isthing'" in p for p in check(root))
+    assert check(root) == ["instances_train.json: category 1 has no 'isthing'"]
 
 
 def test_not_a_dataset_is_a_clear_error(tmp_path):

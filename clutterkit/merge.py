@@ -1,0 +1,70 @@
+"""Merge finished datasets into one: images renumbered in input order, ids re-assigned."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from clutterkit.dataset import (
+    SPLITS,
+    DatasetError,
+    image_stem,
+    iter_parts,
+    make_manifest,
+    read_manifest,
+    write_annotations,
+)
+
+
+def merge(inputs: list[Path], out: Path) -> dict[str, int]:
+    """Merge datasets into ``out``: images renumbered in input order, ids re-assigned.
+
+    Merging the shards ``1/N … N/N`` of one run, in order, gives the same bytes as the run
+    itself. Inputs must share generator and categories. Returns the counts per split.
+    """
+    manifests = [read_manifest(Path(d)) for d in inputs]
+    first = manifests[0]
+    for d, m in zip(inputs, manifests, strict=True):
+        if m["generator"] != first["generator"] or m["categories"] != first["categories"]:
+            raise DatasetError(f"{d}: generator or categories differ from {inputs[0]}; "
+                               "only datasets of one generator and category set can be merged")
+    out = Path(out)
+    position = 0
+    staged = []
+    for d in inputs:
+        for part in iter_parts(Path(d)):
+            old_stem = image_stem(part["index"])
+            new_stem = image_stem(position)
+            _copy_image_files(Path(d), out, part, old_stem, new_stem)
+            part = _rename_part(part, old_stem, new_stem)
+            part["index"] = position
+            staged.append(part)  # parts are small: no masks, only RLE strings
+            position += 1
+    same = all(m.get("seed") == first.get("seed") and m.get("config") == first.get("config")
+               for m in manifests)
+    counts = {s: sum(1 for p in staged if p["split"] == s) for s in SPLITS}
+    extra = {} if same else {"merged_from": [
+        {"path": str(d), "seed": m.get("seed"), "config": m.get("config")}
+        for d, m in zip(inputs, manifests, strict=True)]}
+    keep = {k: first[k] for k in ("split_ratios",) if k in first and same}
+    manifest = make_manifest(first["generator"], first.get("config") if same else None,
+                             first.get("seed") if same else None, first["categories"], counts,
+                             created=first["created"], **keep, **extra)
+    write_annotations(out, manifest, staged)
+    return counts
+
+
+def _copy_image_files(src: Path, dst: Path, part: dict, old: str, new: str) -> None:
+    for folder in ["images", "panoptic"] + [v.split("/")[0] for k, v in part["image"].items()
+                                             if k.endswith("_file")]:
+        target = dst / folder / f"{new}.png"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src / folder / f"{old}.png", target)
+
+
+def _rename_part(part: dict, old: str, new: str) -> dict:
+    image = dict(part["image"])
+    for key, value in image.items():
+        if key == "file_name" or key.endswith("_file"):
+            image[key] = value.replace(old, new)
+    return {**part, "image": image}

@@ -1,0 +1,120 @@
+"""Fixtures every test package shares: tiny datasets written through the real writer.
+
+- ``box_mask(y0, y1, x0, x1, shape=(32, 40))``: a bool (H, W) mask, True on rows
+  ``y0:y1`` and columns ``x0:x1``.
+- ``write_dataset(root, samples, categories, splits="test", generator="toy", ...)``:
+  writes :class:`~clutterkit.dataset.Sample` objects as a finished dataset (PNGs,
+  annotations, manifest) with :func:`~clutterkit.dataset.write_sample` and
+  :func:`~clutterkit.dataset.write_annotations`; returns ``root``.
+- ``make_toy_dataset(root, n=3, channels=True)`` and ``toy_dataset`` (a fresh one under
+  ``tmp_path``): ``n`` images of 40×32 px in train/val/test order, each with two
+  rectangles (the second on top of the first, which it occludes), amodal masks,
+  ``occluded_by``, a stuff background and, with ``channels``, depth (uint16) and fused
+  (RGB) channels. ``TOY_CATEGORIES`` are its categories.
+- ``snapshot_tree(root)``: ``{relative path: bytes}`` of every file under ``root``, to
+  assert a command changed nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clutterkit.dataset import Instance, Sample, make_manifest, write_annotations, write_sample
+
+TOY_SHAPE = (32, 40)
+TOY_CATEGORIES = [{"id": 1, "name": "thing", "supercategory": "x", "isthing": 1},
+                  {"id": 2, "name": "background", "supercategory": "x", "isthing": 0}]
+SPLIT_CYCLE = ("train", "val", "test")
+
+
+def _box_mask(y0: int, y1: int, x0: int, x1: int,
+              shape: tuple[int, int] = TOY_SHAPE) -> np.ndarray:
+    mask = np.zeros(shape, bool)
+    mask[y0:y1, x0:x1] = True
+    return mask
+
+
+def _write_dataset(root: Path, samples: Sequence[Sample], categories: list[dict],
+                   splits: str | Sequence[str] = "test", *, generator: str = "toy",
+                   config: dict | None = None, seed: int | None = 0,
+                   created: str = "2026-01-01T00:00:00Z") -> Path:
+    root = Path(root)
+    names = [splits] * len(samples) if isinstance(splits, str) else list(splits)
+    if len(names) != len(samples):
+        raise ValueError(f"{len(samples)} samples but {len(names)} split names")
+    parts = [write_sample(root, index, split, sample)
+             for index, (split, sample) in enumerate(zip(names, samples, strict=True))]
+    counts = {split: names.count(split) for split in SPLIT_CYCLE}
+    write_annotations(root, make_manifest(generator, config, seed, categories, counts,
+                                          created=created), parts)
+    return root
+
+
+def _toy_samples(n: int, channels: bool) -> list[Sample]:
+    samples = []
+    for i in range(n):
+        bottom, top = _box_mask(2, 20, 2, 20), _box_mask(10 + i, 28, 10, 30)
+        image = np.full(TOY_SHAPE + (3,), 40 * i, np.uint8)
+        extra = {}
+        if channels:
+            extra = {"depth": np.full(TOY_SHAPE, 500 + i, np.uint16),
+                     "fused": np.full(TOY_SHAPE + (3,), 10 * i, np.uint8)}
+        samples.append(Sample(
+            image=image,
+            instances=[Instance(1, bottom & ~top, bottom, {"occluded_by": [1], "depth_rank": 1}),
+                       Instance(1, top, top, {"occluded_by": [], "depth_rank": 0})],
+            channels=extra, fields={"occlusion": "normal"}, stuff_category_id=2))
+    return samples
+
+
+def _make_toy_dataset(root: Path, n: int = 3, channels: bool = True) -> Path:
+    splits = [SPLIT_CYCLE[i % 3] for i in range(n)]
+    return _write_dataset(root, _toy_samples(n, channels), TOY_CATEGORIES, splits,
+                          generator="test", config={"a": 1})
+
+
+def _snapshot_tree(root: Path) -> dict[str, bytes]:
+    root = Path(root)
+    return {str(p.relative_to(root)): p.read_bytes()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def box_mask() -> Callable[..., np.ndarray]:
+    """``box_mask(y0, y1, x0, x1, shape=(32, 40))`` → bool (H, W)."""
+    return _box_mask
+
+
+@pytest.fixture
+def write_dataset() -> Callable[..., Path]:
+    """``write_dataset(root, samples, categories, splits="test", generator="toy", config=None,
+    seed=0, created=...)`` → ``root``, a finished dataset of ``samples``."""
+    return _write_dataset
+
+
+@pytest.fixture
+def make_toy_dataset() -> Callable[..., Path]:
+    """``make_toy_dataset(root, n=3, channels=True)`` → ``root`` (see the module doc)."""
+    return _make_toy_dataset
+
+
+@pytest.fixture
+def toy_dataset(tmp_path: Path) -> Path:
+    """A fresh 3-image toy dataset (train, val, test) at ``tmp_path / "toy"``."""
+    return _make_toy_dataset(tmp_path / "toy")
+
+
+@pytest.fixture
+def toy_categories() -> list[dict]:
+    """The toy dataset's categories: 1 ``thing`` (isthing 1), 2 ``background`` (stuff)."""
+    return [dict(c) for c in TOY_CATEGORIES]
+
+
+@pytest.fixture
+def snapshot_tree() -> Callable[[Path], dict[str, bytes]]:
+    """``snapshot_tree(root)`` → ``{relative path: bytes}`` of every file under ``root``."""
+    return _snapshot_tree
