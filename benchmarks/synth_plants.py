@@ -12,6 +12,10 @@ already in memory (target ≤ 1.5×); and peak memory (peak RSS, VmHWM) of gener
 With ``--backend ray`` it prints instead: images/s of ``--backend ray`` on a local 2-CPU Ray
 against the 2-worker process pool, the two interleaved in one run, and their ratio (target
 ≥ 0.9×); Ray is started (and its two workers warmed) once, before the timed runs.
+
+The local run ends with the cost of each blending mode: the same --blend-num compositions
+generated in memory (no writing) with only that mode's weight, in ms per image beside
+``none`` (hard paste), side by side in one run; ``--blend-only`` measures only that.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import numpy as np
 from clutterkit.dataset import Dataset, encode_panoptic_png, encode_png
 from clutterkit.masks import decode_rle, encode_rle
 from clutterkit.outdir import atomic_write_bytes
+from clutterkit.synth.blend import BLEND_MODES
 from clutterkit.synth.plants import build_generator
 from clutterkit.synth.runner import RunOptions, run
 
@@ -110,13 +115,49 @@ def peak_memory_mb(num: int, size: int, out: Path) -> float:
     return float(result.stdout.strip().splitlines()[-1])
 
 
+def blend_costs(num: int, size: int, rounds: int = 3) -> dict[str, float]:
+    """Seconds per image of ``generate`` (composition + render + labels, in memory) with
+    only one blending mode's weight, for each mode; the same images (seeds) for every mode.
+    The modes take turns over ``rounds`` rounds and each keeps its fastest round, so load
+    from other processes falls on all of them alike."""
+    gens = {}
+    for mode in BLEND_MODES:
+        weights = [f"blend.{m}={1.0 if m == mode else 0.0}" for m in BLEND_MODES]
+        gens[mode] = build_generator(None, [f"size=[{size},{size}]", *weights])
+    plan = gens["none"].plan(num, 0)
+    costs = {mode: float("inf") for mode in BLEND_MODES}
+    for _ in range(rounds):
+        for mode, gen in gens.items():
+            start = time.perf_counter()
+            for i in range(num):
+                gen.generate(i, np.random.default_rng([0, i]), plan[i])
+            costs[mode] = min(costs[mode], (time.perf_counter() - start) / num)
+    return costs
+
+
+def print_blend_costs(num: int, size: int) -> None:
+    costs = blend_costs(num, size)
+    base = costs["none"]
+    print(f"blending cost per image, {num} images at {size}x{size} (generate only, no writing; "
+          "fastest of 3 interleaved rounds)")
+    for mode, seconds in costs.items():
+        print(f"  {mode:9s} {1000 * seconds:7.2f} ms/image  (+{1000 * (seconds - base):6.2f} ms, "
+              f"{seconds / base:.2f}x none)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num", type=int, default=150)
     parser.add_argument("--size", type=int, default=640)
     parser.add_argument("--backend", choices=("local", "ray"), default="local",
                         help="ray: time --backend ray against the process pool instead")
+    parser.add_argument("--blend-num", type=int, default=20)
+    parser.add_argument("--blend-only", action="store_true",
+                        help="measure only the blending modes (a short run)")
     args = parser.parse_args()
+    if args.blend_only:
+        print_blend_costs(args.blend_num, args.size)
+        return
     tmp = Path(tempfile.mkdtemp(prefix="bench_plants_"))
     try:
         if args.backend == "ray":
@@ -137,6 +178,7 @@ def main() -> None:
         print(f"  peak RSS: {mem_small:.0f} MB at --num {args.num // 2}, "
               f"{mem_large:.0f} MB at --num {args.num * 2} "
               f"(ratio {mem_large / mem_small:.2f})")
+        print_blend_costs(args.blend_num, args.size)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

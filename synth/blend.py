@@ -209,8 +209,8 @@ def _soft(image: np.ndarray, cut: Cutout, y: int, x: int, kernel: np.ndarray) ->
     y1, x1 = min(y + cut.mask.shape[0] + ry, height), min(x + cut.mask.shape[1] + rx, width)
     inner = (slice(y0 - (y - ry), y1 - (y - ry)), slice(x0 - (x - rx), x1 - (x - rx)))
     region = image[y0:y1, x0:x1]
-    out = colour[inner] + (1.0 - alpha[inner])[..., None] * region
-    np.copyto(region, np.clip(np.rint(out), 0, 255).astype(np.uint8))
+    below = cv2.multiply(region.astype(np.float32), cv2.merge([1.0 - alpha[inner]] * 3))
+    np.copyto(region, cv2.convertScaleAbs(cv2.add(colour[inner], below)))  # rounds, saturates
 
 
 def _poisson(region: np.ndarray, cut: Cutout) -> None:
