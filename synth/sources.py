@@ -17,7 +17,8 @@ LabelMe (the JSON the ``labelme`` tool writes, one file per image):
 - ``line``, ``linestrip``, ``point`` and ``points`` have no area: skipped, and counted;
 - shapes labelled ``__ignore__`` (labelme's convention) are not instances (counted);
 - the image is ``imageData`` (base64 of the image file) when present, else ``imagePath``
-  resolved relative to the JSON file's folder.
+  resolved relative to the JSON file's folder (``\\`` separators, as labelme writes them on
+  Windows, are read as ``/``).
 
 COCO: ``segmentation`` as polygons (one or more parts, unioned), uncompressed RLE (``counts``
 a list) or compressed RLE (``counts`` a string); ``iscrowd: 1`` annotations are skipped
@@ -325,8 +326,10 @@ def _labelme_loader(file: Path, data: dict) -> Callable[[], np.ndarray]:
             image = _decode_image_bytes(_b64(data["imageData"], f"{where}: imageData"),
                                         f"{where}: imageData")
         else:
-            image_path = _need(data, "imagePath", where)
-            image = read_rgb(file.parent / str(image_path), f"{where}: imagePath")
+            image_path = file.parent / str(_need(data, "imagePath", where))
+            if not image_path.is_file() and "\\" in str(image_path):  # written on Windows
+                image_path = file.parent / str(data["imagePath"]).replace("\\", "/")
+            image = read_rgb(image_path, f"{where}: imagePath")
         expected = (data.get("imageHeight"), data.get("imageWidth"))
         if None not in expected and image.shape[:2] != tuple(expected):
             raise UserError(f"{where}: the image is {image.shape[0]}x{image.shape[1]}, "

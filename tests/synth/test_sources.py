@@ -282,3 +282,20 @@ def test_provenance_and_card_for_sourced_data(tmp_path, labelme_folder):
     written = (tmp_path / "d" / "card.md").read_text()
     assert "license: other" in written and f"`{coco_path}`" in written
     assert "Built-in instances" not in written
+
+
+def test_windows_image_path_and_distractor_source(tmp_path, labelme_folder):
+    folder, _ = labelme_folder
+    win = tmp_path / "win"
+    win.mkdir()
+    labelme_file(win / "w.json", [shape("cup", square(20, 20, 30))],
+                 image_path="..\\images\\a.png")
+    (cut,) = read_source(f"labelme:{win}", None).cutouts
+    assert np.array_equal(cut.rgb, photo(0)[20:51, 20:51])
+    gen = build_generator(None, ["size=[128,128]", "distractors.count=[1,2]",
+                                 f"distractors.source=labelme:{win}"])
+    (record,) = gen.manifest_fields()["sources"]
+    assert record["use"] == "distractors" and record["instances"] == 1
+    s = gen.generate(0, np.random.default_rng([0, 0]), gen.plan(1, 0)[0])
+    assert 1 <= s.fields["distractors"] <= 2
+    assert all(i.fields.get("source") is None for i in s.instances)  # not annotated
