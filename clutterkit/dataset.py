@@ -1,4 +1,4 @@
-"""The clutterkit dataset directory: writer, reader, merge and validator.
+"""The clutterkit dataset directory: writer, reader and the format's conventions.
 
 Layout (``../shared/DESIGN.md``, "The dataset directory")::
 
@@ -11,17 +11,24 @@ Layout (``../shared/DESIGN.md``, "The dataset directory")::
     D/annotations/panoptic_{split}.json     COCO panoptic
     D/card.md                               data card
 
+Paths. An image record's ``file_name`` is relative to ``D/images/`` (COCO's convention:
+tools take the image folder as their root, e.g. torchvision's
+``CocoDetection(root=D / "images", annFile=D / "annotations" / "instances_train.json")``);
+its extra channel fields ``depth_file``, ``fused_file``, … are relative to ``D`` itself
+(``D / record["depth_file"]``); a panoptic record's ``file_name`` is relative to
+``D/panoptic/``. All are POSIX paths that stay inside ``D``.
+
 Conventions. Image ids are the generation index + 1; annotation ids are numbered from 1 in
-image order over the whole dataset (unique across splits); category ids start at 1. An
-image record's ``file_name`` is relative to ``images/`` (COCO's convention) and its extra
-channel fields (``depth_file``, ``fused_file``, …) are relative to ``D``. In an image's
-panoptic PNG the k-th instance annotation of that image (k = 1, 2, … in annotation-id order)
-has segment id k; the stuff segment (background) has id n + 1. Masks are compressed RLE with
-``counts`` as str. ``occluded_by`` holds annotation ids.
+image order over the whole dataset (unique across splits); category ids start at 1. In an
+image's panoptic PNG the k-th instance annotation of that image (k = 1, 2, … in
+annotation-id order) has segment id k; the stuff segment (background) has id n + 1. Masks
+are compressed RLE with ``counts`` as str. ``occluded_by`` holds annotation ids.
 
 Generators hand the writer one :class:`Sample` per image; :func:`write_sample` writes its
 PNGs at once and returns a small JSON-able *part*; :func:`write_annotations` streams the
-parts into the COCO files, so memory does not grow with the number of images.
+parts into the COCO files, so memory does not grow with the number of images. The
+validator is :mod:`clutterkit.validate` and merging :mod:`clutterkit.merge`; both are
+importable from here too (``clutterkit.dataset.validate``, ``check``, ``merge``).
 """
 
 from __future__ import annotations

@@ -81,6 +81,8 @@ def _parse_counts(strings: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, lis
         lengths = np.where([p is None for p in problems], lengths, 0)
         string_end = np.cumsum(lengths)
     ends = np.flatnonzero(chars & 0x20 == 0)
+    if ends.size == 0:  # only empty or malformed strings
+        return np.zeros(0, np.int64), np.zeros(len(strings) + 1, np.int64), problems
     starts = np.concatenate(([0], ends[:-1] + 1))
     digits = ends - starts + 1
     groups = chars & 0x1F

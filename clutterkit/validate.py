@@ -34,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import zlib
 from collections.abc import Callable
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -253,7 +254,8 @@ def _check_split(root: Path, split: str, manifest: dict, categories: dict[int, d
                             "is not 0")
         if not _is_int(ann.get("image_id")) or ann["image_id"] not in good_images:
             problems.append(f"{name}: annotation {aid} names image "
-                            f"{_short(ann.get('image_id'))}, not a valid image of {split}")
+                            f"{_short(ann.get('image_id'))}, which {split} does not hold (or "
+                            "holds as an invalid record)")
             continue
         by_image.setdefault(ann["image_id"], []).append(ann)
     for group in by_image.values():
@@ -476,10 +478,45 @@ def _check_image(root: Path, split: str, image: dict, anns: list[dict], pan: dic
     return problems
 
 
-def _decode(path: Path) -> np.ndarray | None:
-    """A PNG as stored (IMREAD_UNCHANGED), or None when it does not decode."""
-    data = np.fromfile(path, np.uint8)
-    return cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a complete PNG (signature, every chunk's CRC, an IEND), or None.
+
+    Checked in Python first, so a truncated or damaged file is reported here instead of by
+    libpng's own lines on stderr.
+    """
+    if not data.startswith(PNG_SIGNATURE):
+        return "is not a PNG"
+    at = len(PNG_SIGNATURE)
+    while at + 12 <= len(data):
+        length = int.from_bytes(data[at:at + 4], "big")
+        kind = data[at + 4:at + 8]
+        end = at + 12 + length
+        if end > len(data):
+            break
+        if zlib.crc32(data[at + 4:end - 4]) != int.from_bytes(data[end - 4:end], "big"):
+            return f"is damaged (chunk {kind.decode('latin-1')!r} fails its CRC)"
+        if kind == b"IEND":
+            return None
+        at = end
+    return "is cut off (no IEND chunk)"
+
+
+def _decode(path: Path) -> tuple[np.ndarray | None, str | None]:
+    """A PNG as stored (IMREAD_UNCHANGED) and None, or None and why it does not decode."""
+    data = path.read_bytes()
+    problem = _png_problem(data)
+    if problem is not None:
+        return None, problem
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    try:
+        array = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+    return (array, None) if array is not None else (None, "does not decode as an image")
 
 
 def _check_decoded(root: Path, where: str, image: dict, size: tuple[int, int]) -> list[str]:
@@ -490,9 +527,9 @@ def _check_decoded(root: Path, where: str, image: dict, size: tuple[int, int]) -
     for key, path in files:
         if path is None or not path.is_file():
             continue  # reported by the structure checks
-        array = _decode(path)
+        array, problem = _decode(path)
         if array is None:
-            problems.append(f"{where}: {path} does not decode as an image")
+            problems.append(f"{where}: {path} {problem}")
             continue
         if array.shape[:2] != size:
             problems.append(f"{where}: {path} is {array.shape[1]}x{array.shape[0]}, the record "
@@ -513,9 +550,11 @@ def _check_panoptic_png(root: Path, where: str, pan: dict, size: tuple[int, int]
         return [f"{where}: panoptic PNG {path or pan['file_name']} missing"]
     if not decode:
         return []
-    array = _decode(path)
-    if array is None or array.ndim != 3 or array.shape[2] != 3 or array.dtype != np.uint8:
-        return [f"{where}: panoptic PNG {path} does not decode as 8-bit RGB"]
+    array, problem = _decode(path)
+    if array is None:
+        return [f"{where}: panoptic PNG {path} {problem}"]
+    if array.ndim != 3 or array.shape[2] != 3 or array.dtype != np.uint8:
+        return [f"{where}: panoptic PNG {path} is not 8-bit RGB"]
     if array.shape[:2] != size:
         return [f"{where}: panoptic PNG {path} is {array.shape[1]}x{array.shape[0]}, the "
                 f"record says {size[1]}x{size[0]}"]

@@ -84,3 +84,53 @@ def test_two_separate_normal_patches():
     top_a, top_b = box(shape, 2, 2, 8, 8), box(shape, 32, 32, 38, 38)
     vis = [a & ~top_a, b & ~top_b, top_a, top_b]
     assert occlusion_patches(vis, [a, b, top_a, top_b]) == (2, 0)
+
+
+def test_rle_counts_parse_to_the_runs_pycocotools_decodes():
+    from pycocotools import mask as mask_utils
+
+    from clutterkit.masks import parse_rle_counts, rle_problems
+
+    rng = np.random.default_rng(3)
+    rles, masks = [], []
+    for k in range(60):
+        h, w = (int(v) for v in rng.integers(1, 90, 2))
+        mask = rng.random((h, w)) < rng.random()
+        if k % 4 == 0:  # long runs: numbers of several characters
+            mask = np.zeros((h, w), bool)
+            mask[h // 3:, w // 4:] = True
+        rle = encode_rle(mask)
+        runs = parse_rle_counts(rle["counts"])
+        flat = np.repeat(np.arange(runs.size) % 2, runs).astype(np.uint8)
+        assert np.array_equal(flat.reshape(w, h).T, mask)
+        assert np.array_equal(flat.reshape(w, h).T,
+                              mask_utils.decode({"size": [h, w], "counts": rle["counts"].encode()}))
+        rles.append(rle)
+        masks.append(mask)
+    assert all(rle_problems([r], tuple(r["size"])) == [None] for r in rles)
+
+
+def test_malformed_rle_counts_are_named_not_hung_on():
+    from clutterkit.masks import rle_problem, rle_problems
+
+    good = encode_rle(box((30, 20), 3, 4, 20, 15))
+    cases = [
+        ({"size": [30, 20], "counts": "!!!!"}, "counts are malformed: character b'!' at 0 is "
+                                               "not an RLE character ('0'..'o')"),
+        ({"size": [30, 20], "counts": "0P"}, "counts are malformed: the last number is cut off "
+                                             "(its last character continues it)"),
+        ({"size": [30, 20], "counts": "051J"}, "counts are malformed: a run is negative"),
+        ({"size": [30, 20], "counts": "0" + "P" * 8 + "0"}, "counts are malformed: a number of "
+                                                            "more than 7 characters (at most 7 "
+                                                            "fit a run)"),
+        ({"size": [30, 20], "counts": "40"}, "counts cover 4 pixels, not 30x20 = 600"),
+        ({"size": [30, 20], "counts": ""}, "counts cover 0 pixels, not 30x20 = 600"),
+        ({"size": [30, 20], "counts": b"x"}, "is not compressed RLE with str counts"),
+        ({"size": [20, 30], "counts": good["counts"]}, "mask size [20, 30] != image [30, 20]"),
+        ({"counts": good["counts"]}, "size None is not [height, width]"),
+        (5, "is not an RLE object (int)"),
+    ]
+    # one batch: good ones between bad ones keep their verdict
+    batch = [good] + [rle for rle, _ in cases] + [good]
+    assert rle_problems(batch, (30, 20)) == [None] + [want for _, want in cases] + [None]
+    assert rle_problem(cases[0][0], (30, 20)) == cases[0][1]
