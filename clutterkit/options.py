@@ -7,12 +7,21 @@ Each package's ``cli.py`` uses these objects as parameter defaults, so ``-o/--ou
 ``cli.py``, so options living there would be a circular import.)
 
 Typed values stay typed: a command passes ``seed: int`` on as an int, never as a
-``"seed=0"`` string.
+``"seed=0"`` string. Ranges are checked by click before a command runs, so ``--seed -1``
+or ``--num 1000000000000`` is one ``error:`` line (exit 2), never a traceback from deep
+inside. Only typer is imported here: every ``cli.py`` imports this module at start-up.
 """
 
 from __future__ import annotations
 
 import typer
+
+MAX_IMAGES = 1_000_000
+"""Most images one command makes or reads: file stems have six digits (``000000.png``), and
+the runner keeps one plan entry and split label per image in memory."""
+
+MAX_WORKERS = 512
+"""Most worker processes (each holds a generator and its buffers: hundreds of MB)."""
 
 
 def out_option(help: str = "Folder to write.") -> typer.models.OptionInfo:
@@ -25,16 +34,26 @@ def data_option(help: str = "Dataset folder.", required: bool = True) -> typer.m
     return typer.Option(... if required else None, "--data", "-d", help=help)
 
 
+def set_option(example: str = "lr=1e-4") -> typer.models.OptionInfo:
+    """``--set KEY=VALUE`` (repeatable), with an ``example`` the command really accepts."""
+    return typer.Option([], "--set", metavar="KEY=VALUE", help="Override one config key with a "
+                        f"YAML value, e.g. --set {example}; repeatable.")
+
+
+def num_option(default: int = 200, help: str = "Number of images.") -> typer.models.OptionInfo:
+    """``-n/--num``: a count from 1 to :data:`MAX_IMAGES`."""
+    return typer.Option(default, "--num", "-n", min=1, max=MAX_IMAGES, help=help)
+
+
 CONFIG = typer.Option(None, "--config", "-c", help="YAML file of config overrides (a partial "
                       "mapping; variants live in configs/).")
-SET = typer.Option([], "--set", metavar="KEY=VALUE", help="Override one config key with a YAML "
-                   "value, e.g. --set lr=1e-4; repeatable.")
+SET = set_option()
 SEED = typer.Option(0, "--seed", min=0, help="Master seed (image i of a dataset uses "
-                    "default_rng((seed, i))).")
+                    "default_rng([seed, i])).")
 DEVICE = typer.Option("auto", "--device", metavar="auto|cpu|cuda", help="Where to run: auto = "
                       "cuda when available, else cpu.")
-WORKERS = typer.Option(2, "--workers", "-j", min=1, help="Worker processes.")
-NUM = typer.Option(200, "--num", "-n", min=1, help="Number of images.")
+WORKERS = typer.Option(2, "--workers", "-j", min=1, max=MAX_WORKERS, help="Worker processes.")
+NUM = num_option()
 RESUME = typer.Option(False, "--resume", help="Continue an interrupted run in --out.")
 OVERWRITE = typer.Option(False, "--overwrite", help="Replace what an earlier run of this "
                          "command wrote in --out (never anything else).")

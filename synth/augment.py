@@ -24,20 +24,21 @@ are the tight boxes of the transformed visible masks (the dataset contract); alb
 own box transform is returned beside them.
 
 Two ways in: :func:`augment_arrays` (one image, e.g. training's ``augment: thesis``) and the
-``clutterkit augment D --out D2 --copies K`` command (:func:`augment_command`), which writes
-a new valid dataset with its own card.
+``clutterkit augment D --out D2 --copies K`` command (:func:`augment_to`; its options are in
+``synth/cli.py``), which writes a new valid dataset with its own card. Importing this module
+imports albumentations, and with it torch: only augmentation imports it.
 """
 
 from __future__ import annotations
 
-import shutil
-from dataclasses import dataclass, field
+import functools
+from collections.abc import Callable
+from dataclasses import astuple, dataclass, field
 from pathlib import Path
 
 import albumentations as A
 import cv2
 import numpy as np
-import typer
 
 from clutterkit.dataset import (
     MANIFEST,
@@ -52,7 +53,7 @@ from clutterkit.dataset import (
     write_annotations,
     write_sample,
 )
-from clutterkit.errors import UserError, handle_user_errors
+from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle, mask_bbox, oos_all
 
 # Annotation / image fields that describe the original camera geometry and stop being true
@@ -65,9 +66,9 @@ GEOMETRY_IMAGE_FIELDS = ("camera", "oos", "occlusion")
 class AugmentConfig:
     """Table 3.1 of seed 001 (§3.1.2). Ranges are (low, high), drawn uniformly per image."""
 
-    sequence_p: float = 2 / 3
+    sequence_p: float = field(default=2 / 3, metadata={"min": 0.0, "max": 1.0})
     """Probability that the whole sequence is applied to an image (§3.1.2: 2/3)."""
-    hflip_p: float = 0.5
+    hflip_p: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """Probability of a horizontal flip (Table 3.1: 0.5)."""
     rotations_deg: tuple[float, ...] = (90.0, 180.0, 270.0)
     """Rotation, one of these angles in degrees, counter-clockwise (Table 3.1)."""
@@ -85,7 +86,7 @@ class AugmentConfig:
     """Per-pixel Gaussian noise σ as a fraction of 255 (Table 3.1: 0 … 5 %)."""
     blur_sigma: tuple[float, float] = (0.0, 0.25)
     """Gaussian blur σ range in pixels (Table 3.1: 0 … 0.25)."""
-    blur_p: float = 0.5
+    blur_p: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """Probability of the blur (Table 3.1: 0.5)."""
 
 
@@ -144,7 +145,11 @@ class Augmented:
     transformed_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
 
-_PIPELINES: dict[tuple, A.Compose] = {}
+@functools.lru_cache(maxsize=16)
+def _cached_pipeline(config_fields: tuple, channel_names: tuple[str, ...]) -> A.Compose:
+    """:func:`thesis_pipeline` memoised by value (building one takes ~15 ms, a tenth of an
+    augmentation): a pure function of its arguments, so the cache changes no result."""
+    return thesis_pipeline(AugmentConfig(*config_fields), channel_names)
 
 
 def augment_arrays(image: np.ndarray, visible: np.ndarray, amodal: np.ndarray | None = None,
@@ -160,10 +165,7 @@ def augment_arrays(image: np.ndarray, visible: np.ndarray, amodal: np.ndarray | 
     channels = dict(channels or {})
     visible = np.asarray(visible).astype(np.uint8)
     n = len(visible)
-    key = (repr(config), tuple(sorted(channels)))
-    pipeline = _PIPELINES.get(key)
-    if pipeline is None:
-        pipeline = _PIPELINES[key] = thesis_pipeline(config, tuple(sorted(channels)))
+    pipeline = _cached_pipeline(astuple(config), tuple(sorted(channels)))
     pipeline.set_random_seed(int(seed))
     masks = list(visible)
     if amodal is not None:
@@ -233,7 +235,8 @@ def _augmented_sample(image, anns, visible, amodal, channels, stuff_id, seed, co
 
 def augment_dataset(source: Path, out: Path, *, copies: int, seed: int,
                     splits: tuple[str, ...] = ("train",), keep_originals: bool = True,
-                    config: AugmentConfig | None = None) -> dict[str, int]:
+                    config: AugmentConfig | None = None,
+                    on_image: Callable[[], None] | None = None) -> dict[str, int]:
     """Write ``out``: every image of ``source``, plus ``copies`` augmented copies of each image
     of ``splits`` (same split as its source). Returns the image count per split.
 
@@ -242,7 +245,8 @@ def augment_dataset(source: Path, out: Path, *, copies: int, seed: int,
     fields that no longer hold (``pose``, ``camera``, ``grasp``) are dropped from copies;
     ``augmented_from`` (source image id) and ``augment_copy`` are added. Instances pushed out of
     the frame are dropped. The manifest keeps the source's generator, config and categories
-    and records the augmentation under ``augmented``.
+    and records the augmentation under ``augmented``. ``on_image()`` is called after each
+    source image (for a progress bar).
     """
     config = config or AugmentConfig()
     ds = Dataset(source)
@@ -283,6 +287,8 @@ def augment_dataset(source: Path, out: Path, *, copies: int, seed: int,
                 sample.fields["augment_copy"] = c
             parts.append(write_sample(out, position, part["split"], sample))
             position += 1
+        if on_image is not None:
+            on_image()
     counts = {s: sum(1 for p in parts if p["split"] == s) for s in SPLITS}
     from clutterkit.config import to_dict
 
@@ -298,46 +304,49 @@ def augment_dataset(source: Path, out: Path, *, copies: int, seed: int,
     return counts
 
 
-@handle_user_errors
-def augment_command(
-    dataset: Path = typer.Argument(..., help="Source dataset folder."),
-    out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write."),
-    copies: int = typer.Option(2, "--copies", "-k", help="Augmented copies per image."),
-    seed: int = typer.Option(0, "--seed", help="Seed; copy c of image i is drawn from "
-                             "default_rng of (seed, i, c)."),
-    splits: str = typer.Option("train", "--splits", help="Comma list of splits to augment; "
-                               "other splits are copied unchanged."),
-    no_originals: bool = typer.Option(False, "--no-originals", help="Leave the original images "
-                                      "of the augmented splits out."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the dataset in --out."),
-) -> None:
-    """Augment a dataset offline with the thesis's Table 3.1 (seed 001): writes a valid dataset
-    with its own card."""
+def augment_to(dataset: Path, out: Path, *, copies: int = 2, seed: int = 0,
+               splits: str = "train", keep_originals: bool = True, overwrite: bool = False,
+               progress: bool = False) -> str:
+    """``clutterkit augment``: write ``out``, the augmented copy of ``dataset`` (see
+    :func:`augment_dataset`), with its card, validated. ``splits``: comma list of split names.
+
+    Every check runs first; then ``out`` is claimed as a dataset folder (kind ``dataset``):
+    ``overwrite`` replaces only a dataset clutterkit wrote, never ``dataset`` itself or a
+    folder holding it. Returns the one-line summary.
+    """
+    from clutterkit.dataset import read_manifest
+    from clutterkit.outdir import claim_dir
+    from clutterkit.progress import ProgressBar
+    from clutterkit.synth.card import write_card
+    from clutterkit.synth.runner import (
+        DATASET_KIND,
+        DATASET_OUTPUTS,
+        dataset_legacy,
+        discard_new_output,
+    )
+
     if copies < 1:
         raise UserError(f"--copies {copies}: need at least 1")
     chosen = tuple(s.strip() for s in splits.split(",") if s.strip())
     unknown = [s for s in chosen if s not in SPLITS]
     if unknown or not chosen:
         raise UserError(f"--splits {splits!r}: expected a comma list of {', '.join(SPLITS)}")
-    if not (dataset / MANIFEST).is_file():
+    if not (Path(dataset) / MANIFEST).is_file():
         raise UserError(f"{dataset}: not a clutterkit dataset (no {MANIFEST})")
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a folder")
-    if out.resolve() == dataset.resolve():
-        raise UserError("--out must differ from the source dataset")
-    if out.is_dir() and any(out.iterdir()):
-        if not overwrite:
-            raise UserError(f"--out {out}: folder exists and is not empty; pass --overwrite to "
-                            "replace it")
-        if not (out / MANIFEST).is_file():
-            raise UserError(f"--overwrite: {out} is not a clutterkit dataset; refusing to delete it")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    counts = augment_dataset(dataset, out, copies=copies, seed=seed, splits=chosen,
-                             keep_originals=not no_originals)
-    from clutterkit.synth.card import write_card
-
-    write_card(out)
-    validate(out)
-    typer.echo(f"wrote {sum(counts.values())} images (train/val/test {counts['train']}/"
-               f"{counts['val']}/{counts['test']}) to {out}; card: {out / 'card.md'}")
+    total = sum(read_manifest(dataset)["splits"].values())
+    existed = Path(out).exists()
+    claim = claim_dir(out, DATASET_KIND, owned=DATASET_OUTPUTS, overwrite=overwrite,
+                      inputs=[dataset], legacy=dataset_legacy(out))
+    try:
+        with ProgressBar("augmenting", total, enabled=progress) as bar:
+            counts = augment_dataset(dataset, out, copies=copies, seed=seed, splits=chosen,
+                                     keep_originals=keep_originals, on_image=bar.advance)
+        write_card(out)
+        validate(out)
+    except BaseException:  # a bad source image half-way: leave no half dataset behind
+        discard_new_output(claim, existed)
+        raise
+    finally:
+        claim.release()
+    return (f"wrote {sum(counts.values())} images (train/val/test {counts['train']}/"
+            f"{counts['val']}/{counts['test']}) to {out}; card: {Path(out) / 'card.md'}")

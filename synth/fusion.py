@@ -1,4 +1,5 @@
-"""F-RGBD early fusion (000_ab76e0d81fdef510.txt §2.4, Eq. 1–3) and ``clutterkit fuse``.
+"""F-RGBD early fusion (000_ab76e0d81fdef510.txt §2.4, Eq. 1–3) and ``clutterkit fuse``
+(:func:`fuse_folders`; the command's options are in ``synth/cli.py``).
 
 How the F-RGBD image is made, exactly:
 
@@ -25,14 +26,14 @@ is Eq. 2).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
-import typer
 
-from clutterkit.errors import UserError, handle_user_errors
+from clutterkit.errors import UserError, c_output_silenced
 
 SEED_ALPHA = 0.75  # §2.4
 
@@ -43,22 +44,26 @@ class FusionConfig:
 
     alpha: float | str = SEED_ALPHA
     """α of Eq. 1, or "auto" (maximise Eq. 2's g within ``max_distortion``)."""
-    near_m: float = 0.35
+    near_m: float = field(default=0.35, metadata={"min": 0.0})
     """Depth mapped to D = 0 (metres; the box rim is about here for the default camera)."""
-    far_m: float = 0.75
+    far_m: float = field(default=0.75, metadata={"min": 0.0})
     """Depth mapped to D = 255 (metres; just below the box floor)."""
     near_dark: bool = True
     """Black-to-white (near dark, the seed's camera mode); False: near bright."""
-    max_distortion: float = 0.06
+    max_distortion: float = field(default=0.06, metadata={"min": 0.0, "max": 1.0})
     """Bound on the colour distortion (fraction of 255) for ``alpha: auto``."""
     alpha_grid: tuple[float, float, int] = (0.05, 3.0, 60)
     """Candidates for ``alpha: auto``: ``numpy.linspace(start, stop, num)``."""
 
     def check(self) -> None:
+        """One-line errors for values outside their range (NaN and infinity included)."""
         if isinstance(self.alpha, str) and self.alpha != "auto":
             raise UserError(f"fusion.alpha={self.alpha!r}: expected a number or 'auto'")
-        if not isinstance(self.alpha, str) and self.alpha < 0:
-            raise UserError(f"fusion.alpha={self.alpha}: must be >= 0")
+        if not isinstance(self.alpha, str) and not (math.isfinite(self.alpha) and self.alpha >= 0):
+            raise UserError(f"fusion.alpha={self.alpha}: must be a finite number >= 0")
+        for name in ("near_m", "far_m", "max_distortion"):
+            if not math.isfinite(getattr(self, name)):
+                raise UserError(f"fusion.{name}={getattr(self, name)}: must be finite")
         if self.far_m <= self.near_m:
             raise UserError(f"fusion.far_m={self.far_m} must exceed fusion.near_m={self.near_m}")
 
@@ -182,10 +187,11 @@ def _pairs(rgb_dir: Path, depth_dir: Path) -> list[tuple[Path, Path]]:
 
 
 def _read_pair(rgb_path: Path, depth_path: Path, depth_scale: float):
-    rgb = cv2.imread(str(rgb_path), cv2.IMREAD_COLOR)
+    with c_output_silenced(stdout=False):  # libpng prints its own error before ours
+        rgb = cv2.imread(str(rgb_path), cv2.IMREAD_COLOR)
+        raw = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
     if rgb is None:
         raise UserError(f"{rgb_path}: not a readable image")
-    raw = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
     if raw is None:
         raise UserError(f"{depth_path}: not a readable image")
     if raw.dtype != np.uint16 or raw.ndim != 2:
@@ -198,22 +204,44 @@ def _read_pair(rgb_path: Path, depth_path: Path, depth_scale: float):
     return cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB), raw.astype(np.float32) * depth_scale
 
 
-@handle_user_errors
-def fuse_command(
-    rgb: Path = typer.Option(..., "--rgb", help="Folder of colour PNGs."),
-    depth: Path = typer.Option(..., "--depth", help="Folder of 16-bit depth PNGs, same names."),
-    out: Path = typer.Option(..., "--out", "-o", help="Folder to write fused/ (and depth/)."),
-    alpha: str = typer.Option(str(SEED_ALPHA), "--alpha", help="α of Eq. 1, or 'auto'."),
-    filters: str = typer.Option("", "--filters", help="Depth filters, comma-separated: "
-                                "temporal (frames in name order as one sequence), holes."),
-    depth_scale: float = typer.Option(0.001, "--depth-scale", help="Metres per depth unit."),
-    near: float = typer.Option(0.35, "--near", help="Depth (m) mapped to D = 0."),
-    far: float = typer.Option(0.75, "--far", help="Depth (m) mapped to D = 255."),
-    near_bright: bool = typer.Option(False, "--near-bright", help="Invert D (near bright)."),
-    hole_mode: str = typer.Option("farthest", "--hole-mode", help="farthest or nearest."),
-) -> None:
-    """Fuse real RGB-D captures into F-RGBD images (seed 000 Eq. 1)."""
+FUSED_KIND = "fused"
+"""The ``outdir`` kind of a folder ``clutterkit fuse`` writes."""
+FUSED_OUTPUTS = ("fused", "depth")
+"""What ``clutterkit fuse`` writes in ``--out`` (``depth/`` only with ``--filters``)."""
+
+
+def _alpha_value(alpha: str) -> float | str:
+    """``--alpha`` text → a finite number >= 0 or ``"auto"`` (one-line error otherwise)."""
+    if alpha == "auto":
+        return "auto"
+    try:
+        value = float(alpha)
+    except ValueError:
+        raise UserError(f"--alpha {alpha!r}: expected a number or 'auto'") from None
+    if not math.isfinite(value) or value < 0:
+        raise UserError(f"--alpha {alpha}: expected a finite number >= 0 or 'auto'")
+    return value
+
+
+def fuse_folders(rgb: Path, depth: Path, out: Path, *, alpha: str = str(SEED_ALPHA),
+                 filters: str = "", depth_scale: float = 0.001, near: float = 0.35,
+                 far: float = 0.75, near_bright: bool = False, hole_mode: str = "farthest",
+                 overwrite: bool = False, progress: bool = False) -> str:
+    """``clutterkit fuse``: F-RGBD images of the (colour, depth) PNG pairs of two folders.
+
+    Pairs are matched by file stem. Depth PNGs are uint16 in units of ``depth_scale``
+    metres; ``near``/``far`` in metres. Writes ``out/fused/<stem>.png`` (uint8 RGB) and,
+    when ``filters`` (comma list of ``temporal``, ``holes``) are given, the filtered depth
+    as ``out/depth/<stem>.png`` (uint16 mm). ``out`` is claimed through
+    :func:`clutterkit.outdir.claim_dir` (kind ``fused``) after every check, so an existing
+    folder is replaced only with ``overwrite`` and only when ``fuse`` wrote it. Returns the
+    one-line summary.
+    """
+    from clutterkit.dataset import encode_png
+    from clutterkit.outdir import atomic_write_bytes, claim_dir
+    from clutterkit.progress import ProgressBar
     from clutterkit.synth.depth import fill_holes, temporal_filter, to_millimetres
+    from clutterkit.synth.runner import discard_new_output
 
     wanted = [f.strip() for f in filters.split(",") if f.strip()]
     unknown = [f for f in wanted if f not in ("temporal", "holes")]
@@ -221,41 +249,46 @@ def fuse_command(
         raise UserError(f"--filters: unknown filter(s) {unknown}; expected temporal, holes")
     if hole_mode not in ("farthest", "nearest"):
         raise UserError(f"--hole-mode {hole_mode!r}: expected farthest or nearest")
-    if alpha != "auto":
-        try:
-            alpha_value: float | str = float(alpha)
-        except ValueError:
-            raise UserError(f"--alpha {alpha!r}: expected a number or 'auto'") from None
-    else:
-        alpha_value = "auto"
-    cfg = FusionConfig(alpha=alpha_value, near_m=near, far_m=far, near_dark=not near_bright)
+    if not math.isfinite(depth_scale) or depth_scale <= 0:
+        raise UserError(f"--depth-scale {depth_scale}: must be a finite number > 0")
+    for flag, value in (("--near", near), ("--far", far)):
+        if not math.isfinite(value) or value < 0:
+            raise UserError(f"{flag} {value}: must be a finite distance >= 0 (metres)")
+    cfg = FusionConfig(alpha=_alpha_value(alpha), near_m=near, far_m=far,
+                       near_dark=not near_bright)
     cfg.check()
-    if depth_scale <= 0:
-        raise UserError(f"--depth-scale {depth_scale}: must be > 0")
     pairs = _pairs(rgb, depth)
-    out.mkdir(parents=True, exist_ok=True)
+    existed = Path(out).exists()
+    claim = claim_dir(out, FUSED_KIND, owned=FUSED_OUTPUTS, overwrite=overwrite,
+                      inputs=[rgb, depth])
     history: list[np.ndarray] = []
     alphas = []
-    from clutterkit.dataset import encode_png
-    from clutterkit.outdir import atomic_write_bytes
-
-    for rgb_path, depth_path in pairs:
-        image, z = _read_pair(rgb_path, depth_path, depth_scale)
-        if "temporal" in wanted:
-            if history and history[-1].shape != z.shape:
-                raise UserError(f"{depth_path}: size differs from the previous frame; the "
-                                "temporal filter needs one sequence of equal-size frames")
-            history = (history + [z])[-4:]
-            z = temporal_filter(history)
-        if "holes" in wanted:
-            z = fill_holes(z, hole_mode)
-        fused, used = fuse_rgbd(image, z, cfg)
-        alphas.append(used)
-        atomic_write_bytes(out / "fused" / f"{rgb_path.stem}.png", encode_png(fused))
-        if wanted:
-            atomic_write_bytes(out / "depth" / f"{rgb_path.stem}.png",
-                               encode_png(to_millimetres(z)))
+    try:
+        with ProgressBar("fusing", len(pairs), enabled=progress) as bar:
+            for rgb_path, depth_path in pairs:
+                image, z = _read_pair(rgb_path, depth_path, depth_scale)
+                if "temporal" in wanted:
+                    if history and history[-1].shape != z.shape:
+                        raise UserError(f"{depth_path}: size differs from the previous frame; "
+                                        "the temporal filter needs one sequence of equal-size "
+                                        "frames")
+                    history = (history + [z])[-4:]
+                    z = temporal_filter(history)
+                if "holes" in wanted:
+                    z = fill_holes(z, hole_mode)
+                fused, used = fuse_rgbd(image, z, cfg)
+                alphas.append(used)
+                atomic_write_bytes(out / "fused" / f"{rgb_path.stem}.png", encode_png(fused))
+                if wanted:
+                    atomic_write_bytes(out / "depth" / f"{rgb_path.stem}.png",
+                                       encode_png(to_millimetres(z)))
+                bar.advance()
+    except BaseException:  # a bad pair half-way: leave no half output behind
+        discard_new_output(claim, existed)
+        raise
+    finally:
+        claim.release()
     alpha_text = f"alpha {alphas[0]:.3f}" if cfg.alpha != "auto" else \
         f"alpha auto (mean {np.mean(alphas):.3f})"
-    typer.echo(f"fused {len(pairs)} pair(s) into {out / 'fused'} ({alpha_text}"
-               f"{'; filters ' + ','.join(wanted) if wanted else ''})")
+    return (f"fused {len(pairs)} pair(s) into {out / 'fused'} ({alpha_text}"
+            f"{'; filters ' + ','.join(wanted) if wanted else ''})")

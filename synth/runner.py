@@ -5,19 +5,27 @@ dataset-level *plan* (e.g. which images are complex-occlusion images), itself a 
 function of ``(num, seed)``. So the bytes of a dataset do not depend on ``--workers``,
 on ``--shard k/N`` (merged back in order) or on an interruption followed by ``--resume``.
 
-Flow: prepare ``out`` (refusing an occupied folder without ``--resume``/``--overwrite``) →
-for each index, generate a :class:`~clutterkit.dataset.Sample`, write its PNGs and a small
+Flow: check every setting and, for ``--resume``, the run state in ``out`` → claim ``out``
+through :func:`clutterkit.outdir.claim_dir` (kind ``dataset``; ``--overwrite`` deletes only
+what a clutterkit dataset run wrote, a second run into ``out`` meanwhile fails on its lock)
+→ for each index, generate a :class:`~clutterkit.dataset.Sample`, write its PNGs and a small
 part file ``out/.parts/000042.json`` (the part last, so it marks the image done) → stream the
 parts into the COCO files → write the card → validate → remove the parts.
+
+Pool workers die with the runner: each asks Linux to kill it when its parent exits
+(``PR_SET_PDEATHSIG``), so killing the main process never leaves workers writing images.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import multiprocessing
 import os
+import re
 import shutil
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -39,11 +47,18 @@ from clutterkit.dataset import (
     write_sample,
 )
 from clutterkit.errors import UserError
-from clutterkit.outdir import atomic_write_json
+from clutterkit.outdir import MARKER, Claim, atomic_write_json, check_dir, claim_dir
+from clutterkit.progress import ProgressBar
 from clutterkit.rng import assign_exact, image_rng
 
 PARTS = ".parts"
 RUN_STATE = ".run.json"
+DATASET_KIND = "dataset"
+"""The ``outdir`` kind of a dataset folder (generators, ``synth merge``, ``augment``)."""
+DATASET_OUTPUTS = (MANIFEST, "images", "depth", "depth_raw", "fused", "panoptic",
+                   "annotations", "card.md", PARTS, RUN_STATE)
+"""The top-level names a dataset run writes, so the only ones ``--overwrite`` deletes."""
+_PART_NAME = re.compile(r"\d{6,}\.json")
 
 
 class Generator(Protocol):
@@ -123,49 +138,90 @@ def shard_indices(num: int, shard: tuple[int, int] | None) -> range:
     return range((k - 1) * num // n, k * num // n)
 
 
-def prepare_out(out: Path, *, resume: bool, overwrite: bool, state: dict) -> tuple[set[int], str]:
-    """Make ``out`` ready; return the indices already done (resume) and the run's start time.
+def dataset_legacy(out: Path) -> str:
+    """The file that marks ``out`` as a dataset folder written before outdir markers: an
+    unfinished run's ``.run.json``, else a finished dataset's manifest."""
+    return RUN_STATE if (Path(out) / RUN_STATE).is_file() else MANIFEST
 
-    An existing non-empty folder needs ``resume`` (same generator, config, seed, num and
-    shard) or ``overwrite`` (only a clutterkit dataset or an unfinished run is deleted).
+
+def resume_state(out: Path, state: dict, indices: Sequence[int]) -> tuple[set[int], str]:
+    """For ``--resume``: the indices already done in ``out`` and the run's start time.
+
+    Read-only; refuses (one line) a finished dataset, a run started with other settings
+    (generator, config, seed, num, shard, splits), an unreadable run state, and anything in
+    ``.parts/`` that is not a part file of one of ``indices``.
     """
-    if resume and overwrite:
-        raise UserError("--resume and --overwrite exclude each other: pick one")
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a folder")
-    occupied = out.is_dir() and any(out.iterdir())
-    if not occupied:
-        if resume:
-            raise UserError(f"--resume: {out} holds no run to resume")
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / RUN_STATE, state)
-        return set(), state["created"]
-    ours = (out / RUN_STATE).is_file() or (out / MANIFEST).is_file()
-    if overwrite:
-        if not ours:
-            raise UserError(f"--overwrite: {out} is not a clutterkit dataset; refusing to delete "
-                            "it (choose an empty or new --out)")
-        shutil.rmtree(out)
-        out.mkdir(parents=True)
-        atomic_write_json(out / RUN_STATE, state)
-        return set(), state["created"]
-    if not resume:
-        raise UserError(f"--out {out}: folder exists and is not empty; pass --resume to continue "
-                        "it or --overwrite to replace it")
-    if not (out / RUN_STATE).is_file():
+    path = out / RUN_STATE
+    if not path.is_file():
         if (out / MANIFEST).is_file():
             raise UserError(f"--resume: {out} is a finished dataset; nothing to resume")
         raise UserError(f"--resume: {out} holds no unfinished clutterkit run")
-    previous = json.loads((out / RUN_STATE).read_text())
+    try:
+        previous = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as err:
+        raise UserError(f"--resume: {path}: unreadable run state ({err}); start again with "
+                        "--overwrite") from None
+    if not isinstance(previous, dict):
+        raise UserError(f"--resume: {path}: not a run state clutterkit wrote; start again "
+                        "with --overwrite")
     for key in ("generator", "config", "seed", "num", "shard", "split_ratios"):
         if previous.get(key) != state.get(key):
             raise UserError(f"--resume: {out} was started with a different {key} "
-                            f"({previous.get(key)!r}, now {state.get(key)!r})")
-    done = {int(path.stem) for path in (out / PARTS).glob("*.json")}
-    return done, previous["created"]
+                            f"({_short(previous.get(key))}, now {_short(state.get(key))})")
+    if not isinstance(previous.get("created"), str):
+        raise UserError(f"--resume: {path}: no start time; not a run state clutterkit wrote")
+    return done_indices(out, indices), previous["created"]
 
 
-_MALLOC_TUNED = False  # keep_freed_memory has run in this process
+def _short(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def done_indices(out: Path, indices: Sequence[int]) -> set[int]:
+    """Indices whose part file exists in ``out/.parts`` (each must be one of ``indices``).
+
+    Temp files of an interrupted atomic write (``.000042.json.*.tmp``) are skipped; any
+    other name, or a part of an index outside ``indices``, is a one-line error.
+    """
+    folder = out / PARTS
+    if not folder.is_dir():
+        return set()
+    wanted = set(indices)
+    done = set()
+    for path in sorted(folder.iterdir()):
+        if path.name.startswith(".") and path.name.endswith(".tmp"):
+            continue
+        if not _PART_NAME.fullmatch(path.name) or not path.is_file():
+            raise UserError(f"--resume: {path}: not a part file of this run (expected "
+                            "NNNNNN.json); move it away and resume again")
+        index = int(path.name[:-5])
+        if index not in wanted:
+            raise UserError(f"--resume: {path}: image {index} is not one of this run's "
+                            f"{len(wanted)} images; move it away and resume again")
+        done.add(index)
+    return done
+
+
+def discard_new_output(claim: Claim, existed: bool) -> None:
+    """Undo a fresh claim after its command failed: delete what the command wrote there
+    (only ``claim.owned`` names and the marker) and the folder itself when ``existed`` is
+    False. A claim that resumed or replaced something is left alone.
+
+    For commands that cannot resume (``synth merge``, ``augment``, ``fuse``): a bad input
+    found half-way through leaves no half output that would block the next try.
+    """
+    if claim.state != "new":
+        return
+    for name in (*claim.owned, MARKER):
+        path = claim.path / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        elif path.exists() or path.is_symlink():
+            path.unlink(missing_ok=True)
+    if not existed:
+        with contextlib.suppress(OSError):
+            claim.path.rmdir()  # only when empty: anything else there stays
 
 
 def keep_freed_memory() -> None:
@@ -176,11 +232,10 @@ def keep_freed_memory() -> None:
     so the next one arrives as fresh pages that fault on first touch: about 3 ms of a 640 px
     plant image. With blocks up to 32 MB served from the heap and the heap trimmed only
     above 256 MB, freed pages are reused. Peak memory stays what the live arrays need.
+    Setting the same values again is harmless, so no "already done" flag is kept.
     """
-    global _MALLOC_TUNED
-    if _MALLOC_TUNED or not sys.platform.startswith("linux"):
+    if not sys.platform.startswith("linux"):
         return
-    _MALLOC_TUNED = True
     try:
         libc = ctypes.CDLL("libc.so.6")
     except OSError:  # not glibc (e.g. musl): leave the allocator alone
@@ -189,31 +244,72 @@ def keep_freed_memory() -> None:
     libc.mallopt(m_mmap_threshold, 32 << 20)
     libc.mallopt(m_trim_threshold, 256 << 20)
 
-# Worker state: set once per process by _init_worker, read by _generate_one.
+
+def die_with_parent(parent_pid: int) -> None:
+    """Make this (worker) process exit when ``parent_pid``, its parent, is gone.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` has the kernel kill the worker the moment
+    its parent exits, however the parent died (``kill -9`` included). If the parent is
+    already gone when this runs, the worker exits at once. Elsewhere a no-op (the pool's own
+    shutdown still ends workers of a parent that exits normally).
+    """
+    if sys.platform.startswith("linux"):
+        pr_set_pdeathsig = 1  # <linux/prctl.h>
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:  # orphaned before prctl took effect
+        os._exit(1)
+
+
+# Worker state. It must be module-global: a pool worker receives only the picklable
+# arguments of each task, so the generator (with its loaded sources), the plan and the
+# splits are sent once through the pool's initializer and kept here for the life of the
+# worker process, instead of being pickled again for every image. _init_worker sets it;
+# _generate_one reads it. (The Ray backend, synth/ray_backend.py, uses the same pair.)
 _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(generator: Generator, out: Path, seed: int, plan: Sequence[dict],
                  splits: Sequence[str]) -> None:
     keep_freed_memory()  # spawned workers start with the default allocator settings
-    _WORKER.update(generator=generator, out=out, seed=seed, plan=plan, splits=splits)
+    _WORKER.clear()
+    _WORKER.update(generator=generator, out=Path(out), seed=seed, plan=plan, splits=splits)
     setup = getattr(generator, "setup", None)
     if callable(setup):
         setup()
 
 
+def _init_pool_worker(parent_pid: int, *args: Any) -> None:
+    die_with_parent(parent_pid)
+    _init_worker(*args)
+
+
 def _generate_one(index: int) -> tuple[int, int, list[str]]:
     w = _WORKER
+    out = w["out"]
+    if not os.path.exists(out / RUN_STATE):  # one stat per image; the run state lives until the end
+        raise UserError(f"--out {out}: removed or emptied while the run was writing it "
+                        f"({RUN_STATE} is gone); start again")
     sample = w["generator"].generate(index, image_rng(w["seed"], index), w["plan"][index])
-    part = write_sample(w["out"], index, w["splits"][index], sample)
-    atomic_write_json(w["out"] / PARTS / f"{image_stem(index)}.json", part, compact=True)
+    part = write_sample(out, index, w["splits"][index], sample)
+    atomic_write_json(out / PARTS / f"{image_stem(index)}.json", part, compact=True)
     flags = [f"{image_stem(index)}: {f}" for f in sample.fields.get("flags", [])]
     return index, len(part["annotations"]), flags
 
 
 def _parts(out: Path, indices: Sequence[int]):
     for index in indices:
-        yield json.loads((out / PARTS / f"{image_stem(index)}.json").read_text())
+        path = out / PARTS / f"{image_stem(index)}.json"
+        try:
+            yield json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise UserError(f"{path}: missing (was --out {out} changed while the run wrote "
+                            "it?); resume with --resume to make the image again") from None
+        except (OSError, ValueError) as err:
+            raise UserError(f"{path}: unreadable part file ({err}); delete it and resume with "
+                            "--resume") from None
 
 
 def run(generator: Generator, options: RunOptions,
@@ -241,13 +337,37 @@ def run(generator: Generator, options: RunOptions,
     plan = generator.plan(options.num, options.seed)
     labels = assign_exact(options.num, list(options.split_ratios), options.seed, "split")
     splits = [SPLITS[k] for k in labels]
-    done, created = prepare_out(out, resume=options.resume, overwrite=options.overwrite, state=state)
+    indices = list(shard_indices(options.num, options.shard))
+    claim_options = {"owned": DATASET_OUTPUTS, "resume": options.resume,
+                     "overwrite": options.overwrite, "legacy": dataset_legacy(out)}
+    # Every check before anything is touched: the folder rule, then a resume's own state.
+    check_dir(out, DATASET_KIND, **claim_options)
+    done, created = (resume_state(out, state, indices) if options.resume
+                     else (set(), state["created"]))
+    claim = claim_dir(out, DATASET_KIND, **claim_options)
+    try:
+        summary = _generate(generator, options, out, claim_state=claim.state, plan=plan,
+                            splits=splits, indices=indices, done=done, created=created,
+                            state=state, on_progress=on_progress)
+    finally:
+        claim.release()
+    return summary
+
+
+def _generate(generator: Generator, options: RunOptions, out: Path, *, claim_state: str,
+              plan: Sequence[dict], splits: Sequence[str], indices: Sequence[int],
+              done: set[int], created: str, state: dict,
+              on_progress: Callable[[int, int], None] | None) -> RunSummary:
+    """The run proper, in a claimed ``out``: images, then COCO files, card, validation."""
+    config, shard_text = state["config"], state["shard"]
+    if claim_state != "resumed":
+        atomic_write_json(out / RUN_STATE, state)
     (out / PARTS).mkdir(exist_ok=True)
     start = time.perf_counter()
-    indices = list(shard_indices(options.num, options.shard))
     todo = [i for i in indices if i not in done]
     flagged: list[str] = []
-    progress = _progress_bar(options.progress, len(indices), len(indices) - len(todo))
+    progress = ProgressBar("generating", len(indices), enabled=options.progress,
+                           completed=len(indices) - len(todo))
     with progress as bar:
         if options.backend == "ray" and todo:
             from contextlib import closing
@@ -265,10 +385,16 @@ def run(generator: Generator, options: RunOptions,
         else:
             context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
             with ProcessPoolExecutor(options.workers, mp_context=context,
-                                     initializer=_init_worker,
-                                     initargs=(generator, out, options.seed, plan, splits)) as pool:
+                                     initializer=_init_pool_worker,
+                                     initargs=(os.getpid(), generator, out, options.seed,
+                                               plan, splits)) as pool:
                 chunk = 2  # small chunks, so that both workers finish at nearly the same time
-                _consume(pool.map(_generate_one, todo, chunksize=chunk), bar, flagged, on_progress)
+                try:
+                    _consume(pool.map(_generate_one, todo, chunksize=chunk), bar, flagged,
+                             on_progress)
+                except BaseException:  # an image failed or Ctrl-C: start no further image
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    raise
     # Flags of images done before an interruption are read back from their parts.
     flagged = sorted(set(flagged) | _flags_of(out, [i for i in indices if i in done]))
     counts = {s: sum(1 for i in indices if splits[i] == s) for s in SPLITS}
@@ -310,42 +436,3 @@ def _consume(results, bar, flagged: list[str], on_progress) -> None:
         bar.advance()
         if on_progress is not None:
             on_progress(index, len(flagged))
-
-
-class _Bar:
-    """A rich progress bar, or nothing when progress is off (tests, piped output)."""
-
-    def __init__(self, enabled: bool, total: int, completed: int):
-        self.enabled, self.total, self.completed = enabled, total, completed
-        self._progress = None
-
-    def __enter__(self):
-        if self.enabled:
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
-
-            self._progress = Progress("[progress.description]{task.description}", BarColumn(),
-                                      MofNCompleteColumn(), TimeElapsedColumn(),
-                                      TimeRemainingColumn(), transient=False)
-            self._progress.__enter__()
-            self._task = self._progress.add_task("generating", total=self.total,
-                                                 completed=self.completed)
-        return self
-
-    def advance(self) -> None:
-        if self._progress is not None:
-            self._progress.advance(self._task)
-
-    def __exit__(self, *exc):
-        if self._progress is not None:
-            self._progress.__exit__(*exc)
-        return False
-
-
-def _progress_bar(enabled: bool, total: int, completed: int) -> _Bar:
-    return _Bar(enabled, total, completed)

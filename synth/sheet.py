@@ -1,7 +1,16 @@
-"""Contact sheets: tiles of a split with coloured instances, a class legend and OoS per tile."""
+"""Contact sheets: tiles of a split with coloured instances, a class legend and OoS per tile.
+
+A sheet is one PNG, claimed through :func:`clutterkit.outdir.claim_file`: never written
+inside a folder clutterkit wrote (a dataset's ``images/``…), never over an existing file
+without ``--overwrite``, and ``--overwrite`` replaces only a sheet: every sheet carries the
+PNG text chunk :data:`SHEET_TEXT` (``tEXt`` keyword ``Software``), and a file without it is
+someone else's.
+"""
 
 from __future__ import annotations
 
+import struct
+import zlib
 from pathlib import Path
 
 import cv2
@@ -10,7 +19,12 @@ import numpy as np
 from clutterkit.dataset import Dataset, encode_png
 from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle
-from clutterkit.outdir import atomic_write_bytes
+from clutterkit.outdir import atomic_write_bytes, claim_file
+
+SHEET_TEXT = (b"Software", b"clutterkit show")
+"""The PNG ``tEXt`` chunk (keyword, text) that marks a contact sheet clutterkit wrote."""
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_IHDR_END = len(_PNG_SIGNATURE) + 8 + 13 + 4  # signature, IHDR (length, type, data, CRC)
 
 TILE = 256
 # Distinct class colours (RGB), cycled for datasets with many classes.
@@ -56,21 +70,62 @@ def _tile(ds: Dataset, image: dict, anns: list[dict]) -> np.ndarray:
     return canvas
 
 
+def with_sheet_mark(png: bytes) -> bytes:
+    """``png`` (a PNG file's bytes) with the :data:`SHEET_TEXT` chunk right after IHDR."""
+    if not png.startswith(_PNG_SIGNATURE):
+        raise ValueError("not PNG bytes")
+    data = SHEET_TEXT[0] + b"\x00" + SHEET_TEXT[1]
+    chunk = (struct.pack(">I", len(data)) + b"tEXt" + data
+             + struct.pack(">I", zlib.crc32(b"tEXt" + data)))
+    return png[:_IHDR_END] + chunk + png[_IHDR_END:]
+
+
+def is_sheet(path: str | Path) -> bool:
+    """Whether the file at ``path`` is a PNG carrying the :data:`SHEET_TEXT` chunk (read from
+    the chunks before the image data; the pixels are not decoded)."""
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(len(_PNG_SIGNATURE)) != _PNG_SIGNATURE:
+                return False
+            while True:
+                head = fh.read(8)
+                if len(head) < 8:
+                    return False
+                length, kind = struct.unpack(">I", head[:4])[0], head[4:]
+                if kind in (b"IDAT", b"IEND") or length > 1 << 20:
+                    return False
+                data = fh.read(length)
+                fh.read(4)  # CRC
+                if kind == b"tEXt" and data == SHEET_TEXT[0] + b"\x00" + SHEET_TEXT[1]:
+                    return True
+    except OSError:
+        return False
+
+
+MAX_TILES = 400
+"""Most tiles on one sheet (20 × 20 tiles of 256 px: a 5120 px square)."""
+
+
 def contact_sheet(root: str | Path, *, split: str = "train", num: int = 16,
-                  out: str | Path = "sheet.png") -> Path:
+                  out: str | Path = "sheet.png", overwrite: bool = False) -> Path:
     """Write a PNG contact sheet of the first ``num`` images of ``split``; returns its path.
 
     Tiles are 256 px; instances are tinted by class with white outlines; each tile's caption
     gives the image id, instance count, OoS (bbox/convex) and occlusion level (N/C). A legend
-    row names the classes.
+    row names the classes. ``out`` is refused inside a clutterkit folder, and when it exists
+    unless ``overwrite`` and it is a sheet (:func:`is_sheet`); checked before any drawing.
     """
+    if not 1 <= num <= MAX_TILES:
+        raise UserError(f"--num {num}: need 1 to {MAX_TILES} tiles")
     ds = Dataset(root)
-    if num < 1:
-        raise UserError(f"--num {num}: need at least 1 tile")
     coco = ds.coco(split)
     images = sorted(coco.dataset["images"], key=lambda i: i["id"])[:num]
     if not images:
         raise UserError(f"{root}: split {split!r} has no images")
+    out = claim_file(out, overwrite=overwrite, inputs=[root])
+    if out.exists() and not is_sheet(out):
+        raise UserError(f"--out {out}: exists and is not a contact sheet clutterkit wrote; "
+                        "refusing to replace it (choose another file)")
     cols = int(np.ceil(np.sqrt(len(images))))
     rows = int(np.ceil(len(images) / cols))
     things = [c for c in ds.categories if c.get("isthing", 1)]
@@ -88,6 +143,5 @@ def contact_sheet(root: str | Path, *, split: str = "train", num: int = 16,
         cv2.rectangle(sheet, (x, y), (x + 14, y + 14), class_colour(cat["id"]), -1)
         cv2.putText(sheet, cat["name"], (x + 20, y + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.42,
                     (235, 235, 235), 1, cv2.LINE_AA)
-    out = Path(out)
-    atomic_write_bytes(out, encode_png(sheet))
+    atomic_write_bytes(out, with_sheet_mark(encode_png(sheet)))
     return out

@@ -20,7 +20,8 @@ def test_workers_do_not_change_bytes(tmp_path):
     generate(tmp_path / "w1", workers=1)
     generate(tmp_path / "w2", workers=2)
     one, two = tree_digest(tmp_path / "w1"), tree_digest(tmp_path / "w2")
-    assert len(one) == 2 * NUM + 8  # images, panoptic PNGs, 6 JSON, manifest, card
+    # images, panoptic PNGs, 6 JSON, manifest, card, the outdir marker
+    assert len(one) == 2 * NUM + 9 and ".clutterkit.json" in one
     assert one == two
     assert check(tmp_path / "w1") == []
 
@@ -34,7 +35,9 @@ def test_shards_merged_equal_one_run(tmp_path):
     generate(tmp_path / "s2", shard=(2, 2))
     merge([tmp_path / "s1", tmp_path / "s2"], tmp_path / "merged")
     write_card(tmp_path / "merged")
-    assert tree_digest(tmp_path / "full") == tree_digest(tmp_path / "merged")
+    full = tree_digest(tmp_path / "full")
+    full.pop(".clutterkit.json")  # the library merge claims no folder: no outdir marker
+    assert full == tree_digest(tmp_path / "merged")
 
 
 def test_interrupted_run_resumed_equals_one_run(tmp_path):
@@ -80,6 +83,12 @@ def test_overwrite_replaces_only_datasets(tmp_path):
     with pytest.raises(UserError, match="refusing"):
         generate(other, overwrite=True)
     assert (other / "notes.txt").read_text() == "precious"
+    # a user's file put into a dataset folder is not the dataset's to delete
+    (tmp_path / "d" / "notes.txt").write_text("mine")
+    with pytest.raises(UserError, match="did not write there"):
+        generate(tmp_path / "d", overwrite=True)
+    assert (tmp_path / "d" / "notes.txt").read_text() == "mine"
+    assert check(tmp_path / "d") == []
 
 
 def test_splits_are_8_1_1_and_shards_partition():
