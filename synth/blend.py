@@ -11,7 +11,8 @@ distractor objects teach a model what not to detect. Here:
   kernel, ``m`` the mask), so its edge fades over the kernel's radius and its colour never
   bleeds darker or lighter than the instance itself; ``poisson`` is OpenCV's
   ``seamlessClone`` (``NORMAL_CLONE``) of the instance into the image, which changes pixels
-  inside the mask only. One mode per instance, drawn with :class:`BlendConfig`'s weights.
+  inside the mask and a 4-px ring around it only. One mode per instance, drawn with
+  :class:`BlendConfig`'s weights.
 - **Truncation**: an instance placed across the border keeps only its part inside the image
   (:func:`clutterkit.synth.cuttings.clip_cutout`).
 - **Distractors** are pasted on the background before any instance, so they never hide an
@@ -32,6 +33,9 @@ from clutterkit.errors import UserError
 from clutterkit.synth.cuttings import Cutout
 
 BLEND_MODES = ("none", "gaussian", "box", "motion", "poisson")
+POISSON_RING_PX = 4
+"""Pixels around the mask that Poisson blending clones too (and may change): one more than
+the 3 px OpenCV's ``seamlessClone`` erodes its mask by."""
 
 
 @dataclass
@@ -82,9 +86,10 @@ class TruncationConfig:
 
     rate: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
     """Probability that an instance is placed across a random image edge (0 = never)."""
-    max_fraction: float = field(default=0.3, metadata={"min": 0.0, "max": 0.9})
+    max_fraction: float = field(default=0.25, metadata={"min": 0.0, "max": 0.9})
     """Most of its mask's pixels that may lie outside the image; the share cut off is drawn
-    uniformly in [0, max_fraction] and met from below, column (or row) by column."""
+    uniformly in [0, max_fraction] and met from below, column (or row) by column (the peer's
+    MAX_TRUNCATION_FRACTION is 0.25)."""
 
 
 @dataclass
@@ -215,23 +220,34 @@ def _soft(image: np.ndarray, cut: Cutout, y: int, x: int, kernel: np.ndarray) ->
 
 def _poisson(region: np.ndarray, cut: Cutout) -> None:
     """Poisson-blend ``cut`` into ``region`` (its window, RGB uint8, in place) with
-    ``cv2.seamlessClone``: the instance's gradients inside its mask, the region's colours on
-    the mask's boundary; pixels outside the mask are left as they were. Both are padded by 2 px (edge pixels repeated) so a mask touching
-    its window (or the image border) stays inside OpenCV's working rectangle."""
-    pad = 2
-    source = region.copy()
+    ``cv2.seamlessClone`` (``NORMAL_CLONE``).
+
+    The source is the instance on a flat surround of the window's mean surface colour, the
+    cloned area the mask grown by :data:`POISSON_RING_PX` (OpenCV erodes it by 3 px first).
+    So the instance keeps its own gradients and its contrast against the mean surface, while
+    the surface's own variation (lighting ramps, mottling) is carried smoothly across it and
+    the seam disappears. (Cloning the bare mask, as the peer does, lets OpenCV's erosion put
+    the boundary inside the instance, and a flat-coloured instance fades to the surface
+    colour: a label on pixels that show nothing.) Pixels beyond the ring stay as they were;
+    everything is padded (edge pixels repeated) so an instance touching its window or the
+    image border stays inside OpenCV's working rectangle."""
+    pad = POISSON_RING_PX + 2
+    outside = ~cut.mask
+    surround = region[outside].mean(axis=0) if outside.any() else region.reshape(-1, 3).mean(0)
+    source = np.empty_like(region)
+    source[:] = np.round(surround).astype(np.uint8)
     cv2.copyTo(cut.rgb, cut.mask.view(np.uint8), source)
     border = cv2.BORDER_REPLICATE
     dst = cv2.copyMakeBorder(region, pad, pad, pad, pad, border)
     src = cv2.copyMakeBorder(source, pad, pad, pad, pad, border)
     mask = cv2.copyMakeBorder(cut.mask.astype(np.uint8) * 255, pad, pad, pad, pad,
                               cv2.BORDER_CONSTANT)
+    mask = cv2.dilate(mask, np.ones((2 * POISSON_RING_PX + 1,) * 2, np.uint8))
+    keep = mask[pad:-pad, pad:-pad] > 0
     bx, by, bw, bh = cv2.boundingRect(mask)
     centre = (bx + bw // 2, by + bh // 2)  # seamlessClone puts the mask's box centre here
-    out = cv2.seamlessClone(src, dst, mask, centre, cv2.NORMAL_CLONE)  # zeroes mask's rim
-    # OpenCV re-solves the whole bounding box (off by a level or two outside the mask):
-    # keep its result inside the mask only.
-    np.copyto(region, out[pad:-pad, pad:-pad], where=cut.mask[..., None])
+    out = cv2.seamlessClone(src, dst, mask, centre, cv2.NORMAL_CLONE)  # (it edits mask)
+    np.copyto(region, out[pad:-pad, pad:-pad], where=keep[..., None])
 
 
 def truncated_position(rng: np.random.Generator, cut: Cutout, shape: tuple[int, int],

@@ -1,6 +1,6 @@
 # Cut-and-paste realism (Dwibedi et al., "Cut, Paste and Learn", ICCV 2017): every instance
 # pasted with one of five blendings (equal weights here), one in five run across the image
-# border (at most 30 % of it outside), and 2-6 unannotated distractors on the surface.
+# border (at most 25 % of it outside, as the peer), and 2-6 unannotated distractors on the surface.
 # Masks stay the exact pasted shapes. Use: --config configs/synth/plants_realism.yaml
 blend:
   none: 1.0
@@ -10,6 +10,6 @@ blend:
   poisson: 1.0
 truncation:
   rate: 0.2
-  max_fraction: 0.3
+  max_fraction: 0.25
 distractors:
   count: [2, 6]

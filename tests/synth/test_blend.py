@@ -57,8 +57,8 @@ def test_every_blend_mode_keeps_masks_exact(mode, index):
     amodal = [i.amodal for i in hard.instances]
     if mode == "none":
         assert not changed.any()
-    elif mode == "poisson":  # seamlessClone writes inside the masks only
-        assert changed.any() and not (changed & ~near(amodal, 0)).any()
+    elif mode == "poisson":  # seamlessClone writes inside the masks and a 4-px ring
+        assert changed.any() and not (changed & ~near(amodal, 4)).any()
     else:  # a blur reaches its kernel's radius (motion: up to 9 px at 640 -> 3 px here)
         assert changed.any() and not (changed & ~near(amodal, 5)).any()
 
