@@ -33,7 +33,7 @@ from clutterkit.evaluate.grasps import (
     rect_corners,
     rectangle_metric_grid,
 )
-from clutterkit.grasp.cip import CIPConfig
+from clutterkit.grasp.cip_config import CIPConfig
 from clutterkit.grasp.cli import grasps_on_ground_truth
 
 VARIANTS = {

@@ -10,9 +10,10 @@ order. It then times, in one run and interleaved (median of ``--repeats``):
 
 * **bare** pycocotools: ``COCO(instances.json)``, ``loadRes(results.json)``, ``COCOeval(segm)``
   evaluate + accumulate + summarize;
-* **ours, AP part**: reading the split and results (with their checks) and
+* **ours, AP part**: reading the split and results (:func:`clutterkit.evaluate.coco.
+  read_results`, with its checks, RLE strings included) and
   :func:`clutterkit.evaluate.quality.ap_tables` for ``segm`` (Table 1 rows, per class, PR
-  curves);
+  curves, formatted from the one COCOeval run of ``coco_eval``);
 * **ours, PQ**: :func:`clutterkit.evaluate.panoptic.panoptic_quality` over the PNGs.
 
 It prints the seconds, the ratio ours-AP / bare (target ≤ 1.2) and checks that both give
@@ -112,10 +113,11 @@ def bare_pycocotools(gt_file: Path, results_file: Path) -> float:
 
 def ours_ap(data: Path, pred: Path) -> float:
     from clutterkit.dataset import Dataset
-    from clutterkit.evaluate.quality import APConfig, ap_tables, load_results
+    from clutterkit.evaluate.coco import read_results
+    from clutterkit.evaluate.quality import APConfig, ap_tables
 
     gt = Dataset(data).load("test")
-    results = load_results(pred / "results.json", gt)
+    results = read_results(pred / "results.json", gt)
     return ap_tables(gt, results, APConfig(iou_types=["segm"]))["segm"]["overall"]["mean_050"]
 
 

@@ -1,34 +1,37 @@
-"""Minimal COCO evaluation: mask and box AP via pycocotools, quietly, with the empty cases legal.
+"""COCO AP and the results reader: the one home of both (DESIGN.md, "One home per shared concept").
 
-The one entry point is :func:`coco_eval`. It runs ``pycocotools.cocoeval.COCOeval`` and reads
-AP at every IoU threshold 0.50:0.05:0.95 straight from its ``precision`` array (the per-IoU
-mask AP of seed 000 Table 1, ``000_ab76e0d81fdef510.txt``), plus the headline numbers and AP
-per class. pycocotools' prints are swallowed.
+:func:`read_results` reads and checks ``P/results.json`` (or checks an in-memory list with
+:func:`check_results`) against the ground truth; :func:`coco_eval` runs pycocotools'
+``COCOeval`` on checked results and returns the headline numbers together with the
+``precision`` array they come from, so every table (training validation, ``predict --ap``,
+the report's seed 000 Table 1 rows and PR curves) is read from one COCOeval run.
 
 Results follow COCO's result format, one dict per detection::
 
     {"image_id": int,                 # an image id of the ground truth
      "category_id": int,              # the dataset's category id (not a model's 0..N-1 index)
-     "score": float,
-     "bbox": [x, y, w, h],            # pixels, xywh, needed for iou_type="bbox"
-     "segmentation": {"size": [H, W], "counts": str}}   # compressed RLE, for "segm"
+     "score": float,                  # finite
+     "bbox": [x, y, w, h],            # pixels, xywh, finite, w, h >= 0 (filled from the mask
+                                      # when absent)
+     "segmentation": {"size": [H, W], "counts": str}}   # compressed RLE of the image's size
 
-Returned metrics (a JSON-able dict; AP values are fractions in [0, 1])::
+:func:`coco_eval` returns a :class:`CocoMetrics` — a JSON-able dict (AP values are fractions
+in [0, 1]) that also carries the arrays as attributes::
 
     {"iou_type": "segm" | "bbox",
      "mAP": float,                    # mean over IoU 0.50:0.95, classes, area "all", maxDets
      "AP50": float, "AP75": float,
      "AP_by_iou": {"0.50": float, "0.55": float, ..., "0.95": float},
-     "AP_small": float | None, "AP_medium": float | None, "AP_large": float | None,
+     "AP_small": float, "AP_medium": float, "AP_large": float,
      "AR": float,                     # mean recall at maxDets over IoU and classes
      "per_class": [{"category_id": int, "name": str, "num_gt": int,
-                    "AP": float | None, "AP50": float | None}, ...],
+                    "AP": float, "AP50": float}, ...],
      "num_images": int, "num_gt": int, "num_results": int, "max_dets": int}
 
-A value is ``None`` where COCO leaves it undefined (no ground truth in that class or area
-range). With ground truth but no results every AP is 0.0 (pycocotools' ``loadRes`` would
-raise IndexError on an empty list; we never call it then). With no ground truth at all the
-headline values are ``None``.
+Every value is COCOeval's own: where COCOeval has no ground truth to score (a class or an
+area range without GT; its ``-1``) the value is ``None``; with ground truth and no results
+it is 0.0, the small/medium/large ranges included (an empty result list is scored by
+COCOeval against an empty detection set, not special-cased).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import io
+import math
 from pathlib import Path
 from typing import Any, Literal
 
@@ -43,11 +47,14 @@ import numpy as np
 
 from clutterkit.dataset import read_json
 from clutterkit.errors import UserError
+from clutterkit.masks import rle_bbox, rle_problems
 
 IOU_THRESHOLDS = tuple(round(0.5 + 0.05 * k, 2) for k in range(10))
 """The COCO IoU thresholds 0.50, 0.55, …, 0.95 (``COCOeval.params.iouThrs``)."""
 
 IouType = Literal["segm", "bbox"]
+AREA_RANGES = ("all", "small", "medium", "large")
+"""COCOeval's area ranges, the ``A`` axis of the precision array, in order."""
 
 
 @contextlib.contextmanager
@@ -60,8 +67,8 @@ def _quiet():
 def as_coco(gt: Any):
     """A ``pycocotools.coco.COCO`` from a COCO object, a COCO dict or a JSON file path.
 
-    A dict is deep-copied (the caller's dict is left as it was); ``info`` and ``licenses``
-    are added when missing (some pycocotools versions need ``info`` in ``loadRes``).
+    A dict is deep-copied (the caller's dict is left as it was; COCOeval writes ``ignore``
+    into GT entries); ``info`` and ``licenses`` are added when missing.
     """
     from pycocotools.coco import COCO
 
@@ -88,128 +95,215 @@ def as_coco(gt: Any):
     return coco
 
 
-def load_results(coco_gt, results: list[dict], iou_type: IouType = "segm"):
-    """``coco_gt.loadRes`` on copies of ``results``, quietly; checks ids before pycocotools does.
+# ----------------------------------------------------------------------------- results
 
-    For ``"segm"`` the ``bbox`` key is dropped so pycocotools takes the detection's area
-    from its mask (with both keys, ``loadRes`` uses the box area for the area ranges). Raises
-    :class:`UserError` on an empty list (there is nothing to load), on image ids absent from
-    the ground truth, and on category ids the ground truth does not have.
+
+def _finite_number(value: Any) -> bool:
+    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value))
+
+
+def _is_id(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def check_results(results: Any, gt: dict, *, where: str = "results",
+                  need_masks: bool = False) -> list[dict]:
+    """Check COCO results against the GT instances dict ``gt``; return them with ``bbox``
+    filled from the mask where it is absent (the entries are updated in place).
+
+    Each entry needs ``image_id`` (an image of ``gt``), ``category_id`` (a category of
+    ``gt``), a finite ``score``, and ``bbox`` (4 finite numbers, w, h >= 0) or
+    ``segmentation`` (compressed RLE of the image's size whose counts parse and cover the
+    image: checked in numpy by :func:`clutterkit.masks.rle_problems` before pycocotools sees
+    it, so a garbage string cannot hang it); ``segmentation`` is required when
+    ``need_masks``. An empty list is valid (a model with no detections). Raises
+    :class:`UserError` naming ``where``, the entry and the field.
     """
-    if not results:
-        raise UserError("no results to load (an empty result list scores AP 0; "
-                        "coco_eval handles it without loadRes)")
-    known_images = set(coco_gt.getImgIds())
-    known_cats = set(coco_gt.getCatIds())
-    key = "segmentation" if iou_type == "segm" else "bbox"
-    copies = []
-    for k, r in enumerate(results):
-        if r.get("image_id") not in known_images:
-            raise UserError(f"result {k}: image_id {r.get('image_id')!r} is not an image of the "
-                            "ground truth (use the dataset's image ids)")
-        if r.get("category_id") not in known_cats:
-            raise UserError(f"result {k}: category_id {r.get('category_id')!r} is not a category "
-                            f"of the ground truth (valid: {sorted(known_cats)})")
-        if key not in r:
-            raise UserError(f"result {k}: no {key!r} field, needed for iou_type={iou_type!r}")
-        item = {f: r[f] for f in ("image_id", "category_id", "score")}
-        item[key] = r[key]
-        copies.append(item)
-    with _quiet():
-        return coco_gt.loadRes(copies)
+    if not isinstance(results, list):
+        raise UserError(f"{where}: expected a JSON list of detections, got "
+                        f"{type(results).__name__}")
+    sizes = {img["id"]: (img["height"], img["width"]) for img in gt["images"]}
+    cat_ids = {c["id"] for c in gt["categories"]}
+    by_size: dict[tuple[int, int], list[int]] = {}
+    for k, det in enumerate(results):
+        if not isinstance(det, dict):
+            raise UserError(f"{where}: entry {k} is not an object")
+        for key in ("image_id", "category_id", "score"):
+            if key not in det:
+                raise UserError(f"{where}: entry {k} has no {key!r}")
+        if not _is_id(det["image_id"]) or det["image_id"] not in sizes:
+            raise UserError(f"{where}: entry {k} has image_id {det['image_id']!r}, which is not "
+                            f"an image of the ground truth ({len(sizes)} images); predict on "
+                            "the same --data and --split")
+        if not _is_id(det["category_id"]) or det["category_id"] not in cat_ids:
+            raise UserError(f"{where}: entry {k} has category_id {det['category_id']!r}; the "
+                            f"ground truth's categories are {sorted(cat_ids)} (use the "
+                            "dataset's ids, not 0-based indices)")
+        if not _finite_number(det["score"]):
+            raise UserError(f"{where}: entry {k} has score {det['score']!r}; expected a finite "
+                            "number")
+        seg = det.get("segmentation")
+        if seg is None and need_masks:
+            raise UserError(f"{where}: entry {k} has no 'segmentation' (compressed RLE); "
+                            "write masks with clutterkit predict")
+        if seg is not None:
+            by_size.setdefault(sizes[det["image_id"]], []).append(k)
+        if "bbox" in det:
+            box = det["bbox"]
+            if (not isinstance(box, list) or len(box) != 4
+                    or not all(_finite_number(v) for v in box) or box[2] < 0 or box[3] < 0):
+                raise UserError(f"{where}: entry {k} bbox {str(box)[:60]} is not [x, y, w, h] "
+                                "of 4 finite numbers with w, h >= 0")
+        elif seg is None:
+            raise UserError(f"{where}: entry {k} has neither 'bbox' nor 'segmentation'")
+    # Masks are checked in one batch per image size, before any of them is decoded.
+    bad = []
+    for size, entries in by_size.items():
+        problems = rle_problems([results[k]["segmentation"] for k in entries], size)
+        bad += [(k, p) for k, p in zip(entries, problems, strict=True) if p is not None]
+    if bad:
+        k, problem = min(bad)
+        raise UserError(f"{where}: entry {k} segmentation {problem}")
+    for det in results:
+        if "bbox" not in det:
+            det["bbox"] = rle_bbox(det["segmentation"])
+    return results
 
 
-def _mean_valid(values: np.ndarray) -> float | None:
+def read_results(path: Path | str, gt: dict, *, need_masks: bool = False) -> list[dict]:
+    """Read ``P/results.json`` and check it against the GT instances dict ``gt`` (see
+    :func:`check_results`). Raises :class:`UserError` naming the file when it is missing,
+    not JSON, or an entry is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: missing (expected the results.json `clutterkit predict` "
+                        "writes)")
+    return check_results(read_json(path), gt, where=str(path), need_masks=need_masks)
+
+
+# ----------------------------------------------------------------------------- AP
+
+
+class CocoMetrics(dict):
+    """The JSON-able metrics of :func:`coco_eval` (module docstring), plus COCOeval's arrays.
+
+    Attributes (not dict items, so ``json.dumps`` writes only the summary):
+    ``precision`` float64 [T=10, R=101, K, A=4, M=3] and ``recall`` [T, K, A, M]
+    (``COCOeval.eval``; -1 where there is no GT), ``cat_ids`` (the K category ids, in the
+    array's order), ``iou_thresholds`` (T,), ``recall_thresholds`` (R,), ``area_ranges``
+    (the A names) and ``max_dets`` (M,). The last maxDets entry is the one reported.
+    """
+
+    precision: np.ndarray
+    recall: np.ndarray
+    cat_ids: list[int]
+    iou_thresholds: np.ndarray
+    recall_thresholds: np.ndarray
+
+
+def mean_valid(values: np.ndarray) -> float | None:
+    """The mean of the entries > -1 of a COCOeval array (None when there are none)."""
     valid = values[values > -1]
     return float(valid.mean()) if valid.size else None
 
 
+def _empty_detections(coco_gt):
+    from pycocotools.coco import COCO
+
+    coco = COCO()
+    coco.dataset = {"images": coco_gt.dataset["images"], "annotations": [],
+                    "categories": coco_gt.dataset["categories"]}
+    with _quiet():
+        coco.createIndex()
+    return coco
+
+
+def _load_detections(coco_gt, results: list[dict], iou_type: IouType):
+    """``loadRes`` on copies holding only the fields COCOeval reads. For ``"segm"`` the box
+    is left out so pycocotools takes a detection's area from its mask (with a box,
+    ``loadRes`` uses the box area for the area ranges)."""
+    if not results:
+        return _empty_detections(coco_gt)
+    key = "segmentation" if iou_type == "segm" else "bbox"
+    copies = []
+    for k, r in enumerate(results):
+        if key not in r:
+            raise UserError(f"result {k}: no {key!r} field, needed for iou_type={iou_type!r}")
+        copies.append({"image_id": r["image_id"], "category_id": r["category_id"],
+                       "score": r["score"], key: r[key]})
+    with _quiet():
+        return coco_gt.loadRes(copies)
+
+
 def coco_eval(gt: Any, results: list[dict], iou_type: IouType = "segm", *,
-              max_dets: int = 100, img_ids: list[int] | None = None) -> dict:
+              max_dets: int = 100, img_ids: list[int] | None = None) -> CocoMetrics:
     """COCO AP of ``results`` against ground truth ``gt`` (see the module docstring).
 
     ``gt``: a COCO dict, a ``pycocotools`` COCO, or a path to an instances JSON.
-    ``results``: COCO result dicts (may be empty). ``iou_type``: ``"segm"`` (mask AP) or
-    ``"bbox"``. ``max_dets``: detections kept per image (COCO's 100 by default; cluttered bins
-    may need more). ``img_ids``: evaluate only these images (default: every GT image).
-    Returns the metrics dict of the module docstring.
+    ``results``: COCO result dicts (may be empty), checked by :func:`check_results`
+    (an image id the GT lacks is an error). ``iou_type``: ``"segm"`` (mask AP) or
+    ``"bbox"``. ``max_dets``: detections kept per image (COCO's 100 by default; cluttered
+    bins may need more). ``img_ids``: evaluate only these GT images (default: all); results
+    on other GT images are left out. Returns a :class:`CocoMetrics`.
     """
     if iou_type not in ("segm", "bbox"):
         raise UserError(f"iou_type {iou_type!r}: expected 'segm' or 'bbox'")
     from pycocotools.cocoeval import COCOeval
 
     coco_gt = as_coco(gt)
-    images = list(img_ids) if img_ids is not None else sorted(coco_gt.getImgIds())
+    check_results(results, coco_gt.dataset)
+    known = set(coco_gt.getImgIds())
+    images = sorted(known) if img_ids is None else list(img_ids)
+    unknown = [i for i in images if i not in known]
+    if unknown:
+        raise UserError(f"img_ids: image id {unknown[0]!r} is not an image of the ground truth")
     image_set = set(images)
+    results = [r for r in results if r["image_id"] in image_set]
     cat_ids = sorted(coco_gt.getCatIds())
     names = {c["id"]: c.get("name", str(c["id"])) for c in coco_gt.dataset["categories"]}
-    gt_anns = [a for a in coco_gt.dataset["annotations"]
-               if a["image_id"] in image_set and not a.get("iscrowd", 0)]
-    num_gt = {c: 0 for c in cat_ids}
-    for a in gt_anns:
-        num_gt[a["category_id"]] = num_gt.get(a["category_id"], 0) + 1
-    results = [r for r in results if r.get("image_id") in image_set]
+    num_gt = dict.fromkeys(cat_ids, 0)
+    for a in coco_gt.dataset["annotations"]:
+        if a["image_id"] in image_set and not a.get("iscrowd", 0):
+            num_gt[a["category_id"]] += 1
 
-    metrics: dict[str, Any] = {"iou_type": iou_type, "num_images": len(images),
-                               "num_gt": len(gt_anns), "num_results": len(results),
-                               "max_dets": int(max_dets)}
-    if not gt_anns:
-        metrics.update(_undefined())
-        metrics["per_class"] = [{"category_id": c, "name": names[c], "num_gt": 0, "AP": None,
-                                 "AP50": None} for c in cat_ids]
-        return metrics
-    if not results:
-        metrics.update(_zeros())
-        metrics["per_class"] = [{"category_id": c, "name": names[c], "num_gt": num_gt[c],
-                                 "AP": 0.0 if num_gt[c] else None,
-                                 "AP50": 0.0 if num_gt[c] else None} for c in cat_ids]
-        return metrics
-
-    coco_dt = load_results(coco_gt, results, iou_type)
-    evaluator = COCOeval(coco_gt, coco_dt, iouType=iou_type)
+    evaluator = COCOeval(coco_gt, _load_detections(coco_gt, results, iou_type), iouType=iou_type)
     evaluator.params.imgIds = images
     evaluator.params.maxDets = [1, 10, int(max_dets)]
-    with _quiet():
-        evaluator.evaluate()
-        evaluator.accumulate()
-    precision = evaluator.eval["precision"]  # [T=10, R=101, K, A=4 (all,s,m,l), M=3]
-    recall = evaluator.eval["recall"]  # [T, K, A, M]
+    shape = (len(evaluator.params.iouThrs), len(evaluator.params.recThrs), len(cat_ids),
+             len(AREA_RANGES), 3)
+    if images:
+        with _quiet():
+            evaluator.evaluate()
+            evaluator.accumulate()
+        precision, recall = evaluator.eval["precision"], evaluator.eval["recall"]
+    else:  # COCOeval's accumulate refuses an empty image list; nothing is scored
+        precision = np.full(shape, -1.0)
+        recall = np.full((shape[0], shape[2], shape[3], shape[4]), -1.0)
     thresholds = [round(float(t), 2) for t in evaluator.params.iouThrs]
-    area_all, last = 0, -1
-    by_iou = {f"{t:.2f}": _mean_valid(precision[i, :, :, area_all, last])
+    by_iou = {f"{t:.2f}": mean_valid(precision[i, :, :, 0, -1])
               for i, t in enumerate(thresholds)}
-    i50 = int(np.argmin(np.abs(np.array(thresholds) - 0.5)))
-    i75 = int(np.argmin(np.abs(np.array(thresholds) - 0.75)))
-    metrics.update({
-        "mAP": _mean_valid(precision[:, :, :, area_all, last]),
-        "AP50": by_iou[f"{thresholds[i50]:.2f}"],
-        "AP75": by_iou[f"{thresholds[i75]:.2f}"],
-        "AP_by_iou": by_iou,
-        "AP_small": _mean_valid(precision[:, :, :, 1, last]),
-        "AP_medium": _mean_valid(precision[:, :, :, 2, last]),
-        "AP_large": _mean_valid(precision[:, :, :, 3, last]),
-        "AR": _mean_valid(recall[:, :, area_all, last]),
-    })
-    per_class = []
-    for k, c in enumerate(evaluator.params.catIds):
-        per_class.append({"category_id": int(c), "name": names.get(c, str(c)),
-                          "num_gt": int(num_gt.get(c, 0)),
-                          "AP": _mean_valid(precision[:, :, k, area_all, last]),
-                          "AP50": _mean_valid(precision[i50, :, k, area_all, last])})
-    metrics["per_class"] = per_class
+    i50 = thresholds.index(0.5)
+    metrics = CocoMetrics({
+        "iou_type": iou_type,
+        "mAP": mean_valid(precision[:, :, :, 0, -1]),
+        "AP50": by_iou["0.50"], "AP75": by_iou["0.75"], "AP_by_iou": by_iou,
+        "AP_small": mean_valid(precision[:, :, :, 1, -1]),
+        "AP_medium": mean_valid(precision[:, :, :, 2, -1]),
+        "AP_large": mean_valid(precision[:, :, :, 3, -1]),
+        "AR": mean_valid(recall[:, :, 0, -1]),
+        "per_class": [{"category_id": int(c), "name": names.get(c, str(c)),
+                       "num_gt": int(num_gt[c]),
+                       "AP": mean_valid(precision[:, :, k, 0, -1]),
+                       "AP50": mean_valid(precision[i50, :, k, 0, -1])}
+                      for k, c in enumerate(cat_ids)],
+        "num_images": len(images), "num_gt": int(sum(num_gt.values())),
+        "num_results": len(results), "max_dets": int(max_dets)})
+    metrics.precision, metrics.recall = precision, recall
+    metrics.cat_ids = [int(c) for c in cat_ids]
+    metrics.iou_thresholds = np.asarray(evaluator.params.iouThrs, np.float64)
+    metrics.recall_thresholds = np.asarray(evaluator.params.recThrs, np.float64)
     return metrics
-
-
-def _undefined() -> dict:
-    return {"mAP": None, "AP50": None, "AP75": None,
-            "AP_by_iou": {f"{t:.2f}": None for t in IOU_THRESHOLDS},
-            "AP_small": None, "AP_medium": None, "AP_large": None, "AR": None}
-
-
-def _zeros() -> dict:
-    return {"mAP": 0.0, "AP50": 0.0, "AP75": 0.0,
-            "AP_by_iou": {f"{t:.2f}": 0.0 for t in IOU_THRESHOLDS},
-            "AP_small": None, "AP_medium": None, "AP_large": None, "AR": 0.0}
 
 
 def format_ap_table(metrics: dict) -> str:

@@ -3,8 +3,8 @@
 For each GT *priority* cucumber (annotation ``priority`` true; every annotation when the
 dataset carries no ``priority`` field) matched to a prediction (best-match mask IoU > 0.5,
 :func:`clutterkit.evaluate.quality.match_predictions`), the grab line is computed from the
-predicted mask with the seed's method (``clutterkit.grasp.grabline``, the cucumber issue) and
-compared with a reference line:
+predicted mask with the seed's method (:func:`clutterkit.grasp.grabline.grab_line_from_mask`)
+and compared with a reference line:
 
 * position error ``Δd = sqrt((u_p − u_g)² + (v_p − v_g)²)`` between the grab positions
   (the line midpoints), pixels (Eq. 14);
@@ -20,14 +20,13 @@ errors in 2.5° bins over 0–60°; the text quotes the share under 10 px.
 
 from __future__ import annotations
 
-import importlib
-import inspect
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from clutterkit.errors import UserError
+from clutterkit.grasp.grabline import GrabLine, grab_line_from_mask
 from clutterkit.masks import decode_rle
 
 
@@ -35,84 +34,53 @@ from clutterkit.masks import decode_rle
 class GrabLineConfig:
     """Settings of the grab-line accuracy (seed 000 section 3.3.2)."""
 
-    position_bin_px: float = 5.0
+    position_bin_px: float = field(default=5.0, metadata={"min": 1e-6})
     """Fig. 11 bin width: 5 px."""
-    position_range_px: float = 100.0
+    position_range_px: float = field(default=100.0, metadata={"min": 1e-6})
     """Fig. 11 range: 0–100 px (20 bins)."""
-    angle_bin_deg: float = 2.5
+    angle_bin_deg: float = field(default=2.5, metadata={"min": 1e-6})
     """Fig. 12 bin width: 2.5°."""
-    angle_range_deg: float = 60.0
+    angle_range_deg: float = field(default=60.0, metadata={"min": 1e-6, "max": 90.0})
     """Fig. 12 range: 0–60° (24 bins)."""
-    good_position_px: float = 10.0
+    good_position_px: float = field(default=10.0, metadata={"min": 0.0})
     """The text's 'position error less than 10 pixels' share."""
 
 
-def grab_line_function() -> Callable | None:
-    """The mask → grab line function of ``clutterkit.grasp.grabline``, or None when absent."""
+@dataclass(frozen=True)
+class LinePose:
+    """Where a grab line is: ``center`` (u, v) px (the grab position, Eq. 5) and
+    ``angle_deg``, the line's direction in :class:`clutterkit.grasp.grabline.GrabLine`'s
+    convention (degrees in [0, 180), counter-clockwise from +u on screen)."""
+
+    center: tuple[float, float]
+    angle_deg: float
+
+
+def pose_of_line(line: GrabLine) -> LinePose:
+    """The :class:`LinePose` of a grab line drawn on a mask."""
+    return LinePose((float(line.center[0]), float(line.center[1])), float(line.angle_deg))
+
+
+def pose_of_annotation(ann: dict) -> LinePose | None:
+    """The :class:`LinePose` of a cucumber annotation's GT ``grasp`` (its ``center`` and
+    ``angle_deg``, written by the cucumber generator in the GrabLine convention), or None
+    when the annotation has no grab line (``grasp`` null or absent). A ``grasp`` without
+    those fields raises :class:`UserError` naming the annotation."""
+    grasp = ann.get("grasp")
+    if grasp is None:
+        return None
     try:
-        module = importlib.import_module("clutterkit.grasp.grabline")
-    except ImportError:
-        return None
-    for name in ("grab_line", "grab_line_from_mask", "grabline_from_mask", "compute_grab_line"):
-        fn = getattr(module, name, None)
-        if callable(fn):
-            return fn
-    return None
-
-
-def _get(obj, *names):
-    for name in names:
-        if isinstance(obj, dict) and obj.get(name) is not None:
-            return obj[name]
-        if not isinstance(obj, dict) and getattr(obj, name, None) is not None:
-            return getattr(obj, name)
-    return None
-
-
-def line_center_angle(line) -> tuple[tuple[float, float], float] | None:
-    """``((u, v), θ°)`` of a grab line given as a dict or object.
-
-    Accepted fields: two endpoints (``points``/``endpoints`` ``[[u1, v1], [u2, v2]]`` or
-    ``p1``/``p2``, pixels), from which the angle to the u-axis (image axes, v down) follows,
-    plus an optional centre (``center``/``centre``/``midpoint``/``grab_point``; default: the
-    endpoints' midpoint); or, without endpoints, a centre and an angle (``angle_deg``/
-    ``theta_deg``/``angle``, degrees). Angles are compared modulo 180°, so the v-up/v-down
-    choice only matters when the two lines are given in different forms.
-    Returns None for None or a line without the fields (e.g. "no grab line").
-    """
-    if line is None:
-        return None
-    points = _get(line, "points", "endpoints", "image_points")
-    if points is None and _get(line, "p1") is not None and _get(line, "p2") is not None:
-        points = [_get(line, "p1"), _get(line, "p2")]
-    center = _get(line, "center", "centre", "midpoint", "grab_point")
-    angle = _get(line, "angle_deg", "theta_deg", "image_angle_deg", "angle")
-    if points is not None and len(points) == 2:
-        # With endpoints, the angle always comes from them (image axes, v down), so the
-        # predicted and reference lines share one convention whatever each one stores.
-        (u1, v1), (u2, v2) = [tuple(map(float, p[:2])) for p in points]
-        if center is None:
-            center = ((u1 + u2) / 2.0, (v1 + v2) / 2.0)
-        angle = math.degrees(math.atan2(v2 - v1, u2 - u1))
-    if center is None or angle is None:
-        return None
-    return (float(center[0]), float(center[1])), float(angle)
+        center, angle = grasp["center"], grasp["angle_deg"]
+        return LinePose((float(center[0]), float(center[1])), float(angle))
+    except (KeyError, TypeError, IndexError, ValueError):
+        raise UserError(f"annotation {ann.get('id')}: 'grasp' is not a cucumber grab line "
+                        "(needs 'center' [u, v] and 'angle_deg')") from None
 
 
 def angle_error_deg(a: float, b: float) -> float:
     """|a − b| for undirected line angles in degrees, folded into [0, 90]."""
     d = abs(a - b) % 180.0
     return min(d, 180.0 - d)
-
-
-def _line_of_mask(fn: Callable, mask: np.ndarray):
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        params = {}
-    if "depth" in params and params["depth"].default is inspect.Parameter.empty:
-        return fn(mask, None)
-    return fn(mask)
 
 
 def _stats(values: list[float], bin_width: float, top: float) -> dict:
@@ -133,8 +101,8 @@ def grab_line_accuracy(manifest: dict, gt: dict, results: list[dict], matches: l
 
     ``manifest``: the dataset's ``dataset.json``; ``gt``: COCO instances of the split;
     ``results``: checked COCO results; ``matches``: per-GT best matches (``match_predictions``).
-    Returns ``{"applicable": False, "reason": …}`` for a non-cucumber dataset or when
-    ``clutterkit.grasp.grabline`` is missing, else ``{"applicable": True, "num_priority",
+    Returns ``{"applicable": False, "reason": …}`` for a non-cucumber dataset, else
+    ``{"applicable": True, "num_priority",
     "num_matched", "num_without_line", "references": {"annotation"|"gt_mask": {"position_px":
     stats, "angle_deg": stats, "share_position_below_px", "pairs": [...]}}}``.
     """
@@ -143,11 +111,6 @@ def grab_line_accuracy(manifest: dict, gt: dict, results: list[dict], matches: l
         return {"applicable": False,
                 "reason": f"grab lines are scored on cucumber datasets; this one was made by "
                           f"{manifest.get('generator')!r}"}
-    fn = grab_line_function()
-    if fn is None:
-        return {"applicable": False,
-                "reason": "clutterkit.grasp.grabline (the mask → grab line method) is not "
-                          "installed"}
     anns = {a["id"]: a for a in gt["annotations"]}
     has_priority = any("priority" in a for a in gt["annotations"])
     priority = [m for m in matches
@@ -157,19 +120,19 @@ def grab_line_accuracy(manifest: dict, gt: dict, results: list[dict], matches: l
     without_line = 0
     for m in matched:
         ann = anns[m["ann_id"]]
-        pred_line = line_center_angle(_line_of_mask(
-            fn, decode_rle(results[m["pred_index"]]["segmentation"])))
+        pred_line = grab_line_from_mask(decode_rle(results[m["pred_index"]]["segmentation"]))
         if pred_line is None:
             without_line += 1
             continue
-        references = {"annotation": line_center_angle(ann.get("grasp")),
-                      "gt_mask": line_center_angle(_line_of_mask(fn, decode_rle(
-                          ann["segmentation"])))}
+        pred = pose_of_line(pred_line)
+        gt_line = grab_line_from_mask(decode_rle(ann["segmentation"]))
+        references = {"annotation": pose_of_annotation(ann),
+                      "gt_mask": None if gt_line is None else pose_of_line(gt_line)}
         for name, ref in references.items():
             if ref is None:
                 continue
-            (up, vp), tp = pred_line
-            (ug, vg), tg = ref
+            (up, vp), tp = pred.center, pred.angle_deg
+            (ug, vg), tg = ref.center, ref.angle_deg
             pairs[name].append({"ann_id": m["ann_id"], "image_id": m["image_id"],
                                 "position_px": round(math.hypot(up - ug, vp - vg), 6),
                                 "angle_deg": round(angle_error_deg(tp, tg), 6)})

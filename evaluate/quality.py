@@ -3,12 +3,11 @@
 Seed ``000_ab76e0d81fdef510.txt`` section 3.1 measures "mask AP and mask quality":
 
 * **Table 1 / Fig. 7b** — mask AP at each IoU threshold 0.50:0.05:0.95, ``Mean@0.50`` (the
-  mean over 0.50–0.95, COCO's AP) and ``Mean@0.80`` (the mean over 0.80–0.95). We compute
-  them from pycocotools' ``COCOeval.eval["precision"]`` (shape [T, R, K, A, M]; area range
-  "all", the last maxDets), per class and overall, for masks and boxes, plus the
-  precision–recall curves. A class with no GT is -1 in pycocotools and is left out of the
-  means (``None`` here); no detections at all give AP 0 (pycocotools' ``loadRes`` would raise
-  IndexError on an empty list).
+  mean over 0.50–0.95, COCO's AP) and ``Mean@0.80`` (the mean over 0.80–0.95), formatted
+  from the precision array :func:`clutterkit.evaluate.coco.coco_eval` returns (shape
+  [T, R, K, A, M]; area range "all", the last maxDets), per class and overall, for masks
+  and boxes, plus the precision–recall curves. A class with no GT is -1 in pycocotools and
+  is left out of the means (``None`` here); no detections at all give COCOeval's AP 0.
 * **Table 2 / Fig. 8** — per GT instance the best-match mask IoU (Eq. 12; the highest IoU with
   a same-class prediction scoring at least ``score_threshold``, 0 when there is none), its
   mean, standard deviation, box plot and histogram; the ratio of continuity (Eq. 13: share of
@@ -23,8 +22,6 @@ Masks are COCO compressed RLE (``counts`` str); boxes are ``[x, y, w, h]`` pixel
 
 from __future__ import annotations
 
-import contextlib
-import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,12 +30,10 @@ import cv2
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from clutterkit.dataset import read_json, read_results
+from clutterkit.dataset import read_json
 from clutterkit.errors import UserError
+from clutterkit.evaluate.coco import coco_eval, mean_valid
 from clutterkit.masks import decode_rle, rle_bytes
-
-IOU_THRESHOLDS = tuple(round(0.5 + 0.05 * i, 2) for i in range(10))
-"""COCO's IoU thresholds 0.50:0.05:0.95 (seed 000 Table 1 columns)."""
 
 
 @dataclass
@@ -72,67 +67,24 @@ class APConfig:
     """Which COCOeval iouTypes to run: ``segm`` (mask AP) and/or ``bbox`` (box AP)."""
 
 
-# ----------------------------------------------------------------------------- results I/O
-
-
-def load_results(path: Path, gt: dict) -> list[dict]:
-    """Read and check a COCO results file against the GT instances JSON ``gt``.
-
-    See :func:`clutterkit.dataset.read_results`; an empty list is a valid result.
-    """
-    return read_results(path, gt["images"], gt["categories"])
-
-
 # ----------------------------------------------------------------------------- AP (Table 1)
-
-
-def _quiet_coco(dataset: dict):
-    from pycocotools.coco import COCO
-
-    coco = COCO()
-    coco.dataset = dataset
-    with contextlib.redirect_stdout(io.StringIO()):
-        coco.createIndex()
-    return coco
-
-
-def run_cocoeval(coco_gt, coco_dt, iou_type: str, max_detections: int = 100):
-    """Run pycocotools' ``COCOeval`` (evaluate + accumulate, quietly) and return it.
-
-    ``coco_gt``/``coco_dt``: pycocotools ``COCO`` objects (``coco_dt`` from ``loadRes``);
-    ``iou_type``: ``"segm"`` or ``"bbox"``. ``maxDets`` is ``[1, 10, max_detections]``.
-    """
-    from pycocotools.cocoeval import COCOeval
-
-    evaluator = COCOeval(coco_gt, coco_dt, iou_type)
-    evaluator.params.maxDets = [1, 10, int(max_detections)]
-    with contextlib.redirect_stdout(io.StringIO()):
-        evaluator.evaluate()
-        evaluator.accumulate()
-    return evaluator
-
-
-def _mean_valid(values: np.ndarray) -> float | None:
-    values = values[values > -1]
-    return float(values.mean()) if values.size else None
 
 
 def ap_table_from_precision(precision: np.ndarray, cat_ids: list[int],
                             iou_thresholds: np.ndarray) -> dict:
     """The seed 000 Table 1 rows from a COCOeval precision array.
 
-    ``precision``: float [T, R, K, A, M] (``COCOeval.eval["precision"]``; -1 = no GT);
-    area index 0 ("all") and the last maxDets are used. Returns ``{"overall": row,
-    "per_class": {cat_id: row}}`` with ``row = {"ap": {"0.50": AP, …, "0.95": AP},
-    "mean_050": AP[.50:.95], "mean_080": AP[.80:.95]}``; a value is None when no class in
-    it has GT.
+    ``precision``: float [T, R, K, A, M] (``CocoMetrics.precision``; -1 = no GT); area index
+    0 ("all") and the last maxDets are used. Returns ``{"overall": row, "per_class":
+    {cat_id: row}}`` with ``row = {"ap": {"0.50": AP, …, "0.95": AP}, "mean_050":
+    AP[.50:.95], "mean_080": AP[.80:.95]}``; a value is None when no class in it has GT.
     """
     p = precision[:, :, :, 0, -1]  # [T, R, K]
     hi = np.isclose(iou_thresholds, 0.8) | (iou_thresholds > 0.8)
 
     def row(block: np.ndarray) -> dict:
-        return {"ap": {f"{t:.2f}": _mean_valid(block[i]) for i, t in enumerate(iou_thresholds)},
-                "mean_050": _mean_valid(block), "mean_080": _mean_valid(block[hi])}
+        return {"ap": {f"{t:.2f}": mean_valid(block[i]) for i, t in enumerate(iou_thresholds)},
+                "mean_050": mean_valid(block), "mean_080": mean_valid(block[hi])}
 
     return {"overall": row(p),
             "per_class": {int(c): row(p[:, :, [k]]) for k, c in enumerate(cat_ids)}}
@@ -154,59 +106,30 @@ def pr_curves(precision: np.ndarray, recall_thresholds: np.ndarray,
     return {"recall": [round(float(r), 4) for r in recall_thresholds], "precision": curves}
 
 
-def _empty_ap(gt: dict) -> tuple[dict, dict]:
-    """Table and curves for no detections at all: AP 0 for every class with GT."""
-    with_gt = {a["category_id"] for a in gt["annotations"] if not a.get("iscrowd", 0)}
-    cat_ids = [c["id"] for c in gt["categories"]]
-    precision = np.full((10, 101, len(cat_ids), 1, 1), -1.0)
-    for k, c in enumerate(cat_ids):
-        if c in with_gt:
-            precision[:, :, k] = 0.0
-    thresholds = np.array(IOU_THRESHOLDS)
-    return (ap_table_from_precision(precision, cat_ids, thresholds),
-            pr_curves(precision, np.linspace(0, 1, 101), thresholds))
-
-
 def ap_tables(gt: dict, results: list[dict], config: APConfig | None = None) -> dict:
     """Mask and box AP in the seed 000 Table 1 layout, per class and overall, with PR curves.
 
     ``gt``: a COCO instances dict (the dataset split; not modified); ``results``: checked COCO
-    results (:func:`load_results`; not modified). Returns ``{iou_type: {"overall",
-    "per_class", "pr_curves", "ar", "num_detections"}}`` for each requested iouType; ``segm``
-    is skipped (``{"skipped": reason}``) when the results carry no segmentation.
-
-    Builds on :mod:`clutterkit.evaluate.coco` (issue 5): its ``load_results`` checks the ids
-    and, for ``segm``, drops ``bbox`` so detection areas come from the masks. COCOeval is run
-    here because the Table 1 rows per class and the PR curves need its precision array,
-    which ``coco_eval`` does not return.
+    results (:func:`clutterkit.evaluate.coco.read_results`). Formats the precision array
+    of :func:`clutterkit.evaluate.coco.coco_eval` (the one COCOeval run per iouType).
+    Returns ``{iou_type: {"overall", "per_class", "pr_curves", "ar", "num_detections",
+    "max_detections"}}`` for each requested iouType; ``segm`` is ``{"skipped": reason}``
+    when some results carry no segmentation.
     """
-    from clutterkit.evaluate.coco import as_coco
-    from clutterkit.evaluate.coco import load_results as coco_load_results
-
     config = config or APConfig()
     out: dict = {}
-    coco_gt = None
-    if results:
-        # COCOeval writes 'ignore' into the GT entries: hand it shallow copies.
-        coco_gt = as_coco(_quiet_coco({**gt, "annotations": [dict(a) for a in gt["annotations"]]}))
     for iou_type in config.iou_types:
         if iou_type not in ("segm", "bbox"):
             raise UserError(f"ap.iou_types: {iou_type!r} is not one of 'segm', 'bbox'")
-        if iou_type == "segm" and results and any("segmentation" not in r for r in results):
+        if iou_type == "segm" and any("segmentation" not in r for r in results):
             out[iou_type] = {"skipped": "the results carry no 'segmentation' for some entries"}
             continue
-        if not results:
-            table, curves = _empty_ap(gt)
-            ar = 0.0 if table["overall"]["mean_050"] is not None else None
-        else:
-            coco_dt = coco_load_results(coco_gt, results, iou_type)
-            evaluator = run_cocoeval(coco_gt, coco_dt, iou_type, config.max_detections)
-            precision = evaluator.eval["precision"]
-            thresholds = np.asarray(evaluator.params.iouThrs)
-            table = ap_table_from_precision(precision, list(evaluator.params.catIds), thresholds)
-            curves = pr_curves(precision, np.asarray(evaluator.params.recThrs), thresholds)
-            ar = _mean_valid(evaluator.eval["recall"][:, :, 0, -1])
-        out[iou_type] = {**table, "ar": ar, "pr_curves": curves, "num_detections": len(results),
+        m = coco_eval(gt, results, iou_type, max_dets=config.max_detections)
+        table = ap_table_from_precision(m.precision, m.cat_ids, m.iou_thresholds)
+        out[iou_type] = {**table, "ar": m["AR"],
+                         "pr_curves": pr_curves(m.precision, m.recall_thresholds,
+                                                m.iou_thresholds),
+                         "num_detections": m["num_results"],
                          "max_detections": config.max_detections}
     return out
 

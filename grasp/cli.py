@@ -27,7 +27,14 @@ rectangle metric grid (:mod:`clutterkit.evaluate.grasps`).
 
 ``G/timing.json`` holds the CIP runtime (``ms_per_image``, ``ms_per_instance`` wall clock,
 ``cpu_ms_per_image``, counts) and
-``G/config.yaml`` the resolved :class:`~clutterkit.grasp.cip.CIPConfig`.
+``G/config.yaml`` the resolved :class:`~clutterkit.grasp.cip_config.CIPConfig`.
+
+``G`` is claimed through :mod:`clutterkit.outdir` (kind ``grasps``) after every input is
+read and checked: an ``--out`` that is or holds the dataset or the predictions is refused,
+and ``--overwrite`` replaces only a grasps folder holding nothing but those three files.
+Predicted masks are read with the one results reader,
+:func:`clutterkit.evaluate.coco.read_results` (imported inside the command: the grasp
+package's library code never imports ``evaluate``).
 """
 
 from __future__ import annotations
@@ -39,9 +46,14 @@ import numpy as np
 import typer
 import yaml
 
-from clutterkit.dataset import read_results
+from clutterkit import options
 from clutterkit.errors import UserError, handle_user_errors
 from clutterkit.masks import rle_bytes
+
+KIND = "grasps"
+"""The outdir kind of a ``clutterkit grasp plants`` folder."""
+OWNED = ("grasps.json", "timing.json", "config.yaml")
+"""What ``clutterkit grasp plants`` writes in its folder."""
 
 GRASP_CATEGORY_NAMES: tuple[str, ...] = ("Target Cutting", "Singularized Cutting")
 """The plant classes grasps are detected for (seed 002 §3.4)."""
@@ -129,7 +141,8 @@ def grasps_on_predictions(instances: dict, results: list[dict], config, min_iou:
                           progress: bool = False) -> tuple[list[dict], dict]:
     """CIP grasps on predicted masks of the grasping classes, matched to GT by mask IoU.
 
-    ``results``: COCO results (see :func:`load_results`). Each kept prediction takes the
+    ``results``: checked COCO results with masks
+    (:func:`clutterkit.evaluate.coco.read_results`). Each kept prediction takes the
     best-IoU unmatched GT annotation of a grasping class with IoU ≥ ``min_iou`` (greedy in
     score order); unmatched ones get ``annotation_id`` None. Returns ``(records, timing)``
     as :func:`grasps_on_ground_truth`.
@@ -174,60 +187,66 @@ def _timing(images: int, instances: int, seconds: float, cpu_seconds: float) -> 
 
 
 def _maybe_track(items: list, progress: bool, label: str):
-    if not progress:
-        return items
-    from rich.progress import track
+    """Yield ``items`` while a progress bar (:class:`clutterkit.progress.ProgressBar`, off
+    unless ``progress``) counts them."""
+    from clutterkit.progress import ProgressBar
 
-    return track(items, description=label, transient=True)
+    with ProgressBar(label, len(items), enabled=progress) as bar:
+        for item in items:
+            yield item
+            bar.advance()
 
 
 @grasp_app.command("plants")
 @handle_user_errors
 def plants_command(
-    data: Path = typer.Option(..., "--data", "-d", help="Plant dataset folder."),
-    out: Path = typer.Option(..., "--out", "-o", help="Folder for grasps.json."),
+    data: Path = options.data_option("Plant dataset folder."),
+    out: Path = options.out_option("Folder for grasps.json, timing.json and config.yaml."),
     split: str = typer.Option("test", "--split", help="Split to run on."),
     pred: Path | None = typer.Option(None, "--pred", help="Predictions folder (results.json); "
                                      "default: the dataset's ground-truth masks."),
-    config: Path | None = typer.Option(None, "--config", "-c", help="YAML of CIP overrides."),
-    set_: list[str] = typer.Option([], "--set", help="Override a CIP key, e.g. "
-                                   "--set stem_width_range_px=[2,8]; repeatable."),
-    match_iou: float = typer.Option(0.5, "--match-iou", help="Mask IoU a prediction needs "
-                                    "to be matched to a GT cutting (with --pred)."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace grasps.json in --out."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    config: Path | None = options.CONFIG,
+    set_: list[str] = options.set_option("stem_width_range_px=[2,8]"),
+    match_iou: float = typer.Option(0.5, "--match-iou", min=0.0, max=1.0, help="Mask IoU a "
+                                    "prediction needs to be matched to a GT cutting (with "
+                                    "--pred)."),
+    overwrite: bool = options.OVERWRITE,
+    quiet: bool = options.QUIET,
 ) -> None:
     """Detect stem grasps of Target and Singularized cuttings (CIP, seed 002 §3.4)."""
     from clutterkit.config import load_config, to_dict
     from clutterkit.dataset import Dataset
-    from clutterkit.grasp.cip import CIPConfig
-    from clutterkit.outdir import atomic_write_json, atomic_write_text
+    from clutterkit.grasp.cip_config import CIPConfig
+    from clutterkit.outdir import atomic_write_json, atomic_write_text, check_dir, claim_dir
 
+    inputs = [data] + ([pred] if pred is not None else [])
+    check_dir(out, KIND, owned=OWNED, overwrite=overwrite, inputs=inputs, legacy="grasps.json")
     cip_config = load_config(CIPConfig, config, list(set_))
-    out = Path(out)
-    if (out / "grasps.json").exists() and not overwrite:
-        raise UserError(f"--out {out}: grasps.json exists; pass --overwrite to replace it or "
-                        "pick another folder")
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a folder")
-    ds = Dataset(data)
-    instances = ds.load(split)
+    instances = Dataset(data).load(split)
+    grasp_category_ids(instances.get("categories", []), "dataset categories")
     if pred is None:
+        results = None
+    else:
+        from clutterkit.evaluate.coco import read_results
+
+        results = read_results(Path(pred) / "results.json", instances, need_masks=True)
+    if results is None:
         records, timing = grasps_on_ground_truth(instances, cip_config, progress=not quiet)
     else:
-        results = read_results(Path(pred) / "results.json", instances.get("images", []),
-                               instances.get("categories", []), need_masks=True)
         records, timing = grasps_on_predictions(instances, results, cip_config, match_iou,
                                                 progress=not quiet)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "grasps.json", records)
-    atomic_write_json(out / "timing.json", timing)
-    atomic_write_text(out / "config.yaml", yaml.safe_dump(to_dict(cip_config), sort_keys=False))
+    claim = claim_dir(out, KIND, owned=OWNED, overwrite=overwrite, inputs=inputs,
+                      legacy="grasps.json")
+    atomic_write_json(claim.path / "grasps.json", records)
+    atomic_write_json(claim.path / "timing.json", timing)
+    atomic_write_text(claim.path / "config.yaml",
+                      yaml.safe_dump(to_dict(cip_config), sort_keys=False))
+    claim.release()
     found = sum(r["rect"] is not None for r in records)
     per_image = "n/a" if timing["ms_per_image"] is None else f"{timing['ms_per_image']:.1f} ms"
     typer.echo(f"grasps: {found}/{len(records)} masks with a grasp on {timing['images']} "
                f"{split} images ({'predicted' if pred else 'GT'} masks), CIP {per_image}/image "
-               f"→ {out / 'grasps.json'}")
+               f"→ {Path(out) / 'grasps.json'}")
 
 
 def register(app: typer.Typer) -> None:

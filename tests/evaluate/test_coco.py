@@ -1,12 +1,22 @@
-"""evaluate/coco.py: AP 1.0 for predictions equal to the GT, 0 for none, per-IoU values."""
+"""evaluate/coco.py: AP 1.0 for predictions equal to the GT, 0 for none, per-IoU values, the
+precision array, and the one results reader's checks (NaN, garbage RLE, ids, boxes)."""
 
 from __future__ import annotations
+
+import json
+import time
 
 import numpy as np
 import pytest
 
 from clutterkit.errors import UserError
-from clutterkit.evaluate.coco import IOU_THRESHOLDS, coco_eval, format_ap_table
+from clutterkit.evaluate.coco import (
+    IOU_THRESHOLDS,
+    check_results,
+    coco_eval,
+    format_ap_table,
+    read_results,
+)
 from clutterkit.masks import encode_rle, mask_bbox
 
 
@@ -53,6 +63,45 @@ def test_no_predictions_scores_zero_without_error():
     assert "0.0000" in format_ap_table(m)
 
 
+def test_empty_results_give_cocoevals_zero_per_area_range():
+    """The GT rectangles are 416, 540 and 512 px: small only (area < 32²). COCOeval scores
+    medium and large as -1 (no GT) and small as 0.0; so do we."""
+    m = coco_eval(_gt_dict(), [], "segm")
+    assert m["AP_small"] == 0.0
+    assert m["AP_medium"] is None and m["AP_large"] is None
+    assert m["AR"] == 0.0
+    gt = _gt_dict()
+    big = np.zeros((48, 48), bool)
+    big[0:40, 0:40] = True  # 1600 px: medium
+    gt["annotations"].append({"id": 9, "image_id": 2, "category_id": 2, "iscrowd": 0,
+                              "segmentation": encode_rle(big), "area": 1600,
+                              "bbox": mask_bbox(big)})
+    both = coco_eval(gt, [], "bbox")
+    assert both["AP_small"] == 0.0 and both["AP_medium"] == 0.0 and both["AP_large"] is None
+
+
+def test_precision_array_comes_with_the_summary():
+    gt = _gt_dict()
+    m = coco_eval(gt, _perfect(gt), "segm")
+    assert m.precision.shape == (10, 101, 2, 4, 3)
+    assert m.recall.shape == (10, 2, 4, 3)
+    assert m.cat_ids == [1, 2]
+    assert m.iou_thresholds.tolist() == pytest.approx(list(IOU_THRESHOLDS))
+    assert len(m.recall_thresholds) == 101
+    assert float(m.precision[:, :, :, 0, -1].mean()) == pytest.approx(m["mAP"])
+    assert "precision" not in json.loads(json.dumps(m))  # the dict stays the summary
+
+
+def test_unknown_image_id_is_an_error_not_dropped():
+    gt = _gt_dict()
+    bad = _perfect(gt)
+    bad[1]["image_id"] = 7
+    with pytest.raises(UserError, match="entry 1 has image_id 7"):
+        coco_eval(gt, bad, "segm")
+    with pytest.raises(UserError, match="image id 5"):
+        coco_eval(gt, _perfect(gt), "segm", img_ids=[1, 5])
+
+
 def test_shrunk_mask_passes_low_thresholds_only():
     """A prediction with IoU 0.64 with its GT counts at IoU 0.50..0.60 and misses above."""
     gt = _gt_dict()
@@ -81,3 +130,73 @@ def test_no_ground_truth_gives_undefined_not_crash():
     gt["annotations"] = []
     m = coco_eval(gt, [], "bbox")
     assert m["mAP"] is None and m["num_gt"] == 0
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("score", float("nan"), "score nan"),
+    ("score", float("inf"), "score inf"),
+    ("score", "0.9", "score '0.9'"),
+    ("bbox", [1, 2, 3], "bbox [1, 2, 3]"),
+    ("bbox", [1, 2, -3, 4], "w, h >= 0"),
+    ("bbox", [1, 2, float("nan"), 4], "finite"),
+    ("category_id", "1", "category_id '1'"),
+    ("image_id", True, "image_id True"),
+])
+def test_bad_fields_are_named(field, value, message):
+    gt = _gt_dict()
+    bad = _perfect(gt)
+    bad[2][field] = value
+    with pytest.raises(UserError, match=f"entry 2 .*{message}".replace("[", r"\[")
+                       .replace("]", r"\]").replace("(", r"\(")):
+        check_results(bad, gt)
+
+
+@pytest.mark.parametrize("counts, message", [
+    ("!!!!", "not an RLE character"),
+    ("PPYo0", "cover"),           # parses, but not 48·48 pixels
+    ("0" * 8, "cover"),
+    ("oooo", "cut off"),
+])
+def test_garbage_rle_is_refused_before_pycocotools(counts, message):
+    gt = _gt_dict()
+    bad = _perfect(gt)
+    bad[0]["segmentation"] = {"size": [48, 48], "counts": counts}
+    start = time.perf_counter()
+    with pytest.raises(UserError, match=f"entry 0 segmentation .*{message}"):
+        coco_eval(gt, bad, "segm")
+    assert time.perf_counter() - start < 5.0  # pycocotools would loop on '!!!!'
+
+
+def test_wrong_mask_size_is_refused():
+    gt = _gt_dict()
+    bad = _perfect(gt)
+    bad[0]["segmentation"] = encode_rle(np.zeros((40, 48), bool))
+    with pytest.raises(UserError, match=r"mask size \[40, 48\] != image \[48, 48\]"):
+        check_results(bad, gt)
+
+
+def test_results_file_reader(tmp_path):
+    gt = _gt_dict()
+    path = tmp_path / "results.json"
+    results = _perfect(gt)
+    del results[0]["bbox"]
+    path.write_text(json.dumps(results))
+    read = read_results(path, gt)
+    assert read[0]["bbox"] == gt["annotations"][0]["bbox"]  # filled from the mask
+    path.write_text("[1]")
+    with pytest.raises(UserError, match="entry 0 is not an object"):
+        read_results(path, gt)
+    path.write_text('{"a": 1}')
+    with pytest.raises(UserError, match="expected a JSON list of detections, got dict"):
+        read_results(path, gt)
+    path.write_text("{not json")
+    with pytest.raises(UserError, match="not valid JSON"):
+        read_results(path, gt)
+    with pytest.raises(UserError, match="missing"):
+        read_results(tmp_path / "absent.json", gt)
+    path.write_text(json.dumps([{"image_id": 1, "category_id": 1, "score": 0.5,
+                                 "bbox": [0, 0, 2, 2]}]))
+    with pytest.raises(UserError, match="entry 0 has no 'segmentation'"):
+        read_results(path, gt, need_masks=True)
+    path.write_text("[]")
+    assert read_results(path, gt) == []

@@ -19,7 +19,6 @@ from clutterkit.dataset import (
     write_annotations,
     write_sample,
 )
-from clutterkit.errors import UserError
 from clutterkit.evaluate.quality import (
     APConfig,
     QualityConfig,
@@ -27,7 +26,6 @@ from clutterkit.evaluate.quality import (
     boundary_iou,
     boundary_width,
     count_components,
-    load_results,
     mask_quality,
 )
 from clutterkit.masks import encode_rle, mask_bbox
@@ -146,23 +144,6 @@ def test_empty_predictions_give_ap_zero(gt):
     assert quality["iou_all"]["mean"] == 0.0
     assert quality["iou_matched"]["mean"] is None
     assert quality["continuity"]["pred_ratio"] is None
-
-
-def test_results_file_errors(gt, tmp_path):
-    path = tmp_path / "results.json"
-    path.write_text(json.dumps([det(99, 1, box(0, 5, 0, 5), 0.9)]))
-    with pytest.raises(UserError, match="image_id 99"):
-        load_results(path, gt)
-    path.write_text(json.dumps([det(1, 0, box(0, 5, 0, 5), 0.9)]))
-    with pytest.raises(UserError, match="category_id 0"):
-        load_results(path, gt)
-    path.write_text("{not json")
-    with pytest.raises(UserError, match="not valid JSON"):
-        load_results(path, gt)
-    with pytest.raises(UserError, match="missing"):
-        load_results(tmp_path / "absent.json", gt)
-    path.write_text("[]")
-    assert load_results(path, gt) == []
 
 
 def test_shifted_square_iou_and_boundary_iou_by_hand(tmp_path):

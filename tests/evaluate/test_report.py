@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import base64
 import json
-import math
 import shutil
 from html.parser import HTMLParser
 from pathlib import Path
@@ -22,15 +21,11 @@ from clutterkit.dataset import (
     write_sample,
 )
 from clutterkit.errors import UserError
-from clutterkit.evaluate import grablines
-from clutterkit.evaluate.report import (
-    EvaluateConfig,
-    compare_evaluations,
-    evaluate_predictions,
-    prepare_out,
-    training_report,
-    write_report,
-)
+from clutterkit.evaluate.compare import compare_evaluations
+from clutterkit.evaluate.render import write_report
+from clutterkit.evaluate.report import EvaluateConfig, evaluate_predictions
+from clutterkit.evaluate.training import training_report
+from clutterkit.grasp.grabline import grab_line_from_mask
 from clutterkit.masks import decode_rle, encode_rle, mask_bbox
 
 CATS = [{"id": 1, "name": "Target Cutting", "supercategory": "c", "isthing": 1},
@@ -49,8 +44,9 @@ def make_dataset(root: Path, generator="plants") -> Dataset:
     for i in range(4):
         top, under = box(8, 28, 8, 40), box(20, 50, 30 + i, 44 + i)
         grasp = {"points": [[20.0, 10.0], [20.0, 26.0]], "rect": [20.0, 18.0, 16.0, 4.0, 90.0]}
-        if generator == "cucumbers":
-            grasp = {"center": [24.0, 18.0], "angle_deg": 90.0}
+        if generator == "cucumbers":  # the top mask's own grab line, moved by (+3, +4) px
+            line = grab_line_from_mask(top).to_dict()
+            grasp = {**line, "center": [line["center"][0] + 3, line["center"][1] + 4]}
         instances = [Instance(1, top, top, {"grasp": grasp, "grasp_alternatives": [],
                                              "priority": True}),
                      Instance(2, under & ~top, under, {"grasp": None, "priority": False})]
@@ -137,7 +133,7 @@ def evaluated(tmp_path):
     (tmp_path / "G" / "grasps.json").write_text(json.dumps(grasps))
     report = evaluate_predictions(tmp_path / "P", tmp_path / "D", "test", EvaluateConfig(),
                                   run_dir=tmp_path / "R", grasps=tmp_path / "G")
-    out = prepare_out(tmp_path / "E", overwrite=False)
+    out = tmp_path / "E"
     write_report(report, out)
     return tmp_path, json.loads((out / "metrics.json").read_text())
 
@@ -149,7 +145,7 @@ def test_html_holds_every_table_and_figure(evaluated):
                        "table-quality-seed",
                        "table-panoptic", "table-panoptic-seed", "table-grasps", "table-oos"}
     expected_figures = {"fig-ap-vs-iou", "fig-pr-segm", "fig-pr-bbox", "fig-iou-distribution",
-                        "fig-oos"}
+                        "fig-predictions", "fig-oos"}
     assert set(metrics["report"]["tables"]) == expected_tables
     assert set(metrics["report"]["figures"]) == expected_figures
     assert html.tables == metrics["report"]["tables"]
@@ -185,27 +181,21 @@ def test_shifted_predictions_lower_the_numbers(tmp_path):
     # the 32-px-wide top cutting shifted by 4 px: IoU = 28·20 / (36·20)
     top = [r for r in m["quality"]["per_gt"] if r["category_id"] == 1]
     assert all(r["iou"] == pytest.approx(28 / 36, abs=1e-6) for r in top)
-    target = m["ap"]["segm"]["per_class"]["1"] if "1" in m["ap"]["segm"]["per_class"] else \
-        m["ap"]["segm"]["per_class"][1]
+    target = m["ap"]["segm"]["per_class"][1]  # the report's own dict, int keys
     assert target["ap"]["0.75"] == 1.0 and target["ap"]["0.80"] == 0.0  # IoU 0.778
     assert m["ap"]["segm"]["overall"]["mean_050"] < 1.0
 
 
-def test_cucumber_set_gets_grab_line_table_and_figures(tmp_path, monkeypatch):
-    def stub(mask):
-        ys, xs = np.nonzero(mask)
-        return {"center": [float(xs.mean()), float(ys.mean())], "angle_deg": 90.0}
-
-    monkeypatch.setattr(grablines, "grab_line_function", lambda: stub)
+def test_cucumber_set_gets_grab_line_table_and_figures(tmp_path):
     dataset = make_dataset(tmp_path / "D", generator="cucumbers")
     make_predictions(dataset, tmp_path / "P")
     report = evaluate_predictions(tmp_path / "P", tmp_path / "D")
     write_report(report, tmp_path / "E")
     grab = report.metrics["grab_lines"]
     assert grab["applicable"] and grab["num_priority"] == 4
-    # GT centre (24, 18) vs the top mask's centroid (23.5, 17.5)
-    assert grab["references"]["annotation"]["position_px"]["mean"] == pytest.approx(
-        math.hypot(0.5, 0.5))
+    # the annotation's line is the mask's own line moved by (3, 4): a 5-px position error
+    assert grab["references"]["annotation"]["position_px"]["mean"] == pytest.approx(5.0)
+    assert grab["references"]["annotation"]["angle_deg"]["mean"] == pytest.approx(0.0)
     assert grab["references"]["gt_mask"]["position_px"]["mean"] == 0.0
     html = parse_html(tmp_path / "E" / "report.html")
     assert {"table-grab-lines", "table-grab-lines-seed"} <= set(html.tables)

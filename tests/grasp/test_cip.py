@@ -8,16 +8,15 @@ from typer.testing import CliRunner
 
 from clutterkit.config import load_config
 from clutterkit.errors import UserError
-from clutterkit.grasp.cip import (
-    CIPConfig,
+from clutterkit.grasp.cip import detect_grasp
+from clutterkit.grasp.cip_config import CIPConfig, scale_parameters
+from clutterkit.grasp.cip_steps import (
     cir_bounds,
     cir_filter,
-    detect_grasp,
     grasp_proposals,
     overlapped_grasp_index,
     preprocess,
     regions_of_interest,
-    scale_parameters,
     upright,
     width_filter,
 )
@@ -336,3 +335,26 @@ def test_cli_on_predicted_masks_matches_them_to_ground_truth(tmp_path):
     missing = runner.invoke(app, ["grasp", "plants", "--data", str(data), "--pred",
                                   str(tmp_path / "nowhere"), "--out", str(tmp_path / "G2")])
     assert missing.exit_code == 2 and "results.json" in missing.output
+
+
+def test_cli_refuses_outputs_it_did_not_write(tmp_path):
+    """--out equal to the dataset, or a user's folder, is refused with --overwrite too, and
+    nothing in them changes (issue 14)."""
+    from clutterkit.cli import app
+
+    data = tmp_path / "D"
+    _tiny_dataset(data)
+    user = tmp_path / "U"
+    user.mkdir()
+    (user / "notes.txt").write_text("mine")
+    before = sorted((p.relative_to(tmp_path), p.stat().st_mtime_ns)
+                    for p in tmp_path.rglob("*"))
+    runner = CliRunner()
+    for out, text in ((data, "is or holds the input"), (user, "not a folder clutterkit wrote")):
+        result = runner.invoke(app, ["grasp", "plants", "--data", str(data), "--out", str(out),
+                                     "--overwrite", "-q"])
+        assert result.exit_code == 2, result.output
+        errors = [ln for ln in result.output.splitlines() if ln.startswith("error:")]
+        assert len(errors) == 1 and text in errors[0], result.output
+    assert sorted((p.relative_to(tmp_path), p.stat().st_mtime_ns)
+                  for p in tmp_path.rglob("*")) == before
