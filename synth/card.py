@@ -275,13 +275,13 @@ def _provenance(records: list[dict], stats: CardStats, licence: str,
     rows = ["| use | format | path | images | instances read | skipped |",
             "|---|---|---|---|---|---|"]
     for r in records:
-        skipped = ", ".join(f"{k} {v}" for k, v in (r.get("skipped") or {}).items()) or "–"
+        skipped = ", ".join(f"`{k}` {v}" for k, v in (r.get("skipped") or {}).items()) or "–"
         if "instances" not in r:
             skipped = "(counts not recorded in dataset.json)"
         rows.append(f"| {r.get('use', 'instances')} | {r['format']} | `{r['path']}` | "
                     f"{r.get('images', '–')} | {r.get('instances', '–')} | {skipped} |")
-    lines = ["Instances are cut from the user's annotated images below; nothing here is "
-             "clutterkit's own but the composition.", "", *rows, ""]
+    lines = ["Instances are cut from the user's annotated images below; clutterkit adds the "
+             "composition (and procedural Remains pieces, when drawn).", "", *rows, ""]
     if stats.source_seen:
         lines.append(f"Of the {n_ann} annotated instances, {stats.sourced} come from the "
                      f"sources and {n_ann - stats.sourced} are procedural Remains pieces.")

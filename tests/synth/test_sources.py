@@ -275,7 +275,7 @@ def test_provenance_and_card_for_sourced_data(tmp_path, labelme_folder):
     assert "license: other" in card and "inherits the sources' licence (CC BY-SA 4.0)" in card
     assert "source_datasets:\n- extended|labelme:" in card and "original" not in card.split("---")[1]
     assert "procedural *Vaccinium*" not in card and "Built-in instances" not in card
-    assert f"| instances | coco | `{coco_path}` | 1 | 3 | iscrowd 1 |" in card
+    assert f"| instances | coco | `{coco_path}` | 1 | 3 | `iscrowd` 1 |" in card
     chosen = {**manifest, "config": {**manifest["config"], "card": {"license": "cc0-1.0"}}}
     assert "license: cc0-1.0" in render_card(chosen, stats)
     # The card the runner wrote (manifest without `sources`) names the sources from the config.
