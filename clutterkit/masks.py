@@ -108,14 +108,17 @@ def _parse_counts(strings: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, lis
     return runs, bounds, problems
 
 
-def rle_problems(rles: Sequence[object], size: tuple[int, int]) -> list[str | None]:
+def rle_problems(rles: Sequence[object], size: tuple[int, int], *,
+                 parse_counts: bool = True) -> list[str | None]:
     """What is wrong with each of ``rles`` as the compressed RLE of an (H, W) = ``size``
     mask: per RLE None (valid) or a one-line problem.
 
     A valid one is ``{"size": [H, W], "counts": str}`` whose counts parse
     (:func:`parse_rle_counts`) into runs covering exactly H·W pixels. Checked without
     pycocotools and in one pass of array operations for all of them, so it is cheap and
-    safe to call on untrusted input before pycocotools sees it.
+    safe to call on untrusted input before pycocotools sees it. ``parse_counts=False``
+    checks only the dict, the size and that counts is a str: for RLEs that pycocotools
+    itself encoded a moment ago.
     """
     problems: list[str | None] = []
     strings = []
@@ -123,6 +126,8 @@ def rle_problems(rles: Sequence[object], size: tuple[int, int]) -> list[str | No
         problems.append(_rle_shape_problem(rle, size))
         if problems[-1] is None:
             strings.append(rle["counts"].encode("ascii", "replace"))
+    if not parse_counts:
+        return problems
     runs, bounds, parsed = _parse_counts(strings)
     covered = np.diff(np.concatenate(([0], np.cumsum(runs)))[bounds])
     want = size[0] * size[1]

@@ -67,9 +67,11 @@ def check(root: str | Path, *, quick: bool = False, max_images: int | None = Non
     ``quick``: skip decoding ``images/`` and channel PNGs (presence still checked).
     ``max_images``: run the per-image pixel checks on the first that many images only
     (None = all). ``workers`` > 1 runs the per-image checks in that many processes.
-    ``panoptic_pixels=False`` decodes no PNG at all, panoptic ones included (presence only):
-    the generation runner passes it because :func:`~clutterkit.dataset.write_sample` checked
-    the very arrays it encoded. ``progress(done, total)`` is called as images are checked.
+    ``panoptic_pixels=False`` is the writer's own check (the generation runner passes it):
+    :func:`~clutterkit.dataset.write_sample` checked the very arrays it encoded, and
+    pycocotools encoded the RLEs, so no PNG is decoded (presence only) and RLE counts are
+    not re-parsed; ids, references, areas, boxes, overlap and amodal are still checked.
+    ``progress(done, total)`` is called as images are checked.
     """
     root = Path(root)
     try:
@@ -437,7 +439,8 @@ def _check_image(root: Path, split: str, image: dict, anns: list[dict], pan: dic
     checked, rles = [], []
     with_amodal = [ann for ann in anns if "amodal_segmentation" in ann]
     found = rle_problems([ann.get("segmentation") for ann in anns]
-                         + [ann["amodal_segmentation"] for ann in with_amodal], size)
+                         + [ann["amodal_segmentation"] for ann in with_amodal], size,
+                         parse_counts=panoptic_pixels)
     amodal_found = dict(zip((id(a) for a in with_amodal), found[len(anns):], strict=True))
     for ann, problem in zip(anns, found[:len(anns)], strict=True):
         amodal_problem = amodal_found.get(id(ann))
