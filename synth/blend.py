@@ -72,6 +72,7 @@ class BlendConfig:
         return any(getattr(self, mode) > 0 for mode in BLEND_MODES[1:])
 
     def check(self) -> None:
+        """:class:`UserError` unless some weight is above 0 and 2 <= motion_px[0] <= [1]."""
         if sum(getattr(self, mode) for mode in BLEND_MODES) <= 0:
             raise UserError("config key 'blend': at least one mode weight must be above 0 "
                             f"(modes: {', '.join(BLEND_MODES)})")
@@ -105,6 +106,7 @@ class DistractorConfig:
     """Diameter range of procedural distractors (px at 640)."""
 
     def check(self) -> None:
+        """:class:`UserError` unless 0 <= count[0] <= count[1] and 0 < size_px[0] <= [1]."""
         if not 0 <= self.count[0] <= self.count[1]:
             raise UserError(f"config key 'distractors.count': need 0 <= min <= max, "
                             f"got {list(self.count)}")

@@ -218,6 +218,7 @@ class CardStats:
                 self.flagged.append(f"{image['file_name']}: {'; '.join(image['flags'])}")
 
     def mean_oos(self, group: str, metric: str) -> float | None:
+        """Mean OoS ``metric`` over the images of ``group`` (``all`` or a level), or None."""
         n = self.oos_count.get(group, 0)
         return self.oos_sum.get((group, metric), 0.0) / n if n else None
 

@@ -154,6 +154,7 @@ class PlantsConfig:
         return [self.source] if isinstance(self.source, str) else list(self.source)
 
     def check(self) -> None:
+        """:class:`UserError` (naming the key) for values the compositor cannot meet."""
         lo, hi = self.instances
         if not 1 <= lo <= hi:
             raise UserError(f"config key 'instances': need 1 <= min <= max, got {list(self.instances)}")

@@ -151,7 +151,8 @@ def read_source(spec: str, categories: Sequence[str] | None, *, use: str = "inst
         asked = (f"no instances of {sorted(categories)}" if categories is not None
                  else "no complete instances")
         raise UserError(f"source {spec!r}: {asked} (labels found: {found}); set "
-                        "source_categories=[...] to the labels to cut out")
+                        "source_categories=[...] to the labels to cut out (source_labels=keep "
+                        "makes them the dataset's categories)")
     record = {"format": kind, "path": str(path), "use": use, "images": len(used_images),
               "instances": len(cutouts), "labels": dict(sorted(labels.items())),
               "skipped": dict(sorted(skipped.items()))}
