@@ -1,26 +1,35 @@
-"""Drop rigid bodies into an open box or tray and let them settle (pybullet, DIRECT mode).
+"""The simulation world: place, drop, settle, push, remove, poses (pybullet, DIRECT mode).
 
-Shared by the cucumber and YCB generators; nothing here is domain-specific.
+The one home of rigid-body simulation for every generator (cucumbers, YCB, and later the
+grasping simulation); nothing here is domain-specific. Bodies and containers are described
+in :mod:`clutterkit.synth.bodies`.
 
 Usage::
 
-    box = make_box_container(inner_size=(0.40, 0.30), wall_height=0.12)
-    bodies = [RigidBody(mesh) for mesh in meshes]          # or with convex collision parts
-    result = drop_and_settle(bodies, box, rng)              # rng: numpy Generator
-    result.poses[k]      # 4×4 body-to-world pose of bodies[k] (the mesh's own frame)
-    result.inside[k]     # True when bodies[k] rests inside the container's footprint
-    result.settled       # every body's speed fell below the threshold
+    shapes = ShapeCache()                                 # one per worker: hulls computed once
+    with World(SettleOptions(), shapes) as world:
+        world.add_container(make_box_container((0.40, 0.30), wall_height=0.12))
+        target = world.place(RigidBody(mesh), pose)      # 4×4 mesh-to-world
+        others = world.drop(bodies, rng)                 # waves from above, inside the box
+        world.settle()                                   # until every body rests (or a cap)
+        world.push(target, direction=(1, 0), distance=0.05)
+        world.remove_walls(); world.settle()
+        poses = world.poses()                            # 4×4 mesh-to-world, in add order
+
+    drop_and_settle(bodies, box, rng)                    # the same in one call
 
 World frame: z up, metres; the container's floor top is the plane z = 0 and its inner area
-is centred on the origin (x along ``inner_size[0]``, y along ``inner_size[1]``).
+is centred on the origin. A pose is the 4×4 transform from the body's mesh frame to the
+world (pybullet itself tracks the centre of mass; the offset is handled here).
 
-Determinism: every call connects its own DIRECT client, so the result is a pure function of
-the bodies, the container, the options and the draws from ``rng`` (no global state, no
-module-level RNG). Drop positions/orientations are the only random draws.
+Settling: every ``check_every`` steps each body's linear and angular speed is compared with
+``settle_speed`` and ``settle_spin``; a body *rests* after ``rest_checks`` checks in a row
+below both, and the world has settled when every body rests (bodies that fell below
+``FALLEN_Z`` no longer count), or after ``max_settle_steps`` (then ``settled`` is False).
 
-Concave bodies (a bent cucumber, a mug) collide as their convex hull unless
-``RigidBody.collision_parts`` lists convex pieces; those become one rigid multibody (fixed
-links), so the body stays concave in contact.
+Determinism: a world is its own DIRECT client, so its result is a pure function of what is
+added, in which order, and the draws from ``rng`` (no global state, no module-level RNG).
+Drop positions and orientations are the only random draws.
 """
 
 from __future__ import annotations
@@ -30,110 +39,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet
-import trimesh
 
+from clutterkit.synth.bodies import (
+    Capsule,
+    Container,
+    RigidBody,
+    ShapeCache,
+    make_box_container,
+    quat_from_matrix,
+    random_rotation,
+    rotation_z_to,
+)
 
-@dataclass
-class Capsule:
-    """A capsule collision primitive in a body's frame: segment ``p0``–``p1`` (metres),
-    ``radius`` (metres). Capsules collide far faster than convex meshes."""
+__all__ = ["Capsule", "Container", "RigidBody", "ShapeCache", "SettleOptions", "SettleResult",
+           "World", "drop_and_settle", "make_box_container", "random_rotation", "FALLEN_Z"]
 
-    p0: tuple[float, float, float]
-    p1: tuple[float, float, float]
-    radius: float
-
-    def volume(self) -> float:
-        length = float(np.linalg.norm(np.subtract(self.p1, self.p0)))
-        return float(np.pi * self.radius ** 2 * length + 4.0 / 3.0 * np.pi * self.radius ** 3)
-
-    def center(self) -> np.ndarray:
-        return (np.asarray(self.p0, float) + np.asarray(self.p1, float)) / 2
-
-
-MAX_HULL_VERTICES = 64
-
-
-@dataclass
-class RigidBody:
-    """A body to drop.
-
-    ``mesh``: the visual mesh (metres, own frame). ``collision_parts``: in the same frame,
-    either all :class:`Capsule` (one compound shape: fast) or convex pieces given as (N, 3)
-    vertex arrays (their hulls, capped at ``MAX_HULL_VERTICES`` vertices each; several
-    pieces become a multibody with fixed links: slower); default: the mesh's convex hull.
-    ``mass`` kg (None: ``density`` × volume of the collision shape). ``friction``,
-    ``restitution``, ``rolling_friction`` (also used as spinning friction): pybullet contact
-    coefficients; ``linear_damping``/``angular_damping``: pybullet velocity damping (a little
-    angular damping stops round bodies rolling for ever). Resting bodies may sleep.
-    """
-
-    mesh: trimesh.Trimesh
-    collision_parts: Sequence[np.ndarray] | Sequence[Capsule] | None = None
-    mass: float | None = None
-    density: float = 950.0
-    friction: float = 0.6
-    restitution: float = 0.05
-    rolling_friction: float = 0.002
-    linear_damping: float = 0.04
-    angular_damping: float = 0.2
-
-
-@dataclass
-class Container:
-    """A static open box: a floor and up to four walls, each a box collider.
-
-    ``boxes``: list of ``(half_extents (3,), center (3,))`` in world metres (axis-aligned).
-    ``inner_size``: (x, y) inner floor size; ``wall_height``: metres above the floor top
-    (z = 0). ``color``: RGB uint8 of its render mesh.
-    """
-
-    inner_size: tuple[float, float]
-    wall_height: float
-    boxes: list[tuple[np.ndarray, np.ndarray]]
-    color: tuple[int, int, int] = (150, 120, 90)
-    walls: list[int] = field(default_factory=list)  # indices of ``boxes`` that are walls
-
-    def mesh(self, include_walls: bool = True) -> trimesh.Trimesh:
-        """The container as one vertex-coloured trimesh in world coordinates."""
-        parts = []
-        for k, (half, center) in enumerate(self.boxes):
-            if not include_walls and k in self.walls:
-                continue
-            part = trimesh.creation.box(extents=2 * np.asarray(half))
-            part.apply_translation(center)
-            parts.append(part)
-        mesh = trimesh.util.concatenate(parts)
-        colors = np.tile(np.array([*self.color, 255], np.uint8), (len(mesh.vertices), 1))
-        mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=colors)
-        return mesh
-
-    def contains_xy(self, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """Bool per (N, ≥2) point: inside the inner floor area shrunk by ``margin``."""
-        hx, hy = self.inner_size[0] / 2 - margin, self.inner_size[1] / 2 - margin
-        pts = np.asarray(points)
-        return (np.abs(pts[:, 0]) <= hx) & (np.abs(pts[:, 1]) <= hy)
-
-
-def make_box_container(inner_size: tuple[float, float] = (0.40, 0.30), wall_height: float = 0.12,
-                       wall_thickness: float = 0.01, floor_thickness: float = 0.01,
-                       color: tuple[int, int, int] = (150, 120, 90)) -> Container:
-    """An open box with inner floor ``inner_size`` (x, y) metres, floor top at z = 0.
-
-    ``wall_height`` 0 gives a flat tray (floor only).
-    """
-    sx, sy = inner_size
-    t, f, h = wall_thickness, floor_thickness, wall_height
-    boxes = [(np.array([sx / 2 + t, sy / 2 + t, f / 2]), np.array([0.0, 0.0, -f / 2]))]
-    walls = []
-    if h > 0:
-        for sign in (-1.0, 1.0):
-            boxes.append((np.array([t / 2, sy / 2 + t, h / 2]),
-                          np.array([sign * (sx / 2 + t / 2), 0.0, h / 2])))
-            boxes.append((np.array([sx / 2, t / 2, h / 2]),
-                          np.array([0.0, sign * (sy / 2 + t / 2), h / 2])))
-        walls = [1, 2, 3, 4]
-    return Container(inner_size=(float(sx), float(sy)), wall_height=float(h), boxes=boxes,
-                     color=color, walls=walls)
+FALLEN_Z = -0.05  # a body this far below the floor top has left the container for good
 
 
 @dataclass
@@ -141,34 +62,48 @@ class SettleOptions:
     """How bodies are dropped and when a pile counts as settled.
 
     Bodies fall in waves of ``bodies_per_wave``, stacked from ``drop_height`` m above the
-    pile top or the wall top, whichever is higher (bounding spheres ``wave_spacing`` m
-    apart), at uniform x, y inside the box (shrunk by ``spawn_margin`` m plus half the
-    body's bounding radius) with a uniform random orientation; ``steps_per_wave`` steps run
-    before the next wave (the seed empties a box of cucumbers one at a time, 000 §2.2).
-    After the last wave the simulation runs until every body's linear speed <
-    ``settle_speed`` m/s and angular speed < ``settle_spin`` rad/s on three checks in a row
-    (every 20 steps), or ``max_settle_steps`` pass. ``remove_walls``: take the walls away after
-    settling and settle again (piles that spread out on a tray).
+    pile top (or the wall top, while there are walls), bounding spheres ``wave_spacing`` m
+    apart, at uniform x, y inside the drop area (shrunk by ``spawn_margin`` m, plus half the
+    body's bounding radius while there are walls) with a uniform random orientation;
+    ``steps_per_wave`` steps run before the next wave (the seed empties a box of cucumbers
+    one at a time, 000 §2.2). Settling: see the module doc. ``remove_walls``: take the walls
+    away after settling and settle again (piles that spread out on a tray).
     """
 
-    time_step: float = 1.0 / 240.0
-    bodies_per_wave: int = 4
-    steps_per_wave: int = 60
-    max_settle_steps: int = 1200
-    drop_height: float = 0.06
-    wave_spacing: float = 0.01
-    spawn_margin: float = 0.03
-    settle_speed: float = 0.005
-    settle_spin: float = 0.05
+    time_step: float = field(default=1.0 / 240.0, metadata={"min": 1e-5, "max": 0.1})
+    """Simulation step, seconds."""
+    bodies_per_wave: int = field(default=4, metadata={"min": 1})
+    """Bodies dropped together."""
+    steps_per_wave: int = field(default=60, metadata={"min": 0})
+    """Steps between two waves."""
+    max_settle_steps: int = field(default=1200, metadata={"min": 0})
+    """Most steps of one settling phase."""
+    drop_height: float = field(default=0.06, metadata={"min": 0.0})
+    """Height of the lowest drop above the pile top or wall top, metres."""
+    wave_spacing: float = field(default=0.01, metadata={"min": 0.0})
+    """Gap between the bounding spheres of bodies stacked in one wave, metres."""
+    spawn_margin: float = field(default=0.03, metadata={"min": 0.0})
+    """Drop points keep this far from the drop area's edge, metres."""
+    settle_speed: float = field(default=0.005, metadata={"min": 0.0})
+    """A body rests below this linear speed, m/s ..."""
+    settle_spin: float = field(default=0.05, metadata={"min": 0.0})
+    """... and below this angular speed, rad/s."""
+    check_every: int = field(default=20, metadata={"min": 1})
+    """Steps between two rest checks."""
+    rest_checks: int = field(default=3, metadata={"min": 1})
+    """Checks in a row below both speeds before a body counts as resting."""
     remove_walls: bool = False
-    solver_iterations: int = 30
+    """Remove the container's walls after settling and settle again."""
+    solver_iterations: int = field(default=30, metadata={"min": 1})
+    """pybullet constraint-solver iterations per step."""
 
 
 @dataclass
 class SettleResult:
-    """Settled state. ``poses``: 4×4 body-to-world per body; ``inside``: resting inside the
-    container footprint (center of mass within the inner area, above the floor);
-    ``settled``: all speeds below threshold; ``steps``: simulation steps taken."""
+    """Settled state. ``poses``: 4×4 mesh-to-world per body; ``inside``: resting inside the
+    container footprint (centre of mass within the inner area, above the floor);
+    ``settled``: every settling phase ended with all bodies resting; ``steps``: simulation
+    steps taken."""
 
     poses: list[np.ndarray]
     inside: list[bool]
@@ -176,213 +111,309 @@ class SettleResult:
     steps: int
 
 
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """A uniformly random 3×3 rotation (Shoemake's quaternion method) from ``rng``."""
-    u1, u2, u3 = rng.random(3)
-    q = np.array([np.sqrt(1 - u1) * np.sin(2 * np.pi * u2), np.sqrt(1 - u1) * np.cos(2 * np.pi * u2),
-                  np.sqrt(u1) * np.sin(2 * np.pi * u3), np.sqrt(u1) * np.cos(2 * np.pi * u3)])
-    return np.array(pybullet.getMatrixFromQuaternion(q.tolist())).reshape(3, 3)
-
-
-def _pose_matrix(position, quaternion) -> np.ndarray:
+def _pose_matrix(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
     pose = np.eye(4)
     pose[:3, :3] = np.array(pybullet.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
     pose[:3, 3] = position
     return pose
 
 
-def _quat_from_matrix(rot: np.ndarray) -> list[float]:
-    """xyzw quaternion of a 3×3 rotation matrix."""
-    q = trimesh.transformations.quaternion_from_matrix(np.pad(rot, ((0, 1), (0, 1))) + np.diag([0, 0, 0, 1.0]))
-    return [float(q[1]), float(q[2]), float(q[3]), float(q[0])]  # wxyz → xyzw
+class World:
+    """One pybullet world (its own DIRECT client): static boxes and rigid bodies.
 
+    ``options``: stepping, dropping and settling (:class:`SettleOptions`). ``shapes``: the
+    worker's :class:`ShapeCache`, so a mesh's collision hulls are computed once per worker
+    (bodies with a ``shape_key``); inside one world, bodies with the same key share one
+    pybullet shape. Bodies are addressed by the handle :meth:`place`/:meth:`drop` return.
+    Use as a context manager (or call :meth:`close`).
+    """
 
-def _hull_vertices(points: np.ndarray) -> np.ndarray:
-    """Vertices of the convex hull of ``points``, thinned to ``MAX_HULL_VERTICES``."""
-    verts = np.asarray(trimesh.convex.convex_hull(points).vertices, float)
-    if len(verts) > MAX_HULL_VERTICES:
-        order = np.lexsort((verts[:, 2], verts[:, 1], verts[:, 0]))
-        verts = verts[order][np.linspace(0, len(verts) - 1, MAX_HULL_VERTICES).astype(int)]
-    return verts
+    def __init__(self, options: SettleOptions | None = None, shapes: ShapeCache | None = None):
+        self.options = options or SettleOptions()
+        self.shapes = shapes if shapes is not None else ShapeCache()
+        self.client = pybullet.connect(pybullet.DIRECT)
+        self.steps = 0
+        self.container: Container | None = None
+        self._walls: list[int] = []
+        self._coms: dict[int, np.ndarray] = {}  # handle → centre of mass in the mesh frame
+        self._extents: dict[int, float] = {}  # handle → bounding radius about the COM
+        self._shape_ids: dict = {}  # shape key → pybullet collision shape(s) of this client
+        pybullet.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        pybullet.setPhysicsEngineParameter(fixedTimeStep=self.options.time_step,
+                                           numSolverIterations=self.options.solver_iterations,
+                                           deterministicOverlappingPairs=1,
+                                           physicsClientId=self.client)
 
+    # ------------------------------------------------------------------ lifetime
+    def close(self) -> None:
+        """Disconnect the pybullet client (the world cannot be used afterwards)."""
+        if self.client is not None:
+            pybullet.disconnect(physicsClientId=self.client)
+            self.client = None
 
-def _rotation_z_to(direction: np.ndarray) -> list[float]:
-    """xyzw quaternion turning +z onto ``direction`` (pybullet capsules lie along z)."""
-    d = np.asarray(direction, float)
-    d = d / max(np.linalg.norm(d), 1e-12)
-    axis = np.cross([0.0, 0.0, 1.0], d)
-    s, c = float(np.linalg.norm(axis)), float(d[2])
-    if s < 1e-9:
-        return [0.0, 0.0, 0.0, 1.0] if c > 0 else [1.0, 0.0, 0.0, 0.0]
-    angle = np.arctan2(s, c)
-    axis = axis / s * np.sin(angle / 2)
-    return [float(axis[0]), float(axis[1]), float(axis[2]), float(np.cos(angle / 2))]
+    def __enter__(self) -> World:
+        return self
 
+    def __exit__(self, *exc) -> None:
+        self.close()
 
-def _create_body(body: RigidBody, client: int) -> tuple[int, np.ndarray]:
-    """Create ``body`` in ``client``; returns (id, centre of mass in the mesh frame)."""
-    parts = list(body.collision_parts) if body.collision_parts else [body.mesh.vertices]
-    capsules = all(isinstance(p, Capsule) for p in parts)
-    if capsules:
-        volumes = np.array([p.volume() for p in parts])
-        centers = np.array([p.center() for p in parts])
-    else:
-        parts = [_hull_vertices(np.asarray(p, float)) for p in parts]
-        hulls = [trimesh.convex.convex_hull(p) for p in parts]
-        volumes = np.array([max(h.volume, 1e-9) for h in hulls])
-        centers = np.array([h.center_mass for h in hulls])
-    com = (centers * volumes[:, None]).sum(0) / volumes.sum()
-    total_mass = body.mass if body.mass is not None else body.density * volumes.sum()
-    if capsules:
-        shapes = [pybullet.createCollisionShapeArray(
-            shapeTypes=[pybullet.GEOM_CAPSULE] * len(parts),
-            radii=[float(p.radius) for p in parts],
-            lengths=[float(np.linalg.norm(np.subtract(p.p1, p.p0))) for p in parts],
-            collisionFramePositions=[(p.center() - com).tolist() for p in parts],
-            collisionFrameOrientations=[_rotation_z_to(np.subtract(p.p1, p.p0)) for p in parts],
-            physicsClientId=client)]
-    else:
-        shapes = [pybullet.createCollisionShape(pybullet.GEOM_MESH, vertices=(p - com).tolist(),
-                                                physicsClientId=client) for p in parts]
-    if len(shapes) == 1:
-        body_id = pybullet.createMultiBody(baseMass=float(total_mass),
-                                           baseCollisionShapeIndex=shapes[0],
-                                           physicsClientId=client)
-    else:
-        # base: first part; other parts hang on fixed joints (one rigid, concave body)
-        masses = total_mass * volumes / volumes.sum()
-        n = len(shapes) - 1
-        body_id = pybullet.createMultiBody(
-            baseMass=float(masses[0]), baseCollisionShapeIndex=shapes[0],
-            linkMasses=[float(m) for m in masses[1:]], linkCollisionShapeIndices=shapes[1:],
-            linkVisualShapeIndices=[-1] * n, linkPositions=[[0, 0, 0]] * n,
-            linkOrientations=[[0, 0, 0, 1]] * n, linkInertialFramePositions=[[0, 0, 0]] * n,
-            linkInertialFrameOrientations=[[0, 0, 0, 1]] * n, linkParentIndices=[0] * n,
-            linkJointTypes=[pybullet.JOINT_FIXED] * n, linkJointAxis=[[0, 0, 1]] * n,
-            physicsClientId=client)
-    for link in range(-1, len(shapes) - 1):
-        pybullet.changeDynamics(body_id, link, lateralFriction=body.friction,
-                                restitution=body.restitution,
-                                rollingFriction=body.rolling_friction,
-                                spinningFriction=body.rolling_friction,
-                                linearDamping=body.linear_damping,
-                                angularDamping=body.angular_damping,
-                                activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING,
-                                physicsClientId=client)
-    return body_id, com
+    # ------------------------------------------------------------------ building
+    @property
+    def bodies(self) -> list[int]:
+        """Handles of the bodies in the world, in the order they were added."""
+        return list(self._coms)
 
+    def add_container(self, container: Container) -> None:
+        """Add ``container``'s floor and walls as static boxes (friction 0.7)."""
+        c = self.client
+        for k, (half, centre) in enumerate(container.boxes):
+            shape = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half.tolist(),
+                                                  physicsClientId=c)
+            box = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
+                                           basePosition=centre.tolist(), physicsClientId=c)
+            pybullet.changeDynamics(box, -1, lateralFriction=0.7, physicsClientId=c)
+            if k in container.walls:
+                self._walls.append(box)
+        self.container = container
 
-FALLEN_Z = -0.05  # a body this far below the floor top has left the container for good
+    def remove_walls(self) -> None:
+        """Take the container's walls away (the floor stays)."""
+        for wall in self._walls:
+            pybullet.removeBody(wall, physicsClientId=self.client)
+        self._walls = []
 
+    def _create(self, body: RigidBody) -> int:
+        shape = self.shapes.get(body)
+        c = self.client
+        ids = self._shape_ids.get(body.shape_key) if body.shape_key is not None else None
+        if ids is None:
+            ids = self._create_shapes(shape)
+            if body.shape_key is not None:
+                self._shape_ids[body.shape_key] = ids
+        mass = body.mass if body.mass is not None else body.density * float(shape.volumes.sum())
+        if len(ids) == 1:
+            handle = pybullet.createMultiBody(baseMass=float(mass), baseCollisionShapeIndex=ids[0],
+                                              physicsClientId=c)
+        else:  # convex pieces on fixed joints: one rigid, concave body
+            masses = mass * shape.volumes / shape.volumes.sum()
+            n = len(ids) - 1
+            handle = pybullet.createMultiBody(
+                baseMass=float(masses[0]), baseCollisionShapeIndex=ids[0],
+                linkMasses=[float(m) for m in masses[1:]], linkCollisionShapeIndices=ids[1:],
+                linkVisualShapeIndices=[-1] * n, linkPositions=[[0, 0, 0]] * n,
+                linkOrientations=[[0, 0, 0, 1]] * n, linkInertialFramePositions=[[0, 0, 0]] * n,
+                linkInertialFrameOrientations=[[0, 0, 0, 1]] * n, linkParentIndices=[0] * n,
+                linkJointTypes=[pybullet.JOINT_FIXED] * n, linkJointAxis=[[0, 0, 1]] * n,
+                physicsClientId=c)
+        for link in range(-1, len(ids) - 1):
+            pybullet.changeDynamics(handle, link, lateralFriction=body.friction,
+                                    restitution=body.restitution,
+                                    rollingFriction=body.rolling_friction,
+                                    spinningFriction=body.rolling_friction,
+                                    linearDamping=body.linear_damping,
+                                    angularDamping=body.angular_damping,
+                                    activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING,
+                                    physicsClientId=c)
+        self._coms[handle] = shape.com
+        self._extents[handle] = shape.extent
+        return handle
 
-def _speeds(ids: list[int], client: int) -> tuple[float, float]:
-    """Largest linear (m/s) and angular (rad/s) speed of the bodies still in play (bodies
-    that fell off the container keep falling and are ignored)."""
-    lin = ang = 0.0
-    for i in ids:
-        if pybullet.getBasePositionAndOrientation(i, physicsClientId=client)[0][2] < FALLEN_Z:
-            continue
-        v, w = pybullet.getBaseVelocity(i, physicsClientId=client)
-        lin = max(lin, float(np.linalg.norm(v)))
-        ang = max(ang, float(np.linalg.norm(w)))
-    return lin, ang
+    def _create_shapes(self, shape) -> list[int]:
+        """pybullet collision shapes of a prepared shape, centred on its centre of mass."""
+        c, com = self.client, shape.com
+        if shape.capsules:
+            caps = shape.capsules
+            return [pybullet.createCollisionShapeArray(
+                shapeTypes=[pybullet.GEOM_CAPSULE] * len(caps),
+                radii=[float(p.radius) for p in caps],
+                lengths=[float(np.linalg.norm(np.subtract(p.p1, p.p0))) for p in caps],
+                collisionFramePositions=[(p.center() - com).tolist() for p in caps],
+                collisionFrameOrientations=[rotation_z_to(np.subtract(p.p1, p.p0)) for p in caps],
+                physicsClientId=c)]
+        return [pybullet.createCollisionShape(pybullet.GEOM_MESH, vertices=(p - com).tolist(),
+                                              physicsClientId=c) for p in shape.hulls]
+
+    def _set_pose(self, handle: int, pose: np.ndarray) -> None:
+        """Put the mesh frame of ``handle`` at the 4×4 ``pose`` (at rest)."""
+        com_pose = np.asarray(pose, float).copy()
+        com_pose[:3, 3] = com_pose[:3, :3] @ self._coms[handle] + com_pose[:3, 3]
+        pybullet.resetBasePositionAndOrientation(handle, com_pose[:3, 3].tolist(),
+                                                 quat_from_matrix(com_pose[:3, :3]),
+                                                 physicsClientId=self.client)
+
+    def place(self, body: RigidBody, pose: np.ndarray) -> int:
+        """Add ``body`` with its mesh frame at the 4×4 mesh-to-world ``pose`` (metres), at
+        rest; returns its handle. Nothing is stepped."""
+        handle = self._create(body)
+        self._set_pose(handle, pose)
+        return handle
+
+    def drop(self, bodies: Sequence[RigidBody], rng: np.random.Generator,
+             area: tuple[float, float] | None = None) -> list[int]:
+        """Drop ``bodies`` in waves (see :class:`SettleOptions`) over ``area`` (x, y inner
+        size in metres centred on the origin; default the container's inner area), stepping
+        ``steps_per_wave`` after each wave. Draws per body, in order: x, y of the drop
+        point, then a uniform orientation. Returns the handles."""
+        opt = self.options
+        if area is None:
+            if self.container is None:
+                raise ValueError("World.drop: no container and no area to drop over")
+            area = self.container.inner_size
+        walls = bool(self._walls)
+        wall_top = self.container.wall_height if (walls and self.container) else 0.0
+        handles: list[int] = []
+        for start in range(0, len(bodies), opt.bodies_per_wave):
+            level = max(self.top(), wall_top) + opt.drop_height
+            for body in bodies[start:start + opt.bodies_per_wave]:
+                handle = self._create(body)
+                extent = self._extents[handle]
+                margin = opt.spawn_margin + (0.5 * extent if walls else 0.0)
+                hx, hy = max(area[0] / 2 - margin, 0.0), max(area[1] / 2 - margin, 0.0)
+                position = [rng.uniform(-hx, hx), rng.uniform(-hy, hy), level + extent]
+                level += 2 * extent + opt.wave_spacing
+                pybullet.resetBasePositionAndOrientation(
+                    handle, position, quat_from_matrix(random_rotation(rng)),
+                    physicsClientId=self.client)
+                handles.append(handle)
+            self.step(opt.steps_per_wave)
+        return handles
+
+    def remove(self, handle: int) -> None:
+        """Take body ``handle`` out of the world."""
+        pybullet.removeBody(handle, physicsClientId=self.client)
+        del self._coms[handle], self._extents[handle]
+
+    # ------------------------------------------------------------------ simulating
+    def step(self, count: int = 1) -> None:
+        """Advance the simulation ``count`` steps of ``options.time_step`` seconds."""
+        for _ in range(count):
+            pybullet.stepSimulation(physicsClientId=self.client)
+        self.steps += count
+
+    def settle(self, max_steps: int | None = None) -> tuple[bool, int]:
+        """Step until every body rests (module doc), at most ``max_steps`` (default
+        ``options.max_settle_steps``); returns (settled, steps taken)."""
+        opt = self.options
+        cap = opt.max_settle_steps if max_steps is None else max_steps
+        quiet = dict.fromkeys(self._coms, 0)
+        taken = 0
+        while taken < cap:
+            self.step(opt.check_every)
+            taken += opt.check_every
+            for handle in quiet:
+                quiet[handle] = quiet[handle] + 1 if self._resting(handle) else 0
+            if all(n >= opt.rest_checks for n in quiet.values()):
+                return True, taken
+        return False, taken
+
+    def _resting(self, handle: int) -> bool:
+        c, opt = self.client, self.options
+        if pybullet.getBasePositionAndOrientation(handle, physicsClientId=c)[0][2] < FALLEN_Z:
+            return True  # fell off the container: it keeps falling and no longer counts
+        v, w = pybullet.getBaseVelocity(handle, physicsClientId=c)
+        return bool(np.linalg.norm(v) < opt.settle_speed and np.linalg.norm(w) < opt.settle_spin)
+
+    def push(self, handle: int, direction: Sequence[float], distance: float,
+             speed: float = 0.1, max_steps: int | None = None) -> float:
+        """Push body ``handle`` along the horizontal ``direction`` (x, y; normalised here) by
+        ``distance`` metres at ``speed`` m/s, as a pusher would: each step its horizontal
+        velocity is set to ``speed`` along ``direction`` (vertical velocity and spin stay
+        free), until its centre of mass has moved ``distance`` along ``direction`` or
+        ``max_steps`` pass (default: twice the steps the distance needs). The body is left
+        at rest horizontally. Returns the distance moved along ``direction``, metres (less
+        than asked when something blocks it)."""
+        d = np.asarray(direction, float)[:2]
+        norm = float(np.linalg.norm(d))
+        if norm < 1e-12 or distance <= 0 or speed <= 0:
+            raise ValueError("World.push: needs a non-zero direction, distance > 0, speed > 0")
+        d = d / norm
+        c = self.client
+        if max_steps is None:
+            max_steps = 2 * int(np.ceil(distance / (speed * self.options.time_step)))
+        start = np.array(pybullet.getBasePositionAndOrientation(handle, physicsClientId=c)[0])
+        moved = 0.0
+        for _ in range(max_steps):
+            remaining = distance - moved
+            if remaining <= 1e-5:
+                break
+            v, w = pybullet.getBaseVelocity(handle, physicsClientId=c)
+            # never overshoot: the last step's speed covers only what is left
+            s = min(speed, remaining / self.options.time_step)
+            pybullet.resetBaseVelocity(handle, [s * d[0], s * d[1], v[2]], w, physicsClientId=c)
+            self.step()
+            now = np.array(pybullet.getBasePositionAndOrientation(handle, physicsClientId=c)[0])
+            moved = float((now - start)[:2] @ d)
+        v, w = pybullet.getBaseVelocity(handle, physicsClientId=c)
+        pybullet.resetBaseVelocity(handle, [0.0, 0.0, v[2]], w, physicsClientId=c)
+        return moved
+
+    def gather(self, handles: Sequence[int], centre: Sequence[float] = (0.0, 0.0),
+               speed: float = 0.25, steps: int = 150) -> None:
+        """Push the bodies ``handles`` together towards the horizontal point ``centre`` for
+        ``steps`` steps: each step every body's horizontal velocity points at ``centre`` with
+        speed min(``speed``, 8 · its distance) m/s (the packing of seed 001 §4.4.2)."""
+        c = self.client
+        target = np.asarray(centre, float)[:2]
+        for _ in range(steps):
+            for handle in handles:
+                (x, y, _z), _q = pybullet.getBasePositionAndOrientation(handle, physicsClientId=c)
+                v, w = pybullet.getBaseVelocity(handle, physicsClientId=c)
+                d = target - (x, y)
+                n = float(np.linalg.norm(d))
+                if n > 1e-3:
+                    d = d / n * min(speed, n * 8)
+                    pybullet.resetBaseVelocity(handle, [d[0], d[1], v[2]], w, physicsClientId=c)
+            self.step()
+
+    # ------------------------------------------------------------------ reading
+    def pose(self, handle: int) -> np.ndarray:
+        """4×4 mesh-to-world pose of body ``handle`` (metres)."""
+        position, quaternion = pybullet.getBasePositionAndOrientation(handle,
+                                                                      physicsClientId=self.client)
+        pose = _pose_matrix(position, quaternion)
+        pose[:3, 3] -= pose[:3, :3] @ self._coms[handle]
+        return pose
+
+    def poses(self, handles: Sequence[int] | None = None) -> list[np.ndarray]:
+        """Poses (see :meth:`pose`) of ``handles`` (default: every body, in add order)."""
+        return [self.pose(h) for h in (self.bodies if handles is None else handles)]
+
+    def centre_of_mass(self, handle: int) -> np.ndarray:
+        """World position (3,) of body ``handle``'s centre of mass, metres."""
+        return np.array(pybullet.getBasePositionAndOrientation(
+            handle, physicsClientId=self.client)[0])
+
+    def top(self) -> float:
+        """Highest z of any body's bounding box (0 = floor top when there are none)."""
+        top = 0.0
+        c = self.client
+        for handle in self._coms:
+            for link in range(-1, pybullet.getNumJoints(handle, physicsClientId=c)):
+                top = max(top, pybullet.getAABB(handle, link, physicsClientId=c)[1][2])
+        return top
 
 
 def drop_and_settle(bodies: Sequence[RigidBody], container: Container,
-                    rng: np.random.Generator, options: SettleOptions | None = None) -> SettleResult:
-    """Drop ``bodies`` into ``container`` in waves and simulate until the pile rests.
+                    rng: np.random.Generator, options: SettleOptions | None = None,
+                    shapes: ShapeCache | None = None) -> SettleResult:
+    """Drop ``bodies`` into ``container`` in waves and simulate until the pile rests (then,
+    with ``options.remove_walls``, without the walls until it rests again).
 
     Random draws (from ``rng`` only): per body, x and y of the drop point and a uniform
-    orientation. Returns the settled body-to-world poses (4×4, metres, the meshes' own
-    frames) — see :class:`SettleResult`.
+    orientation. Returns the settled mesh-to-world poses (4×4, metres) — see
+    :class:`SettleResult`.
     """
     opt = options or SettleOptions()
-    client = pybullet.connect(pybullet.DIRECT)
-    try:
-        pybullet.setGravity(0, 0, -9.81, physicsClientId=client)
-        pybullet.setPhysicsEngineParameter(fixedTimeStep=opt.time_step,
-                                           numSolverIterations=opt.solver_iterations,
-                                           deterministicOverlappingPairs=1,
-                                           physicsClientId=client)
-        wall_ids = []
-        for k, (half, center) in enumerate(container.boxes):
-            shape = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half.tolist(),
-                                                  physicsClientId=client)
-            bid = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
-                                           basePosition=center.tolist(), physicsClientId=client)
-            pybullet.changeDynamics(bid, -1, lateralFriction=0.7, physicsClientId=client)
-            if k in container.walls:
-                wall_ids.append(bid)
-
-        ids: list[int] = []
-        coms: list[np.ndarray] = []
-        steps = 0
-        for start in range(0, len(bodies), max(opt.bodies_per_wave, 1)):
-            wave = bodies[start:start + max(opt.bodies_per_wave, 1)]
-            level = max(_pile_top(ids, client), container.wall_height) + opt.drop_height
-            for body in wave:
-                body_id, com = _create_body(body, client)
-                # bounding-sphere radius about the centre of mass: stacked spawns never overlap
-                extent = float(np.linalg.norm(body.mesh.vertices - com, axis=1).max())
-                margin = opt.spawn_margin + 0.5 * extent  # keep it off the wall rims
-                hx = max(container.inner_size[0] / 2 - margin, 0.0)
-                hy = max(container.inner_size[1] / 2 - margin, 0.0)
-                position = [rng.uniform(-hx, hx), rng.uniform(-hy, hy), level + extent]
-                level += 2 * extent + opt.wave_spacing
-                rotation = random_rotation(rng)
-                pybullet.resetBasePositionAndOrientation(body_id, position,
-                                                         _quat_from_matrix(rotation),
-                                                         physicsClientId=client)
-                ids.append(body_id)
-                coms.append(com)
-            for _ in range(opt.steps_per_wave):
-                pybullet.stepSimulation(physicsClientId=client)
-            steps += opt.steps_per_wave
-
-        settled = _settle(ids, client, opt)
-        steps += settled[1]
-        if opt.remove_walls and wall_ids:
-            for wid in wall_ids:
-                pybullet.removeBody(wid, physicsClientId=client)
-            more = _settle(ids, client, opt)
-            settled = (more[0], settled[1] + more[1])
-            steps += more[1]
-
-        poses, inside = [], []
-        for body_id, com in zip(ids, coms, strict=True):
-            position, quaternion = pybullet.getBasePositionAndOrientation(body_id,
-                                                                          physicsClientId=client)
-            com_pose = _pose_matrix(position, quaternion)
-            # base frame sits at the centre of mass; the mesh frame is offset by -com
-            offset = np.eye(4)
-            offset[:3, 3] = -com
-            poses.append(com_pose @ offset)
-            inside.append(bool(container.contains_xy(np.array([position]))[0]
-                               and position[2] > -0.001))
-        return SettleResult(poses=poses, inside=inside, settled=settled[0], steps=steps)
-    finally:
-        pybullet.disconnect(physicsClientId=client)
-
-
-def _pile_top(ids: list[int], client: int) -> float:
-    """Highest z of any body's AABB (0 = floor top when the box is empty)."""
-    top = 0.0
-    for i in ids:
-        n_links = pybullet.getNumJoints(i, physicsClientId=client)
-        for link in range(-1, n_links):
-            top = max(top, pybullet.getAABB(i, link, physicsClientId=client)[1][2])
-    return top
-
-
-def _settle(ids: list[int], client: int, opt: SettleOptions) -> tuple[bool, int]:
-    """Step until every body rests (see :class:`SettleOptions`); returns (settled, steps)."""
-    steps, quiet = 0, 0
-    while steps < opt.max_settle_steps:
-        for _ in range(20):
-            pybullet.stepSimulation(physicsClientId=client)
-        steps += 20
-        lin, ang = _speeds(ids, client)
-        quiet = quiet + 1 if lin < opt.settle_speed and ang < opt.settle_spin else 0
-        if quiet >= 3:
-            return True, steps
-    return False, steps
+    with World(opt, shapes) as world:
+        world.add_container(container)
+        handles = world.drop(bodies, rng)
+        settled, _ = world.settle()
+        if opt.remove_walls and container.walls:
+            world.remove_walls()
+            settled = world.settle()[0] and settled
+        inside = []
+        for handle in handles:
+            com = world.centre_of_mass(handle)
+            inside.append(bool(container.contains_xy(com[None])[0] and com[2] > -0.001))
+        return SettleResult(poses=world.poses(handles), inside=inside, settled=settled,
+                            steps=world.steps)

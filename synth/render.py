@@ -1,10 +1,12 @@
-"""Offscreen RGB-D rendering with instance ids and amodal masks (pyrender, EGL).
+"""Offscreen RGB-D rendering, the pinhole camera, and visibility (pyrender, EGL).
 
-Shared by the cucumber and YCB generators; nothing here is domain-specific.
+The one home of the camera model and of visibility/depth order for every generator
+(cucumbers, YCB); nothing here is domain-specific.
 
 Usage (one renderer per worker process, created in the generator's ``setup()``)::
 
-    renderer = SceneRenderer(640, 480, K)
+    camera = PinholeCamera(640, 480, fx=615.0, fy=615.0)     # cx, cy default (W-1)/2, (H-1)/2
+    renderer = SceneRenderer(camera.width, camera.height, camera.intrinsics())
     result = renderer.render([RenderObject(mesh, pose), ...], cam_to_world,
                              [Light("directional", direction=(0, 0, -1))],
                              scenery=[RenderObject(box_mesh, np.eye(4))])
@@ -12,16 +14,27 @@ Usage (one renderer per worker process, created in the generator's ``setup()``):
     result.depth          # (H, W) float32 metres along the optical axis, 0 = no hit
     result.instance_ids   # (H, W) int32, 0 = background/scenery, k + 1 = objects[k]
     result.amodal[k]      # (H, W) bool, objects[k] rendered alone (full silhouette)
+    result.occluded_by(), result.depth_ranks(), result.visible_fractions()
 
-Conventions. ``K`` is the 3×3 pinhole intrinsics in pixels (OpenCV: u right, v down, pixel
-(0, 0) the centre of the top-left pixel). Poses are 4×4 homogeneous, metres. The camera pose
-``cam_to_world`` uses the OpenCV camera frame (x right, y down, z forward along the optical
-axis); it is converted to pyrender's OpenGL frame internally. ``scenery`` objects (a box, a
-table, a ground plane) render and occlude but get id 0 and no amodal mask.
+Conventions. ``K`` is the 3×3 pinhole intrinsics in pixels, OpenCV convention: u right,
+v down, pixel (0, 0) is the *centre* of the top-left pixel, so the image centre is
+``((W − 1) / 2, (H − 1) / 2)`` (:class:`PinholeCamera`'s default principal point). Poses are
+4×4 homogeneous, metres. The camera pose ``cam_to_world`` uses the OpenCV camera frame (x
+right, y down, z forward along the optical axis); it is converted to pyrender's OpenGL frame
+internally. ``scenery`` objects (a box, a table, distractors) render and occlude but get id
+0 and no amodal mask.
 
-Cost. One lit colour+depth pass (what a bare pyrender render costs), one flat segmentation
-pass (ids) and, per object, a flat pass of that object alone on a viewport cropped to its
-projected bounding box, so the amodal masks cost little even for 50 objects.
+Visibility. Every object is rendered alone (flat, single-sampled at pixel centres, on a
+viewport cropped to its projection): that gives its amodal mask and its own depth. A pixel
+belongs to the nearest object whose own silhouette covers it, unless scenery is nearer there
+(judged against the single-sampled depth of the whole scene). So every visible pixel of an
+object is exactly its nearest surface, visible ⊆ amodal, an unoccluded object has visible ==
+amodal, and silhouette edges need no repair. (The lit colour pass is multisampled: its depth
+at an edge may come from either surface, so it is not used for masks or depth.)
+
+Cost. One lit colour pass (what a bare pyrender render costs), one flat pass of the whole
+scene (depth at pixel centres) and, per object, a flat pass of that object alone on its
+crop, so the amodal masks cost little even for 50 objects.
 """
 
 from __future__ import annotations
@@ -40,6 +53,35 @@ import trimesh  # noqa: E402
 # OpenCV camera frame (x right, y down, z forward) → OpenGL camera frame (y up, z backward).
 CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 WHITE = np.array([255, 255, 255], dtype=np.uint8)
+
+
+@dataclass
+class PinholeCamera:
+    """A pinhole camera's image size and intrinsics (pixels, OpenCV pixel centres).
+
+    ``cx``/``cy`` None: the image centre ``(width − 1) / 2``, ``(height − 1) / 2`` (pixel
+    (0, 0) is the centre of the top-left pixel). Generators' camera configs extend this
+    class with where the camera goes.
+    """
+
+    width: int = field(default=640, metadata={"min": 8})
+    """Image width in pixels."""
+    height: int = field(default=480, metadata={"min": 8})
+    """Image height in pixels."""
+    fx: float = field(default=615.0, metadata={"min": 1e-3})
+    """Focal length along x in pixels (RealSense D435 colour at 640×480 ≈ 615)."""
+    fy: float = field(default=615.0, metadata={"min": 1e-3})
+    """Focal length along y in pixels."""
+    cx: float | None = None
+    """Principal point x in pixels; None: (width − 1) / 2."""
+    cy: float | None = None
+    """Principal point y in pixels; None: (height − 1) / 2."""
+
+    def intrinsics(self) -> np.ndarray:
+        """The 3×3 pinhole matrix K (float64, pixels)."""
+        cx = (self.width - 1) / 2 if self.cx is None else self.cx
+        cy = (self.height - 1) / 2 if self.cy is None else self.cy
+        return np.array([[self.fx, 0.0, cx], [0.0, self.fy, cy], [0.0, 0.0, 1.0]])
 
 
 # The EGL contexts of this process by (pid, width, height). pyrender's OffscreenRenderer
@@ -100,17 +142,18 @@ class RenderResult:
     """What :meth:`SceneRenderer.render` returns (all arrays H×W, image pixels).
 
     ``color`` uint8 (H, W, 3) RGB; ``depth`` float32 metres along the optical axis (z of the
-    OpenCV camera frame), 0 where nothing was hit; ``instance_ids`` int32, 0 = background or
-    scenery, k + 1 = ``objects[k]``; ``amodal`` one bool mask per object, the object rendered
-    alone (⊇ its visible mask); ``amodal_depth`` per object float32 (H, W) depth of the
-    object alone (0 outside its silhouette), or None when not requested.
+    OpenCV camera frame) of the nearest surface at each pixel centre, 0 where nothing was
+    hit; ``instance_ids`` int32, 0 = background or scenery, k + 1 = ``objects[k]`` (see the
+    module doc, Visibility); ``amodal`` one bool mask per object, the object rendered alone
+    (⊇ its visible mask); ``amodal_depth`` per object float32 (H, W) depth of the object
+    alone (0 outside its silhouette).
     """
 
     color: np.ndarray
     depth: np.ndarray
     instance_ids: np.ndarray
     amodal: list[np.ndarray]
-    amodal_depth: list[np.ndarray] | None = None
+    amodal_depth: list[np.ndarray]
 
     @property
     def num_objects(self) -> int:
@@ -129,15 +172,14 @@ class RenderResult:
     def occluded_by(self, min_pixels: int = 3, tolerance_m: float = 0.002) -> list[list[int]]:
         """Per object, the indices of the objects seen in front of it.
 
-        Object j occludes object i when at least ``min_pixels`` pixels of i's amodal mask show
-        j — and, when ``amodal_depth`` is known, i alone would be more than ``tolerance_m``
-        farther there (so touching silhouettes do not count). Scenery is not listed.
+        Object j occludes object i when at least ``min_pixels`` pixels of i's amodal mask
+        show j, and i alone would be more than ``tolerance_m`` farther there (so touching
+        silhouettes do not count). Scenery is not listed.
         """
         result = []
         for k, amodal in enumerate(self.amodal):
             hidden = amodal & (self.instance_ids != k + 1) & (self.instance_ids != 0)
-            if self.amodal_depth is not None:
-                hidden &= self.amodal_depth[k] > self.depth + tolerance_m
+            hidden &= self.amodal_depth[k] > self.depth + tolerance_m
             counts = np.bincount(self.instance_ids[hidden], minlength=self.num_objects + 1)
             result.append([j - 1 for j in np.nonzero(counts >= min_pixels)[0] if j != 0])
         return result
@@ -145,15 +187,15 @@ class RenderResult:
     def depth_ranks(self) -> list[int]:
         """Rank of each object by the median depth of its visible pixels (0 = nearest).
 
-        Objects without a visible pixel rank after all visible ones (by amodal depth when
-        known, else by index).
+        Objects without a visible pixel rank after all visible ones, by the median depth of
+        their amodal mask, and objects outside the view last, by index.
         """
         keys = []
         for k in range(self.num_objects):
             vis = self.visible(k)
             if vis.any():
                 keys.append((0, float(np.median(self.depth[vis])), k))
-            elif self.amodal_depth is not None and self.amodal[k].any():
+            elif self.amodal[k].any():
                 keys.append((1, float(np.median(self.amodal_depth[k][self.amodal[k]])), k))
             else:
                 keys.append((2, 0.0, k))
@@ -162,6 +204,35 @@ class RenderResult:
         for rank, k in enumerate(order):
             ranks[k] = rank
         return ranks
+
+
+def resolve_visibility(amodal: Sequence[np.ndarray], amodal_depth: Sequence[np.ndarray],
+                       scene_depth: np.ndarray,
+                       tolerance_m: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Instance ids and depth by a z-test over objects rendered alone (module doc).
+
+    ``amodal[k]`` bool (H, W) and ``amodal_depth[k]`` float32 (H, W) metres: object k alone;
+    ``scene_depth`` float32 (H, W): the whole scene (objects and scenery) single-sampled at
+    pixel centres, 0 = nothing. Pixel p is object k's (id k + 1) when k's silhouette covers
+    it, no other object's own depth there is smaller (ties: the lower index) and the scene is
+    not nearer than k by more than ``tolerance_m`` (then scenery hides k). Returns ``ids``
+    int32 (H, W) and ``depth`` float32 (H, W): the winning object's own depth on its pixels,
+    ``scene_depth`` elsewhere. Work is done on each object's bounding box only.
+    """
+    ids = np.zeros(scene_depth.shape, np.int32)
+    best = np.full(scene_depth.shape, np.inf, np.float32)
+    for k, (mask, alone) in enumerate(zip(amodal, amodal_depth, strict=True)):
+        rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+        if not len(rows):
+            continue
+        box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+        scene = scene_depth[box]
+        near = mask[box] & (alone[box] < best[box]) & (alone[box] > 0)
+        near &= (scene <= 0) | (alone[box] <= scene + tolerance_m)
+        best[box] = np.where(near, alone[box], best[box])
+        ids[box] = np.where(near, k + 1, ids[box])
+    depth = np.where(ids > 0, best, scene_depth).astype(np.float32)
+    return ids, depth
 
 
 @dataclass
@@ -301,16 +372,15 @@ class SceneRenderer:
 
     def render(self, objects: Sequence[RenderObject], cam_to_world: np.ndarray,
                lights: Sequence[Light], background: np.ndarray | Sequence[float] | None = None,
-               scenery: Sequence[RenderObject] = (), ambient: float = 0.3,
-               amodal: bool = True, amodal_depth: bool = False) -> RenderResult:
-        """Render colour, depth, instance ids and (when ``amodal``) amodal masks.
+               scenery: Sequence[RenderObject] = (), ambient: float = 0.3) -> RenderResult:
+        """Render colour, depth, instance ids, amodal masks and each object's own depth.
 
         ``objects``: the instances (ids k + 1). ``cam_to_world``: 4×4, OpenCV camera frame.
         ``lights``: :class:`Light` list; ``ambient``: ambient light level 0–1.
         ``background``: None (black), an RGB triple in 0–1, or a uint8 (H, W, 3) image shown
         where nothing is hit (alpha-composited, so anti-aliased edges blend into it).
         ``scenery``: meshes that render and occlude but are not instances.
-        ``amodal_depth``: also return each object's depth rendered alone.
+        Visibility and depth: see the module doc.
         """
         cam_to_world = np.asarray(cam_to_world, dtype=np.float64)
         image_bg = background is not None and np.ndim(background) == 3
@@ -320,7 +390,7 @@ class SceneRenderer:
         r = self.renderer
         r.viewport_width, r.viewport_height = self.width, self.height
         flags = pyrender.RenderFlags.RGBA if image_bg else pyrender.RenderFlags.NONE
-        color, depth = r.render(scene, flags=flags)
+        color, _ = r.render(scene, flags=flags)
         if image_bg:
             bg_img = np.asarray(background)
             if bg_img.shape[:2] != (self.height, self.width):
@@ -331,33 +401,17 @@ class SceneRenderer:
             color = np.clip(color, 0, 255).astype(np.uint8)
         else:
             color = np.ascontiguousarray(color[..., :3])
-        depth = depth.astype(np.float32)
-
-        # Flat segmentation pass: id k + 1 encoded as (R, G) = (id % 256, id // 256).
-        seg_map = {n: np.array([(k + 1) % 256, (k + 1) // 256, 0], dtype=np.uint8)
-                   for k, n in enumerate(object_nodes)}
-        seg_map.update({n: np.zeros(3, np.uint8) for n in scenery_nodes})
-        seg, _ = r.render(scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg_map)
-        ids = seg[..., 0].astype(np.int32) + 256 * seg[..., 1].astype(np.int32)
-        ids[ids > len(objects)] = 0
-
-        masks: list[np.ndarray] = []
-        depths: list[np.ndarray] | None = [] if amodal_depth else None
-        if amodal:
-            masks, alone = self._amodal_pass(scene, objects, object_nodes, scenery_nodes,
-                                             cam_to_world, amodal_depth)
-            if depths is not None:
-                depths.extend(alone)
-            # ids decoded outside an object's own silhouette are resolve artefacts
-            for k, mask in enumerate(masks):
-                stray = (ids == k + 1) & ~mask
-                if stray.any():
-                    ids[stray] = 0
+        # Flat pass of the whole scene: depth sampled at pixel centres (no multisampling).
+        black = np.zeros(3, np.uint8)
+        every_node = {n: black for n in [*object_nodes, *scenery_nodes]}
+        _, scene_depth = r.render(scene, flags=pyrender.RenderFlags.SEG, seg_node_map=every_node)
+        masks, alone = self._amodal_pass(scene, objects, object_nodes, scenery_nodes,
+                                         cam_to_world)
+        ids, depth = resolve_visibility(masks, alone, scene_depth.astype(np.float32))
         return RenderResult(color=color, depth=depth, instance_ids=ids, amodal=masks,
-                            amodal_depth=depths)
+                            amodal_depth=alone)
 
-    def _amodal_pass(self, scene, objects, object_nodes, scenery_nodes, cam_to_world,
-                     want_depth):
+    def _amodal_pass(self, scene, objects, object_nodes, scenery_nodes, cam_to_world):
         """Render each object alone (flat segmentation + depth) on a viewport cropped to its
         projection."""
         r = self.renderer
@@ -372,7 +426,7 @@ class SceneRenderer:
         try:
             for k, (obj, node) in enumerate(zip(objects, object_nodes, strict=True)):
                 full = np.zeros((self.height, self.width), bool)
-                full_depth = np.zeros((self.height, self.width), np.float32) if want_depth else None
+                full_depth = np.zeros((self.height, self.width), np.float32)
                 box = self._crop_box(obj, cam_to_world)
                 if box is not None:
                     x0, y0, x1, y1 = box
@@ -391,11 +445,9 @@ class SceneRenderer:
                     for n in twins:
                         scene.set_pose(n, np.asarray(objects[object_nodes.index(n)].pose, float))
                     full[y0:y1, x0:x1] = seg[..., 0] > 0
-                    if full_depth is not None:
-                        full_depth[y0:y1, x0:x1] = np.where(seg[..., 0] > 0, crop, 0.0)
+                    full_depth[y0:y1, x0:x1] = np.where(seg[..., 0] > 0, crop, 0.0)
                 masks.append(full)
-                if want_depth:
-                    depths.append(full_depth)
+                depths.append(full_depth)
         finally:
             for m, vis in zip(meshes, previous, strict=True):
                 m.is_visible = vis

@@ -44,7 +44,7 @@ def test_ids_amodal_and_occlusion(renderer):
     aside = RenderObject(plate((0.05, 0.05), (50, 50, 200)), at(-0.3, -0.2, 1.0))
     cam = look_at((0, 0, 0), (0, 0, 1), up=(0, -1, 0))
     res = renderer.render([back, front, aside], cam, [Light(direction=(0, 0, 1))],
-                          background=np.full((72, 96, 3), 77, np.uint8), amodal_depth=True)
+                          background=np.full((72, 96, 3), 77, np.uint8))
     assert set(np.unique(res.instance_ids)) == {0, 1, 2, 3}
     for k in range(3):
         vis = res.visible(k)
@@ -55,3 +55,31 @@ def test_ids_amodal_and_occlusion(renderer):
     assert 0.4 < fractions[0] < 0.95 and fractions[1] == pytest.approx(1.0, abs=0.02)
     assert res.depth_ranks()[1] == 0
     assert (res.color[0, 0] == 77).all() and np.median(res.color[res.instance_ids == 0]) == 77
+
+
+def test_visibility_is_exact_at_silhouette_edges(renderer):
+    # a sphere in front of a tilted plate, and a scenery bar in front of both
+    sphere = colored_mesh(trimesh.creation.icosphere(subdivisions=3, radius=0.06), (50, 200, 50))
+    tilt = at(0.0, 0.0, 1.0)
+    tilt[:3, :3] = trimesh.transformations.rotation_matrix(0.5, [1, 1, 0])[:3, :3]
+    back = RenderObject(plate((0.3, 0.2), (200, 50, 50)), tilt)
+    front = RenderObject(sphere, at(0.02, 0.01, 0.85))
+    bar = RenderObject(plate((0.02, 0.5), (90, 90, 90)), at(-0.06, 0.0, 0.7))
+    res = renderer.render([back, front], np.eye(4), [Light(direction=(0, 0, 1))], scenery=[bar])
+    union = res.amodal[0] | res.amodal[1]
+    bar_alone = renderer.render([bar], np.eye(4), [Light(direction=(0, 0, 1))]).amodal[0]
+    # every pixel some object covers belongs to one of them, unless the bar is in front
+    assert np.array_equal(res.instance_ids > 0, union & ~bar_alone)
+    for k in range(2):
+        vis = res.visible(k)
+        assert vis.sum() > 50
+        assert not (vis & ~res.amodal[k]).any()
+        # a visible pixel's depth is the object's own surface there, edges included
+        assert np.array_equal(res.depth[vis], res.amodal_depth[k][vis])
+    both = res.amodal[0] & res.amodal[1] & ~bar_alone
+    nearer = np.where(res.amodal_depth[1] < res.amodal_depth[0], 2, 1)
+    assert both.sum() > 50 and np.array_equal(res.instance_ids[both], nearer[both])
+    assert res.occluded_by() == [[1], []]
+    # the sphere's silhouette edge: a one-pixel ring where it meets the plate
+    ring = res.amodal[1] & ~np.pad(res.amodal[1], 1)[2:, 1:-1] & ~bar_alone
+    assert ring.any() and (res.instance_ids[ring] == 2).all()

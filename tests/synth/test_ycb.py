@@ -1,6 +1,8 @@
 """YCB generator: meshes (stand-ins and the YCB layout), rendering, backgrounds, scenes."""
 
 import json
+import os
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -13,7 +15,7 @@ from clutterkit.cli import app
 from clutterkit.dataset import Dataset, validate
 from clutterkit.errors import UserError
 from clutterkit.masks import oos_from_regions
-from clutterkit.synth import ycb
+from clutterkit.synth import ycb, ycb_meshes, ycb_objects
 
 SMALL = ["camera.width=96", "camera.height=72", "camera.fx=92.25", "camera.fy=92.25"]
 FAST = ["physics.max_settle_steps=400", "physics.steps_per_wave=30"]
@@ -47,13 +49,13 @@ def test_stand_in_has_the_documented_dimensions(spec):
     assert model.mesh.visual.kind == "vertex"
     assert all(len(p) >= 4 and len(p) <= 64 for p in model.collision_parts)
     # documented in the module's table, row by row
-    assert f"{spec.name:<14}  {' × '.join(f'{v:g}' for v in spec.size_mm)}" in ycb.__doc__
+    assert f"{spec.name:<14}  {' × '.join(f'{v:g}' for v in spec.size_mm)}" in ycb_objects.__doc__
 
 
 def test_all_16_classes_render_with_their_colours():
     from clutterkit.synth.render import Light, RenderObject, look_at
 
-    K = np.array([[92.25, 0, 48], [0, 92.25, 36], [0, 0, 1.0]])
+    K = np.array([[92.25, 0, 47.5], [0, 92.25, 35.5], [0, 0, 1.0]])
     renderer = ycb.make_renderer(96, 72, K)
     means = {}
     for spec in ycb.OBJECTS:
@@ -237,18 +239,18 @@ def test_distractors_occlude_but_are_not_annotated():
         result = g.render(scene)
         s = g.to_sample(scene, result)
         assert len(s.instances) == len(scene.names) == 6  # distractors get no annotation
-        n = len(scene.names)
-        for k in range(n, n + len(scene.distractors)):
-            seen += 1
-            near = result.amodal_depth[k]
+        assert result.num_objects == 6  # distractors are scenery: no id, no amodal mask
+        for distractor in scene.distractors:
+            alone = g._renderer.render([distractor], scene.cam_to_world, scene.lights)
+            mask, near = alone.amodal[0], alone.amodal_depth[0]
+            seen += int(mask.any())
             for j, inst in enumerate(s.instances):
-                overlap = result.amodal[k] & result.amodal[j]
-                in_front = overlap & (near < result.amodal_depth[j])
+                in_front = mask & result.amodal[j] & (near < result.amodal_depth[j] - 1e-3)
                 assert not (inst.visible & in_front).any()  # hidden where the distractor is nearer
-            # its own pixels are background in the panoptic sense: no instance claims them
-            alone = result.amodal[k] & np.all([near <= result.amodal_depth[j] + (~result.amodal[j]) * 1e9
-                                               for j in range(n)], axis=0)
-            assert not any((inst.visible & alone).any() for inst in s.instances)
+            # where the distractor is the nearest surface, no instance claims the pixel
+            nearest = mask & np.isclose(result.depth, near, atol=1e-4)
+            assert not any((inst.visible & nearest & (near < result.amodal_depth[j] - 1e-3)).any()
+                           for j, inst in enumerate(s.instances))
     assert seen > 0
 
 
@@ -269,3 +271,66 @@ def test_table_depth_fill_is_the_plane_under_the_camera():
     filled = ycb._fill_table_depth(np.zeros((30, 40), np.float32), K, tilted)
     # at the principal point the optical axis meets the table at 0.8 / cos(20°)
     assert np.isclose(filled[15, 20], 0.8 / np.cos(angle), rtol=1e-5)
+
+
+# ----------------------------------------------------------------------------- real meshes
+
+REAL_ROOT = Path(os.environ.get("CLUTTERKIT_YCB_ROOT") or
+                 Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
+                 / "pybullet-object-models-ycb")
+real = pytest.mark.skipif(not REAL_ROOT.is_dir(), reason=f"real YCB meshes not found at "
+                          f"{REAL_ROOT} (set CLUTTERKIT_YCB_ROOT to the PyBullet-layout folder)")
+# That copy's README: which objects kept their visual mesh and a usable texture.
+REAL_VISUAL = {"Banana", "CrackerBox", "FoamBrick", "GelatinBox", "MasterChefCan",
+               "MustardBottle", "PottedMeatCan", "PowerDrill", "Scissors", "TomatoSoupCan"}
+REAL_TEXTURED = {"Banana", "Scissors"}  # texture present *and* a visual mesh to carry it
+
+
+@real
+def test_real_pybullet_layout_falls_back_per_object_and_says_so():
+    records = ycb_meshes.describe_models(ycb.OBJECT_NAMES, REAL_ROOT)
+    for name, record in records.items():
+        assert record["layout"] == "pybullet" and record["collision"] == "collision_vhacd.obj"
+        assert ("absent" not in record["visual"]) == (name in REAL_VISUAL), (name, record)
+        assert (not record["texture"].startswith("flat colour")) == (name in REAL_TEXTURED)
+    urdf = ycb_meshes.read_urdf(REAL_ROOT / "YcbBanana" / "model.urdf")
+    assert records["Banana"]["mass_kg"] == urdf.mass == pytest.approx(0.066)
+    assert urdf.friction == pytest.approx(0.8)
+
+
+@real
+def test_real_meshes_load_in_metres_z_up_with_urdf_scale_and_origin():
+    banana = ycb.load_ycb_model(REAL_ROOT, "Banana")
+    assert banana.mesh.visual.kind == "texture" and len(banana.collision_parts) == 6
+    clamp = ycb.load_ycb_model(REAL_ROOT, "MediumClamp")  # collision mesh stands in
+    assert clamp.mesh.visual.kind == "vertex" and len(clamp.collision_parts) == 33
+    mustard = ycb.load_ycb_model(REAL_ROOT, "MustardBottle")  # visual origin rpy 0 0 1.57
+    raw = trimesh.load(REAL_ROOT / "YcbMustardBottle" / "textured_simple_reoriented.obj",
+                       force="mesh", process=False)
+    turned = trimesh.transform_points(raw.vertices, trimesh.transformations.euler_matrix(0, 0, 1.57))
+    assert np.allclose(mustard.mesh.vertices, turned, atol=1e-9)
+    can = ycb.load_ycb_model(REAL_ROOT, "MasterChefCan")  # URDF scale 0.7
+    for model in (banana, clamp, mustard, can):
+        spec = model.spec
+        # real extents agree with Table 4.1's sizes, tallest axis up for standing objects
+        assert np.allclose(sorted(model.mesh.extents * 1000), sorted(spec.size_mm), rtol=0.35), \
+            (spec.name, model.mesh.extents)
+        assert model.mass_kg == pytest.approx(spec.mass_g / 1000, rel=0.05)
+    assert np.argmax(mustard.mesh.extents) == 2 and np.argmax(can.mesh.extents) == 2
+
+
+@real
+def test_real_meshes_render_and_settle_on_the_table():
+    names = ["Banana", "MediumClamp", "MustardBottle"]
+    g = generator(f"objects.root={REAL_ROOT}", f"objects.names=[{', '.join(names)}]",
+                  "scenes=piled", "scene.piled_objects=3")
+    s = sample(g, 0, target="Banana")
+    assert sorted(i.category_id for i in s.instances) == sorted(ycb.BY_NAME[n].id for n in names)
+    assert all(i.visible.sum() > 10 for i in s.instances)
+    world_z = []
+    scene = g.compose(np.random.default_rng([0, 0]), {"target": "Banana"})
+    for name, pose in zip(scene.names, scene.poses, strict=True):
+        verts = g.models[name].mesh.vertices @ pose[:3, :3].T + pose[:3, 3]
+        world_z.append(verts[:, 2].min())
+    assert min(world_z) > -0.004 and max(world_z) < 0.1  # on the table, not sunk or flying
+    assert g.manifest_fields()["objects"]["Banana"]["texture"] == "texture_map.png"
