@@ -115,11 +115,12 @@ def peak_memory_mb(num: int, size: int, out: Path) -> float:
     return float(result.stdout.strip().splitlines()[-1])
 
 
-def blend_costs(num: int, size: int, rounds: int = 3) -> dict[str, float]:
+def blend_costs(num: int, size: int, rounds: int = 5) -> dict[str, float]:
     """Seconds per image of ``generate`` (composition + render + labels, in memory) with
     only one blending mode's weight, for each mode; the same images (seeds) for every mode.
-    The modes take turns over ``rounds`` rounds and each keeps its fastest round, so load
-    from other processes falls on all of them alike."""
+    Timed in CPU seconds of this process (``time.process_time``: time spent waiting for a
+    busy CPU does not count); the modes take turns over ``rounds`` rounds and each keeps its
+    fastest round, so load from other processes falls on all of them alike."""
     gens = {}
     for mode in BLEND_MODES:
         weights = [f"blend.{m}={1.0 if m == mode else 0.0}" for m in BLEND_MODES]
@@ -128,10 +129,10 @@ def blend_costs(num: int, size: int, rounds: int = 3) -> dict[str, float]:
     costs = {mode: float("inf") for mode in BLEND_MODES}
     for _ in range(rounds):
         for mode, gen in gens.items():
-            start = time.perf_counter()
+            start = time.process_time()
             for i in range(num):
                 gen.generate(i, np.random.default_rng([0, i]), plan[i])
-            costs[mode] = min(costs[mode], (time.perf_counter() - start) / num)
+            costs[mode] = min(costs[mode], (time.process_time() - start) / num)
     return costs
 
 
@@ -139,7 +140,7 @@ def print_blend_costs(num: int, size: int) -> None:
     costs = blend_costs(num, size)
     base = costs["none"]
     print(f"blending cost per image, {num} images at {size}x{size} (generate only, no writing; "
-          "fastest of 3 interleaved rounds)")
+          "CPU time, fastest of 5 interleaved rounds)")
     for mode, seconds in costs.items():
         print(f"  {mode:9s} {1000 * seconds:7.2f} ms/image  (+{1000 * (seconds - base):6.2f} ms, "
               f"{seconds / base:.2f}x none)")
