@@ -83,7 +83,17 @@ class BlendConfig:
 
 @dataclass
 class TruncationConfig:
-    """Instances placed across the image border (Dwibedi et al. 2017, truncation)."""
+    """Instances placed across the image border (Dwibedi et al. 2017, truncation).
+
+    What is stored: COCO masks are image-sized, so an instance's ``amodal_segmentation`` is
+    the part of its full shape inside the image (``amodal_area`` and ``visible_fraction``
+    likewise); the annotation field ``truncation`` is the share of the full shape outside, so
+    the full area is ``amodal_area / (1 − truncation)``. Visible masks are clipped the same
+    way and still partition the image exactly. OoS (seed Eq. 1) and the occlusion level are
+    measured on the in-image parts, as a camera would see them, so they stay defined.
+    Stem grasps of a truncated cutting are kept only where the gripper's clearance circle
+    lies inside the image.
+    """
 
     rate: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
     """Probability that an instance is placed across a random image edge (0 = never)."""
