@@ -234,7 +234,8 @@ def test_any_labels_work_without_source_categories(labelme_folder, tmp_path):
 
 def test_keep_gives_the_users_categories(labelme_folder, tmp_path):
     folder, _ = labelme_folder
-    gen = generate(tmp_path / "d", ["source_labels=keep"], source=f"labelme:{folder}")
+    realism = ["blend.poisson=1", "blend.motion=1", "truncation.rate=0.5", "distractors.count=[1,2]"]
+    gen = generate(tmp_path / "d", ["source_labels=keep", *realism], source=f"labelme:{folder}")
     cats = read_manifest(tmp_path / "d")["categories"]
     assert [c["name"] for c in cats] == ["ball", "blob", "box", "sofa", "background"]
     assert gen.categories() == cats
@@ -245,6 +246,7 @@ def test_keep_gives_the_users_categories(labelme_folder, tmp_path):
         for ann in ds.load(split)["annotations"]:
             assert names[ann["category_id"]] == ann["source_label"]
             assert ann["source"] == 0 and "grasp" not in ann
+            assert ann["blend"] in ("none", "poisson", "motion") and ann["truncation"] <= 0.25
             seen += 1
     assert seen > 0
     with pytest.raises(UserError, match="keep needs --source"):
