@@ -24,7 +24,8 @@ COCO: ``segmentation`` as polygons (one or more parts, unioned), uncompressed RL
 a list) or compressed RLE (``counts`` a string); ``iscrowd: 1`` annotations are skipped
 and counted; images are found beside the JSON file or in its ``images/`` folder.
 
-Every source also counts what it skipped by reason: ``iscrowd``, ``__ignore__``,
+Every source also counts what it skipped by reason: ``iscrowd``, ``no segmentation`` (an
+empty COCO ``segmentation``), ``__ignore__``,
 ``shape type <t>``, ``label not selected`` (instances whose label is not taken, see
 :func:`choose_labels`) and ``fewer than 20 pixels``. Errors name the file and the field.
 """
@@ -229,6 +230,9 @@ def _coco_pending(path: Path, skipped: dict[str, int]):
         if image_id not in images:
             raise UserError(f"{here}: image_id {image_id} is not in 'images'")
         seg = _need(ann, "segmentation", here)
+        if seg == [] or seg == {}:  # some exporters write box-only annotations this way
+            _count(skipped, "no segmentation")
+            continue
         pending.append(_Pending(str(cats[cid]), image_id,
                                 lambda shape, seg=seg, here=here: _coco_mask(seg, shape, here)))
     position = {image_id: k for k, image_id in enumerate(images)}

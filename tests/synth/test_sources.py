@@ -194,6 +194,7 @@ def coco_file(tmp_path):
              "segmentation": {"size": [H, W], "counts": counts}},
             {"id": 3, "image_id": 9, "category_id": 2, "iscrowd": 0,
              "segmentation": {"size": [H, W], "counts": compressed["counts"].decode()}},
+            {"id": 5, "image_id": 9, "category_id": 1, "iscrowd": 0, "segmentation": []},
             {"id": 4, "image_id": 9, "category_id": 1, "iscrowd": 1,
              "segmentation": mask_utils.encode(np.asfortranarray(other))["counts"].decode()},
         ]}
@@ -212,7 +213,7 @@ def test_coco_polygons_rle_and_crowds(tmp_path):
     for lid in lids:  # uncompressed and compressed RLE give the same exact mask
         assert np.array_equal(lid.mask, expected)
         assert np.array_equal(lid.rgb[lid.mask], photo(3)[20:40, 100:130][expected])
-    assert read.record["skipped"] == {"iscrowd": 1}
+    assert read.record["skipped"] == {"iscrowd": 1, "no segmentation": 1}
     assert read.record["licenses"] == ["CC BY-SA 4.0"]
     assert read.record["images"] == 1 and read.record["instances"] == 3
 
@@ -262,7 +263,7 @@ def test_provenance_and_card_for_sourced_data(tmp_path, labelme_folder):
     sources = gen.manifest_fields()["sources"]
     assert [(s["format"], s["instances"], s["images"]) for s in sources] == [
         ("labelme", 7, 2), ("coco", 3, 1)]
-    assert sources[1]["skipped"] == {"iscrowd": 1}
+    assert sources[1]["skipped"] == {"iscrowd": 1, "no segmentation": 1}
     manifest = {**read_manifest(tmp_path / "d"), **gen.manifest_fields()}
     stats = CardStats(manifest)
     ds = Dataset(tmp_path / "d")
@@ -277,7 +278,7 @@ def test_provenance_and_card_for_sourced_data(tmp_path, labelme_folder):
     assert "license: other" in card and "inherits the sources' licence (CC BY-SA 4.0)" in card
     assert "source_datasets:\n- extended|labelme:" in card and "original" not in card.split("---")[1]
     assert "procedural *Vaccinium*" not in card and "Built-in instances" not in card
-    assert f"| instances | coco | `{coco_path}` | 1 | 3 | `iscrowd` 1 |" in card
+    assert f"| instances | coco | `{coco_path}` | 1 | 3 | `iscrowd` 1, `no segmentation` 1 |" in card
     chosen = {**manifest, "config": {**manifest["config"], "card": {"license": "cc0-1.0"}}}
     assert "license: cc0-1.0" in render_card(chosen, stats)
     # The card the runner wrote (manifest without `sources`) names the sources from the config.
