@@ -64,7 +64,7 @@ def one_line(message: str, limit: int = MAX_ERROR_CHARS) -> str:
             last = rest
         head = " ".join(head.split()).removesuffix("Original").strip().rstrip(".:")
         text = f"{head}: {last}" if head else last
-    text = " ".join(text.split())
+    text = " ".join(text[: 8 * limit].split())  # what is past 8 x limit never shows
     if len(text) > limit:
         text = text[: limit - 1].rstrip() + "…"
     return text
