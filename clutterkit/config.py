@@ -27,6 +27,7 @@ import math
 import re
 import types
 import typing
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -173,8 +174,7 @@ def build(cls: type[T], overrides: dict, prefix: str = "") -> T:
         _check_finite(value, name)
         kwargs[key] = _coerce(hints[key], value, name)
     instance = cls(**kwargs)
-    for f in fields.values():
-        _check_range(f, getattr(instance, f.name), f"{prefix}{f.name}")
+    _check_ranges(instance, prefix, built=set(kwargs))
     check = getattr(instance, "check", None)
     if callable(check):
         check()
@@ -191,6 +191,16 @@ def _check_finite(value: Any, name: str) -> None:
     elif isinstance(value, dict):
         for key, item in value.items():
             _check_finite(item, f"{name}.{key}")
+
+
+def _check_ranges(instance: Any, prefix: str, built: Collection[str] = ()) -> None:
+    """Range metadata of every field of ``instance``, recursing into nested dataclass values
+    (except the fields in ``built``: :func:`build` checked those already)."""
+    for f in dataclasses.fields(instance):
+        value = getattr(instance, f.name)
+        _check_range(f, value, f"{prefix}{f.name}")
+        if dataclasses.is_dataclass(value) and not isinstance(value, type) and f.name not in built:
+            _check_ranges(value, f"{prefix}{f.name}.")
 
 
 def _check_range(f: dataclasses.Field, value: Any, name: str) -> None:

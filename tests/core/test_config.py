@@ -45,3 +45,36 @@ def test_set_is_yaml_not_eval():
     assert parse_set("a=__import__('os')") == (["a"], "__import__('os')")
     with pytest.raises(UserError):
         parse_set("novalue")
+
+
+@dataclass
+class Ranged:
+    scale: float = field(default=1.0, metadata={"min": 0.0})
+    size: tuple[int, int] = field(default=(8, 8), metadata={"min": 1, "max": 64})
+    mode: str = field(default="a", metadata={"choices": ("a", "b")})
+    optional: float | None = field(default=None, metadata={"min": 0.0})
+
+
+@dataclass
+class BadDefault:
+    rate: float = field(default=2.0, metadata={"max": 1.0})
+
+
+@dataclass
+class HoldsBadDefault:
+    inner: BadDefault = field(default_factory=BadDefault)
+
+
+def test_ranges_are_inclusive_and_none_is_not_checked():
+    cfg = load_config(Ranged, None, ["scale=0", "size=[1, 64]", "mode=b", "optional=null"])
+    assert (cfg.scale, cfg.size, cfg.mode, cfg.optional) == (0.0, (1, 64), "b", None)
+    with pytest.raises(UserError, match=r"^config key 'size\[1\]': 65 is above its maximum 64$"):
+        load_config(Ranged, None, ["size=[1, 65]"])
+    with pytest.raises(UserError, match=r"^config key 'optional': -1.0 is below its minimum"):
+        load_config(Ranged, None, ["optional=-1"])
+
+
+def test_defaults_are_checked_too_in_nested_dataclasses():
+    # A default outside its own range is a bug in the config class: caught on every load.
+    with pytest.raises(UserError, match=r"^config key 'inner.rate': 2.0 is above its maximum"):
+        load_config(HoldsBadDefault)

@@ -115,3 +115,18 @@ def test_validate_catches_missing_isthing(toy_dataset):
 
 def test_not_a_dataset_is_a_clear_error(tmp_path):
     assert check(tmp_path) == [f"{tmp_path}: not a clutterkit dataset (no dataset.json)"]
+
+
+def test_merge_renumbers_and_the_result_validates(tmp_path, make_toy_dataset):
+    from clutterkit.dataset import merge
+
+    first, second = make_toy_dataset(tmp_path / "a", n=3), make_toy_dataset(tmp_path / "b", n=2)
+    counts = merge([first, second], tmp_path / "m")
+    assert counts == {"train": 2, "val": 2, "test": 1}
+    validate(tmp_path / "m")
+    ds = Dataset(tmp_path / "m")
+    val = ds.load("val")
+    assert [img["id"] for img in val["images"]] == [2, 5]
+    assert val["images"][1]["depth_file"] == "depth/000004.png"
+    assert [a["id"] for a in val["annotations"]] == [3, 4, 9, 10]
+    assert val["annotations"][2]["occluded_by"] == [10]
