@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 from clutterkit.dataset import (
@@ -16,11 +17,13 @@ from clutterkit.dataset import (
 )
 
 
-def merge(inputs: list[Path], out: Path) -> dict[str, int]:
+def merge(inputs: list[Path], out: Path,
+          on_image: Callable[[], None] | None = None) -> dict[str, int]:
     """Merge datasets into ``out``: images renumbered in input order, ids re-assigned.
 
     Merging the shards ``1/N … N/N`` of one run, in order, gives the same bytes as the run
     itself. Inputs must share generator and categories. Returns the counts per split.
+    ``on_image()`` is called after each image is copied (for a progress bar).
     """
     manifests = [read_manifest(Path(d)) for d in inputs]
     first = manifests[0]
@@ -40,6 +43,8 @@ def merge(inputs: list[Path], out: Path) -> dict[str, int]:
             part["index"] = position
             staged.append(part)  # parts are small: no masks, only RLE strings
             position += 1
+            if on_image is not None:
+                on_image()
     same = all(m.get("seed") == first.get("seed") and m.get("config") == first.get("config")
                for m in manifests)
     counts = {s: sum(1 for p in staged if p["split"] == s) for s in SPLITS}

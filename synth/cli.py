@@ -175,12 +175,13 @@ def merge_command(
     claim = {"owned": DATASET_OUTPUTS, "overwrite": overwrite, "inputs": inputs,
              "legacy": dataset_legacy(out)}
     check_dir(out, DATASET_KIND, **claim)  # --out vs the inputs, before reading anything
-    for dataset in inputs:
-        read_manifest(dataset)  # each input is a dataset: one line naming it otherwise
+    total = sum(sum(read_manifest(dataset)["splits"].values())  # each input is a dataset:
+                for dataset in inputs)                            # one line naming it if not
     existed = out.exists()
     folder = claim_dir(out, DATASET_KIND, **claim)
     try:
-        counts = merge(list(inputs), out)
+        with ProgressBar("merging", total, enabled=not quiet) as bar:
+            counts = merge(list(inputs), out, on_image=bar.advance)
         write_card(out)
         with ProgressBar("validating", 0, enabled=not quiet) as bar:
             validate(out, progress=bar.update)
