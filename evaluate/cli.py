@@ -71,7 +71,8 @@ def _owned() -> tuple[str, ...]:
 @evaluate_app.command("predictions")
 @handle_user_errors
 def predictions_command(
-    pred_dir: Path = typer.Argument(..., help="Prediction folder P from `clutterkit predict` "
+    pred_dir: Path = typer.Argument(..., metavar="P", help="Prediction folder P from "
+                                    "`clutterkit predict` "
                                     "(results.json, panoptic/, panoptic.json, timing.json)."),
     data: Path = options.data_option("Dataset folder D the predictions are for."),
     out: Path = options.out_option("Evaluation folder E to write."),
@@ -118,7 +119,8 @@ def predictions_command(
 @evaluate_app.command("compare")
 @handle_user_errors
 def compare_command(
-    dirs: list[Path] = typer.Argument(..., help="Evaluation folders E1 E2 ... (metrics.json)."),
+    dirs: list[Path] = typer.Argument(..., metavar="E1 E2 ...", help="Evaluation folders "
+                                      "(metrics.json)."),
     out: Path = options.out_option("Folder to write the comparison to."),
     names: str | None = typer.Option(None, "--names", help="Comma-separated row names, one per "
                                      "folder, e.g. YRGBD,YRGB,MRGBD,MRGB."),
@@ -141,7 +143,8 @@ def compare_command(
 @evaluate_app.command("run")
 @handle_user_errors
 def run_command(
-    run_dir: Path = typer.Argument(..., help="Training run folder R (log.jsonl, config.yaml)."),
+    run_dir: Path = typer.Argument(..., metavar="R", help="Training run folder R (log.jsonl, "
+                                   "config.yaml)."),
     out: Path = options.out_option("Folder to write the report to."),
     overwrite: bool = options.OVERWRITE,
 ) -> None:
@@ -163,7 +166,8 @@ def run_command(
 @evaluate_app.command("show")
 @handle_user_errors
 def show_command(
-    pred_dir: Path = typer.Argument(..., help="Prediction folder P (results.json)."),
+    pred_dir: Path = typer.Argument(..., metavar="P", help="Prediction folder P "
+                                    "(results.json)."),
     data: Path = options.data_option("Dataset folder D the predictions are for."),
     out: Path = options.out_option("PNG file to write, e.g. panel.png."),
     split: str = typer.Option("test", "--split", help="Dataset split: train, val or test."),

@@ -24,7 +24,7 @@ from clutterkit.masks import decode_rle
 UNMATCHED_RGB = (230, 30, 30)
 """Colour of predictions that match no GT."""
 _PALETTE = np.array([(31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189),
-                     (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34),
+                     (140, 86, 75), (227, 119, 194), (188, 189, 34),
                      (23, 190, 207), (174, 199, 232), (255, 187, 120), (152, 223, 138)],
                     np.uint8)
 """Instance colours (RGB; matplotlib's tab20 without its reds)."""
@@ -74,10 +74,12 @@ def pick_images(mean_iou: dict[int, float], num: int = 3) -> list[PanelPick]:
 
 
 def overlay(rgb: np.ndarray, masks: list[np.ndarray], colours: list[tuple[int, int, int]],
-            alpha: float = 0.45) -> np.ndarray:
-    """The RGB uint8 (H, W, 3) image with each bool (H, W) mask blended in its RGB colour
-    (weight ``alpha``) and outlined with a 1-px contour; a new array."""
-    out = rgb.astype(np.float32)
+            alpha: float = 0.55) -> np.ndarray:
+    """The RGB uint8 (H, W, 3) image, greyed so the colours stand out, with each bool (H, W)
+    mask blended in its RGB colour (weight ``alpha``) and outlined with a 1-px contour; a
+    new array."""
+    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    out = np.repeat((64 + 0.5 * grey)[..., None], 3, axis=2)
     outlines = []
     for mask, colour in zip(masks, colours, strict=True):
         out[mask] = (1 - alpha) * out[mask] + alpha * np.asarray(colour, np.float32)

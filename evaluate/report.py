@@ -211,6 +211,8 @@ def evaluate_predictions(pred_dir: Path, data_dir: Path, split: str = "test",
         grab = grab_line_accuracy(dataset.manifest, gt, results, quality["per_gt"],
                                   config.grab_lines)
     else:  # a panoptic-only prediction: PQ, grasps and OoS still apply
+        for skipped in ("AP", "mask quality", "panel", "grab lines"):
+            step(skipped)
         results = []
         reason = f"no {pred_dir / 'results.json'} (instance predictions)"
         ap = {"skipped": reason}

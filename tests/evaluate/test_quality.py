@@ -19,6 +19,7 @@ from clutterkit.dataset import (
     write_annotations,
     write_sample,
 )
+from clutterkit.evaluate.coco import coco_eval
 from clutterkit.evaluate.quality import (
     APConfig,
     QualityConfig,
@@ -117,7 +118,13 @@ def test_ap_equals_pycocotools(gt, iou_type):
     assert ours["overall"]["mean_050"] == pytest.approx(stats[0], abs=1e-12)
     assert ours["overall"]["ap"]["0.50"] == pytest.approx(stats[1], abs=1e-12)
     assert ours["overall"]["ap"]["0.75"] == pytest.approx(stats[2], abs=1e-12)
-    assert 0 < ours["overall"]["mean_050"] < 1
+    summary = coco_eval(gt, results, iou_type)  # the run ap_tables formats
+    for k, key in enumerate(("mAP", "AP50", "AP75", "AP_small")):
+        assert summary[key] == pytest.approx(stats[k], abs=1e-12)
+    assert stats[4] == stats[5] == -1  # every GT is small: COCOeval has no medium/large
+    assert summary["AP_medium"] is None and summary["AP_large"] is None
+    assert summary["AR"] == pytest.approx(stats[8], abs=1e-12)  # AR@100, area all
+    assert summary["mAP"] == pytest.approx(0.3662, abs=1e-4)  # the noise costs AP
     for cat in (1, 2):
         per_class = pycocotools_stats(gt, results, iou_type, cat_ids=[cat])
         assert ours["per_class"][cat]["mean_050"] == pytest.approx(per_class[0], abs=1e-12)

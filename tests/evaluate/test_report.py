@@ -281,3 +281,17 @@ def test_panoptic_only_predictions(tmp_path):
     (tmp_path / "P" / "panoptic.json").unlink()
     with pytest.raises(UserError, match="neither results.json nor panoptic.json"):
         evaluate_predictions(tmp_path / "P", tmp_path / "D")
+
+
+def test_progress_reports_every_stage_once(tmp_path):
+    from clutterkit.evaluate.report import STAGES
+
+    dataset = make_dataset(tmp_path / "D")
+    make_predictions(dataset, tmp_path / "P")
+    for panoptic_only in (False, True):
+        if panoptic_only:
+            (tmp_path / "P" / "results.json").unlink()
+        seen = []
+        evaluate_predictions(tmp_path / "P", tmp_path / "D", config=EvaluateConfig(
+            figure_dpi=30), progress=seen.append)
+        assert tuple(seen) == STAGES
