@@ -82,7 +82,9 @@ LIMITATIONS = {
         "dominant colours, not the scanned YCB meshes.",
         "The background texture is composited as a 2-D underlay behind the rendered objects "
         "(as in the thesis); there are no cast shadows.",
-        "Real YCB meshes collide in pybullet as one convex hull each (no convex decomposition).",
+        "Real YCB meshes collide as their V-HACD pieces (PyBullet layout) or as one convex "
+        "hull (official layout); objects whose visual mesh or texture is missing fall back to "
+        "the collision mesh and a flat colour (see *Sources and licence*).",
     ],
 }
 
@@ -292,6 +294,25 @@ def _provenance(records: list[dict], stats: CardStats, licence: str,
     return "\n".join(lines)
 
 
+def _object_meshes(manifest: dict) -> str:
+    """YCB (section owned by synth/ycb_meshes.py): per object, the mesh, texture, collision
+    shape and mass used, from ``dataset.json``'s ``objects`` (empty text when absent)."""
+    objects = manifest.get("objects")
+    if not objects:
+        return ""
+    rows = ["| object | layout | visual mesh | texture | collision | mass kg |",
+            "|---|---|---|---|---|---|"]
+    for name, r in objects.items():
+        rows.append(f"| {name} | {r.get('layout', '–')} | {r.get('visual', '–')} | "
+                    f"{r.get('texture', '–')} | {r.get('collision', '–')} | "
+                    f"{r.get('mass_kg', '–')} |")
+    real = any(r.get("layout") != "stand-in" for r in objects.values())
+    note = ("Real meshes: the YCB models are CC BY 4.0 (Calli et al., \"The YCB object and "
+            "model set\"); the PyBullet layout (eleramp/pybullet-object-models) is LGPL-2.1."
+            if real else "Every object is a procedural stand-in (no external meshes).")
+    return "\n\nObjects (what each one was made from):\n\n" + "\n".join(rows) + "\n\n" + note
+
+
 def _realism(stats: CardStats) -> str:
     n_ann = sum(sum(c.values()) for c in stats.per_class.values())
     if stats.blends:
@@ -414,7 +435,8 @@ def render_card(manifest: dict, stats: CardStats) -> str:
         "grasps": grasps,
         "fields": "\n".join(fields),
         "limitations": "\n".join(f"- {t}" for t in limitations) or "- –",
-        "provenance": _provenance(records, stats, licence, licence_name),
+        "provenance": _provenance(records, stats, licence, licence_name)
+                      + _object_meshes(manifest),
         "realism": _realism(stats) if generator == "plants" else "Not a cut-and-paste "
                    "generator: objects are rendered, not pasted.",
         "config_yaml": config_yaml,

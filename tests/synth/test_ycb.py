@@ -334,3 +334,24 @@ def test_real_meshes_render_and_settle_on_the_table():
         world_z.append(verts[:, 2].min())
     assert min(world_z) > -0.004 and max(world_z) < 0.1  # on the table, not sunk or flying
     assert g.manifest_fields()["objects"]["Banana"]["texture"] == "texture_map.png"
+
+
+@real
+def test_real_meshes_through_the_cli_and_the_card_says_what_was_used(tmp_path):
+    from clutterkit.dataset import read_manifest
+    from clutterkit.synth.card import CardStats, render_card
+
+    out = tmp_path / "D"
+    args = ["synth", "ycb", "--out", str(out), "--num", "2", "--workers", "1", "--quiet"]
+    for s in [*SMALL, *FAST, f"objects.root={REAL_ROOT}", "objects.names=[Banana, Hammer]",
+              "scenes=isolated", "scene.isolated_objects=2"]:
+        args += ["--set", s]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    validate(out)
+    g = ycb.build_generator(None, [f"objects.root={REAL_ROOT}", "objects.names=[Banana, Hammer]"])
+    manifest = {**read_manifest(out), **g.manifest_fields()}
+    card = render_card(manifest, CardStats(manifest))
+    assert "| Banana | pybullet | textured_simple_reoriented.obj | texture_map.png |" in card
+    assert "| Hammer | pybullet | collision_vhacd.obj (visual mesh textured_reoriented.obj " \
+           "absent) | flat colour" in card
