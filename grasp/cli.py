@@ -42,13 +42,13 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
 import typer
-import yaml
 
 from clutterkit import options
 from clutterkit.errors import UserError, handle_user_errors
-from clutterkit.masks import rle_bytes
+
+# numpy, yaml and the mask helpers are imported where they are used: the root CLI imports
+# this module to list its commands, and `clutterkit --help` should not pay for them.
 
 KIND = "grasps"
 """The outdir kind of a ``clutterkit grasp plants`` folder."""
@@ -119,7 +119,10 @@ def _match(preds: list[tuple[int, dict]], anns: list[dict], min_iou: float
 
     Returns prediction index → ``(annotation id, IoU)`` for the matched ones.
     """
+    import numpy as np
     from pycocotools import mask as mask_utils
+
+    from clutterkit.masks import rle_bytes
 
     if not preds or not anns:
         return {}
@@ -239,6 +242,8 @@ def plants_command(
                       legacy="grasps.json")
     atomic_write_json(claim.path / "grasps.json", records)
     atomic_write_json(claim.path / "timing.json", timing)
+    import yaml
+
     atomic_write_text(claim.path / "config.yaml",
                       yaml.safe_dump(to_dict(cip_config), sort_keys=False))
     claim.release()
