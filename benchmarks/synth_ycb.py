@@ -3,7 +3,8 @@
 For each scene type (single, isolated, packed, piled, cluttered) this makes ``--num`` images
 at 640×480 (the issue's default) in one process and times the stages of the recipe:
 
-- physics: composing the scene (pybullet drop / place / settle, camera, lights, background),
+- physics: composing the scene (pybullet drop / place / settle, camera, lights, background;
+  the ``steps`` column is simulation steps per image, a load-independent measure),
 - render: our render stage (lit colour + depth, segmentation pass, one depth-only pass per
   object on its crop, background composite),
 - masks: the z-test over the per-object depths, masks, visible fractions, occluders, poses,
@@ -16,6 +17,16 @@ each stage and the ratio render / bare (the issue's target is ≤ 3×). No pass/
 
     python benchmarks/synth_ycb.py                      # 4 images per scene type
     python benchmarks/synth_ycb.py --num 8 --scenes piled cluttered --background plain
+
+Measured on the 2-core development machine, ``--num 4 --scenes cluttered piled``:
+
+- before the shared simulation world (commit 833e270, physics stepped by a copy of
+  ``drop_and_settle`` inside ycb.py, all bodies checked together, hulls rebuilt per scene),
+  machine idle: cluttered 0.24 images/s (physics 3.39 s, 77 %), 2250 steps/image; piled
+  0.62 images/s (physics 0.68 s).
+- after (``physics.World``: per-body rest, hulls cached per worker), the same two runs
+  interleaved in one session (``after`` / ``before`` ratio, machine shared): see the note
+  of issue 13; steps per cluttered image 2250 → 1580.
 """
 
 from __future__ import annotations
@@ -36,15 +47,17 @@ def bench_scene(scenes: str, num: int, background: str, out: Path) -> dict:
     gen = ycb.build_generator(None, [f"scenes={scenes}", f"background={background}"])
     gen.setup()
     plan = gen.plan(num, seed=0)
-    times = {"physics": [], "render": [], "masks": [], "write": [], "bare": []}
+    times = {"physics": [], "render": [], "masks": [], "write": [], "bare": [], "steps": []}
     # warm-up: meshes uploaded once per worker in real runs too
     warm = gen.compose(image_rng(0, 10_000), plan[0])
     gen.render(warm)
     gen._renderer.render_bare(gen.render_objects(warm), warm.cam_to_world, warm.lights)
     for index in range(num):
+        steps = gen.times.physics_steps
         t0 = time.perf_counter()
         scene = gen.compose(image_rng(0, index), plan[index])
         t1 = time.perf_counter()
+        times["steps"].append(gen.times.physics_steps - steps)
         result = gen.render(scene)
         t2 = time.perf_counter()
         sample = gen.to_sample(scene, result)
@@ -55,7 +68,8 @@ def bench_scene(scenes: str, num: int, background: str, out: Path) -> dict:
         gen._renderer.render_bare(objects, scene.cam_to_world, scene.lights,
                                   ambient=scene.ambient)
         t5 = time.perf_counter()
-        for key, seconds in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True):
+        for key, seconds in zip(("physics", "render", "masks", "write", "bare"),
+                                (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True):
             times[key].append(seconds)
     gen._renderer.close()
     return times
@@ -69,7 +83,7 @@ def main() -> None:
     args = parser.parse_args()
     print(f"YCB generator at 640x480, background={args.background}, {args.num} images per scene "
           "type, one process (seconds are medians per image)")
-    header = (f"{'scene':<10} {'objects':>7} {'img/s':>7} {'physics':>8} {'render':>8} "
+    header = (f"{'scene':<10} {'objects':>7} {'img/s':>7} {'steps':>6} {'physics':>8} {'render':>8} "
               f"{'masks':>7} {'write':>7} {'bare':>7} {'render/bare':>11}  shares phys/rend/mask/write")
     print(header)
     with tempfile.TemporaryDirectory() as tmp:
@@ -81,7 +95,8 @@ def main() -> None:
             shares = [sum(t[k]) / total for k in ("physics", "render", "masks", "write")]
             ratio = statistics.median(r / b for r, b in zip(t["render"], t["bare"], strict=True))
             n_obj = ycb.YcbConfig(scenes=scenes).objects_in(scenes)
-            print(f"{scenes:<10} {n_obj:>7} {1 / per_image:>7.2f} {med['physics']:>8.3f} "
+            print(f"{scenes:<10} {n_obj:>7} {1 / per_image:>7.2f} {med['steps']:>6.0f} "
+                  f"{med['physics']:>8.3f} "
                   f"{med['render']:>8.3f} {med['masks']:>7.3f} {med['write']:>7.3f} "
                   f"{med['bare']:>7.3f} {ratio:>10.2f}x  "
                   + "/".join(f"{100 * s:.0f}%" for s in shares))

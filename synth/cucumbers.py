@@ -399,7 +399,7 @@ class CucumberGenerator:
             visible = result.visible(k)
             if visible.sum() < cfg.min_visible_px:
                 continue
-            amodal = result.amodal[k] | visible
+            amodal = result.amodal[k]
             grasp = gt_grab_line(cuc, pose, cam_to_box, K, visible, box_to_base)
             priority = bool(not occluders[k] and fractions[k] >= cfg.priority.min_visible_fraction
                             and grasp is not None

@@ -107,12 +107,13 @@ def make_renderer(width: int, height: int, K: np.ndarray) -> SceneRenderer:
 
 @dataclass
 class StageTimes:
-    """Seconds spent per stage in this process (read by the benchmark)."""
+    """Seconds spent per stage in this process, and simulation steps (read by the benchmark)."""
 
     physics: float = 0.0
     render: float = 0.0
     masks: float = 0.0
     images: int = 0
+    physics_steps: int = 0
 
 
 @dataclass
@@ -285,6 +286,7 @@ class YcbGenerator:
                 world.remove_walls()
                 world.settle()
             poses = world.poses(handles)
+            self.times.physics_steps += world.steps
         dposes = poses[len(bodies):]
         distractors = [RenderObject(m, p) for m, p in zip(distractor_meshes, dposes, strict=True)
                        if p[2, 3] > -0.05]

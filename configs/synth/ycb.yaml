@@ -7,7 +7,12 @@
 # Variants, as --set diffs on top of this file:
 #   standard (plain) set:      --set background=plain
 #   test scenarios (§4.4):     --set scenes=isolated | packed | piled | cluttered
-#   real YCB meshes:           --set objects.root=/path/to/ycb   (011_banana/google_16k/...)
+#   real YCB meshes:           --set objects.root=/path/to/ycb_objects
+#       PyBullet layout (YcbBanana/model.urdf: mass, friction, V-HACD collision, visual mesh
+#       and texture; e.g. pybullet-object-models/pybullet_object_models/ycb_objects) or the
+#       official layout (011_banana/google_16k/textured.obj); per object the visual mesh falls
+#       back to the collision mesh and the texture to a flat colour (dataset.json `objects`
+#       and the card say which).
 #   your own textures:         --set textures.root=/path/to/vistex
 #   448×448 model input crop:  --set camera.width=448 --set camera.height=448
 scenes: single
