@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import zlib
 from collections.abc import Callable
@@ -126,7 +127,11 @@ def _is_int(value: Any) -> bool:
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_box(value: Any) -> bool:
+    return isinstance(value, list) and len(value) == 4 and all(map(_is_number, value))
 
 
 def _short(value: Any, limit: int = 40) -> str:
@@ -222,18 +227,20 @@ def _check_split(root: Path, split: str, manifest: dict, categories: dict[int, d
     if len(images) != expected:
         problems.append(f"{name}: {len(images)} images, {MANIFEST} says {expected}")
 
-    good_images = {}
+    split_images = {}  # every record with a valid id: what annotations may name
+    sized = set()  # those with a valid size too: what the pixel checks can run on
     for k, image in enumerate(images):
         iid = _new_id(name, "image", k, image, seen_images, split, problems)
         if iid is None:
             continue
+        split_images[iid] = image
         h, w = image.get("height"), image.get("width")
         if not (_is_int(h) and _is_int(w) and h >= 1 and w >= 1):
             problems.append(f"{name}: image {iid} height/width {_short(h)}x{_short(w)} are "
                             "not integers >= 1")
             continue
         _check_image_files(root, name, image, problems)
-        good_images[iid] = image
+        sized.add(iid)
 
     things = {cid for cid, c in categories.items() if c.get("isthing", 1)}
     by_image: dict[int, list[dict]] = {}
@@ -248,16 +255,15 @@ def _check_split(root: Path, split: str, manifest: dict, categories: dict[int, d
         if not _is_number(ann.get("area")):
             problems.append(f"{name}: annotation {aid} area {_short(ann.get('area'))} is not "
                             "a number")
-        bbox = ann.get("bbox")
-        if not (isinstance(bbox, list) and len(bbox) == 4 and all(map(_is_number, bbox))):
-            problems.append(f"{name}: annotation {aid} bbox {_short(bbox)} is not [x, y, w, h]")
+        if not _is_box(ann.get("bbox")):
+            problems.append(f"{name}: annotation {aid} bbox {_short(ann.get('bbox'))} is not "
+                            "[x, y, w, h]")
         if ann.get("iscrowd") != 0:
             problems.append(f"{name}: annotation {aid} iscrowd {_short(ann.get('iscrowd'))} "
                             "is not 0")
-        if not _is_int(ann.get("image_id")) or ann["image_id"] not in good_images:
+        if not _is_int(ann.get("image_id")) or ann["image_id"] not in split_images:
             problems.append(f"{name}: annotation {aid} names image "
-                            f"{_short(ann.get('image_id'))}, which {split} does not hold (or "
-                            "holds as an invalid record)")
+                            f"{_short(ann.get('image_id'))}, which {split} does not hold")
             continue
         by_image.setdefault(ann["image_id"], []).append(ann)
     for group in by_image.values():
@@ -266,10 +272,10 @@ def _check_split(root: Path, split: str, manifest: dict, categories: dict[int, d
 
     if len(problems) == before:  # pycocotools needs the shape checked above
         _pycocotools_loads(inst, inst_path, problems)
-    panoptic = _check_panoptic(pan, pan_path.name, good_images, by_image, categories,
+    panoptic = _check_panoptic(pan, pan_path.name, split_images, by_image, categories,
                                problems) if pan is not None else {}
     return [(split, image, by_image.get(iid, []), panoptic.get(iid))
-            for iid, image in good_images.items()]
+            for iid, image in split_images.items() if iid in sized]
 
 
 def _new_id(where: str, kind: str, k: int, record: dict, seen: dict[int, str], split: str,
@@ -454,10 +460,11 @@ def _check_image(root: Path, split: str, image: dict, anns: list[dict], pan: dic
                             f"{amodal_problem}")
     visible_areas, boxes = rle_areas_and_boxes(rles)
     for ann, area, box in zip(checked, visible_areas, boxes, strict=True):
-        if ann.get("area") != area:
+        # (an area or bbox of the wrong type is reported by the structure checks)
+        if _is_number(ann.get("area")) and ann["area"] != area:
             problems.append(f"{where}: annotation {ann['id']} area {_short(ann.get('area'))} "
                             f"!= mask area {area}")
-        if [round(v) for v in box] != [round(v) for v in ann["bbox"]]:
+        if _is_box(ann.get("bbox")) and [round(v) for v in box] != [round(v) for v in ann["bbox"]]:
             problems.append(f"{where}: annotation {ann['id']} bbox is not the visible mask's")
     # Disjoint masks ⇔ their union's area is the sum of their areas; only then is the
     # pairwise IoU needed, to name the overlapping pair.

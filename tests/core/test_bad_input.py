@@ -131,6 +131,13 @@ CASES = {
     "num_images differs from the splits": (_manifest(lambda d: d.update(num_images=4)), False,
                                            ["dataset.json: num_images 4 != 3, the sum of its "
                                             "splits"]),
+    # records of the wrong shape: one line each, no knock-on problems
+    "bbox with a string": (_edit("instances_train.json", lambda d: d["annotations"][0].update(
+        bbox=[1, 2, "x", 4])), False,
+        ["instances_train.json: annotation 1 bbox [1, 2, 'x', 4] is not [x, y, w, h]"]),
+    "height a string": (_edit("instances_train.json", lambda d: d["images"][0].update(
+        height="32")), False,
+        ["instances_train.json: image 1 height/width '32'x40 are not integers >= 1"]),
     # files of the wrong shape or encoding
     "manifest 5": (_write("dataset.json", b"5"), False,
                    ["D/dataset.json: expected a JSON object, got int 5"]),
@@ -212,6 +219,42 @@ def test_generators_call_decodes_no_png(toy_dataset):
     _write("panoptic/000000.png", np.zeros((16, 40, 3), np.uint8))(toy_dataset)
     _truncate("images/000001.png", 60)(toy_dataset)
     assert check(toy_dataset, panoptic_pixels=False) == []
+
+
+JUNK = [None, "x", -1, 0, 1.5, [], {}, [1, 2], {"a": 1}, True, 10**20, float("nan"), "../x"]
+JSON_FILES = ["dataset.json"] + [f"annotations/{kind}_{split}.json" for kind in
+                                 ("instances", "panoptic") for split in ("train", "val", "test")]
+
+
+def _leaves(node, path=()):
+    if path:
+        yield path
+    items = node.items() if isinstance(node, dict) else enumerate(node) \
+        if isinstance(node, list) else ()
+    for key, value in items:
+        yield from _leaves(value, path + (key,))
+
+
+def test_any_field_replaced_by_junk_gives_lines_not_a_traceback(make_toy_dataset, tmp_path):
+    import random
+    import shutil
+
+    base = make_toy_dataset(tmp_path / "base")
+    rng = random.Random(0)
+    for trial in range(40):
+        root = tmp_path / f"t{trial}"
+        shutil.copytree(base, root)
+        name = rng.choice(JSON_FILES)
+        data = json.loads((root / name).read_text())
+        path = rng.choice(list(_leaves(data)))
+        node = data
+        for key in path[:-1]:
+            node = node[key]
+        node[path[-1]] = rng.choice(JUNK)
+        (root / name).write_text(json.dumps(data))
+        problems = check(root)
+        assert all(isinstance(p, str) and "\n" not in p and len(p) < 300 for p in problems)
+        shutil.rmtree(root)
 
 
 # ----------------------------------------------------------------------------- config
