@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import json
+import math
 import multiprocessing
 import os
 import re
@@ -47,6 +48,7 @@ from clutterkit.dataset import (
     write_sample,
 )
 from clutterkit.errors import UserError
+from clutterkit.options import MAX_IMAGES, MAX_WORKERS
 from clutterkit.outdir import MARKER, Claim, atomic_write_json, check_dir, claim_dir
 from clutterkit.progress import ProgressBar
 from clutterkit.rng import assign_exact, image_rng
@@ -315,18 +317,28 @@ def _parts(out: Path, indices: Sequence[int]):
 def run(generator: Generator, options: RunOptions,
         on_progress: Callable[[int, int], None] | None = None) -> RunSummary:
     """Generate a dataset (or one shard of it) into ``options.out``; see the module doc."""
-    if options.num < 1:
-        raise UserError(f"--num {options.num}: need at least 1 image")
-    if options.workers < 1:
-        raise UserError(f"--workers {options.workers}: need at least 1")
+    if not 1 <= options.num <= MAX_IMAGES:
+        raise UserError(f"--num {options.num}: need 1 to {MAX_IMAGES} images")
+    if options.seed < 0:
+        raise UserError(f"--seed {options.seed}: need a seed >= 0")
+    if not 1 <= options.workers <= MAX_WORKERS:
+        raise UserError(f"--workers {options.workers}: need 1 to {MAX_WORKERS}")
+    if options.shard is not None and options.shard[1] > options.num:
+        raise UserError(f"--shard {options.shard[0]}/{options.shard[1]}: more shards than the "
+                        f"{options.num} images of --num")
+    ratios = list(options.split_ratios)
+    if (len(ratios) != len(SPLITS) or not all(math.isfinite(r) and r >= 0 for r in ratios)
+            or sum(ratios) <= 0):
+        raise UserError(f"splits {ratios}: need {len(SPLITS)} finite train:val:test ratios "
+                        ">= 0 with a positive sum, e.g. [8, 1, 1]")
     if options.backend not in ("local", "ray"):
         raise UserError(f"--backend {options.backend!r}: expected local or ray")
     if options.address is not None and options.backend != "ray":
         raise UserError(f"--address {options.address}: only with --backend ray")
     if options.backend == "ray":  # a missing Ray fails in one line, before --out is touched
-        from clutterkit.synth.ray_backend import import_ray
+        from clutterkit.synth.ray_backend import check_ray
 
-        import_ray()
+        check_ray(options.address)
     out = Path(options.out)
     config = to_dict(generator.config)
     shard_text = f"{options.shard[0]}/{options.shard[1]}" if options.shard else None

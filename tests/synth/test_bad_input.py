@@ -146,6 +146,9 @@ def test_synth_overwrite_keeps_a_users_file_in_a_dataset_folder(work):
     (["--num", "1000000000000"], ["--num", "less than or equal to 1000000"]),
     (["--workers", "0"], ["--workers", "greater than or equal to 1"]),
     (["--shard", "3/2"], ["1 <= k <= N"]),
+    (["--num", "2", "--shard", "3/3"], ["more shards"]),
+    (["--set", "splits=[0,0,0]"], ["splits"]),
+    (["--set", "splits=[8,1,.nan]"], ["splits"]),
     (["--bogus"], ["No such option"]),
     (["--resume", "--overwrite"], ["exclude each other"]),
 ])
