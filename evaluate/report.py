@@ -71,6 +71,8 @@ class EvaluateConfig:
 
 
 def read_run_config(run_dir: Path | None) -> dict | None:
+    """``R/config.yaml`` of a training run as a dict (None for no run); UserError when the
+    run has no config.yaml or it is not YAML."""
     if run_dir is None:
         return None
     path = Path(run_dir) / "config.yaml"

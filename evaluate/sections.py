@@ -31,6 +31,7 @@ from clutterkit.evaluate.render import Figure, Section, Table, fmt
 
 
 def ap_row(row: dict) -> list[str]:
+    """The cells of one Table 1 row: AP at each IoU threshold, Mean@0.50, Mean@0.80."""
     return ([fmt(row["ap"].get(f"{t:.2f}")) for t in IOU_THRESHOLDS]
             + [fmt(row["mean_050"]), fmt(row["mean_080"])])
 
@@ -78,6 +79,7 @@ def ap_section(ap: dict, names: dict[int, str], dpi: int) -> Section:
 
 
 def quality_row(name: str, q: dict) -> list[str]:
+    """The cells of one Table 2 row (under :data:`QUALITY_HEADER`) of a mask-quality block."""
     cont = q["continuity"]
     fps = q.get("fps")
     return [name, fmt(q["iou_matched"]["mean"]), fmt(q["iou_matched"]["std"]),
@@ -130,6 +132,7 @@ def quality_section(quality: dict, names: dict[int, str], dpi: int) -> Section:
 
 
 def grab_row(name: str, ref: dict) -> list[str]:
+    """The cells of one Table 3 row (under :data:`GRAB_HEADER`) of one grab-line reference."""
     share = ref["share_position_below_px"]["share"]
     return [name, fmt(ref["position_px"]["mean"]), fmt(ref["position_px"]["std"]),
             fmt(ref["angle_deg"]["mean"]), fmt(ref["angle_deg"]["std"]),
@@ -169,6 +172,7 @@ def grab_section(grab: dict, dpi: int) -> Section:
 
 
 def pq_cells(entry: dict | None) -> list[str]:
+    """PQ, SQ, RQ ×100 with one decimal (``-`` each when ``entry`` is None)."""
     if entry is None:
         return ["-", "-", "-"]
     return [fmt(entry.get(k), 1, percent=True) for k in ("pq", "sq", "rq")]

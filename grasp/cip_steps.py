@@ -132,6 +132,7 @@ class Proposals:
 
     @staticmethod
     def empty() -> Proposals:
+        """No proposals (every array of length 0)."""
         z2, z1 = np.zeros((0, 2)), np.zeros(0, np.int64)
         return Proposals(z2, z2.copy(), z1, z1.copy(), z1.copy(), z1.copy())
 
