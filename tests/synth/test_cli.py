@@ -28,6 +28,8 @@ def test_plants_show_card_validate_merge(tmp_path):
     assert result.exit_code == 0, result.output
     assert "wrote 6 images" in result.output and "images/s" in result.output
     assert invoke("validate", tmp_path / "d").exit_code == 0
+    result = invoke("validate", tmp_path / "d", "--quick", "--workers", 1)
+    assert result.exit_code == 0 and "valid (quick check)" in result.output
     (tmp_path / "d" / "card.md").unlink()
     assert invoke("card", tmp_path / "d").exit_code == 0
     assert "Occluded plants (complex occlusion)" in (tmp_path / "d" / "card.md").read_text()
@@ -74,6 +76,18 @@ def test_missing_and_malformed_sources(tmp_path):
     result = invoke("synth", "plants", "--out", tmp_path / "d", "--source", f"coco:{bad}")
     assert result.exit_code == 2 and "bad.json: not valid JSON" in error_line(result)
     assert not (tmp_path / "d").exists()
+
+
+def test_validate_lists_every_problem_then_one_error_line(tmp_path):
+    result = invoke("synth", "plants", "--out", tmp_path / "d", "--num", 3, "--workers", 1, *SMALL)
+    assert result.exit_code == 0, result.output
+    for name in ("000000.png", "000002.png"):
+        (tmp_path / "d" / "images" / name).unlink()
+    result = invoke("validate", tmp_path / "d", "--quick")
+    lines = result.output.strip().splitlines()
+    assert result.exit_code == 2 and lines[-1].startswith("error: ")
+    assert sum("000000.png" in ln for ln in lines[:-1]) == 1
+    assert sum("000002.png" in ln for ln in lines[:-1]) == 1
 
 
 def test_validate_and_shard_errors(tmp_path):
