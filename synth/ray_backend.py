@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import socket
 import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -38,6 +39,7 @@ MAX_RETRIES = 3  # Ray reruns a chunk this many times when its worker process or
 MAX_CHUNK = 8  # images per task at most: scheduling cost is a few ms per task
 CHUNKS_PER_CPU = 4  # guided chunking: a chunk is about remaining / (CHUNKS_PER_CPU · CPUs)
 WINDOW_PER_CPU = 2  # chunks in flight per cluster CPU (keeps every CPU fed, bounds memory)
+CONNECT_TIMEOUT_S = 5.0  # how long check_ray waits for a HOST:PORT to accept a connection
 
 # Per worker process: the run whose generator is set up here (see _generate_chunk).
 _WORKER_RUN: dict[str, str] = {}
@@ -50,6 +52,23 @@ def import_ray() -> Any:
     except ImportError:
         raise UserError(f"--backend ray: Ray is not installed; {INSTALL_HINT}") from None
     return ray
+
+
+def check_ray(address: str | None) -> None:
+    """Fail fast, in one line, before a run touches ``--out``: Ray missing, a malformed
+    ``address``, or a ``HOST:PORT`` / ``ray://HOST:PORT`` where nothing listens (Ray itself
+    would retry for minutes). ``None`` and ``"auto"`` are checked when connecting."""
+    import_ray()
+    if address is None or address == "auto":
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise UserError(f"--address {address}: expected auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as err:
+        raise UserError(f"--address {address}: no Ray cluster answers there ({err.strerror or err}); "
+                        "start one with `ray start --head` or check the address") from None
 
 
 @contextlib.contextmanager

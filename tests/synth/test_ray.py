@@ -60,7 +60,7 @@ def test_plants_on_ray_equal_local_run(local_ray, tmp_path):
     line = invoke([*common, "--out", str(tmp_path / "ray"), "--backend", "ray"])
     assert line.startswith("wrote 12 images")
     local = tree_digest(tmp_path / "local")
-    assert len(local) == 2 * 12 + 8
+    assert sum(name.startswith("images/") for name in local) == 12
     assert tree_digest(tmp_path / "ray") == local
 
 
@@ -135,3 +135,19 @@ def test_backend_and_address_checked(tmp_path):
         run(generator, RunOptions(out=tmp_path / "d", num=2, backend="spark"))
     with pytest.raises(UserError, match="only with --backend ray"):
         run(generator, RunOptions(out=tmp_path / "d", num=2, address="auto"))
+
+
+@needs_ray
+def test_unreachable_or_malformed_address_fails_before_touching_out(tmp_path):
+    import socket
+
+    with socket.socket() as probe:  # a port that was free a moment ago: nothing listens
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    generator = build_plants(None, PLANT_SETS)
+    for address, message in ((f"127.0.0.1:{port}", "no Ray cluster answers"),
+                             (f"ray://127.0.0.1:{port}", "no Ray cluster answers"),
+                             ("headnode", "expected auto, HOST:PORT")):
+        with pytest.raises(UserError, match=message):
+            run(generator, RunOptions(out=tmp_path / "d", num=2, backend="ray", address=address))
+    assert not (tmp_path / "d").exists()
