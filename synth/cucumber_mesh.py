@@ -9,7 +9,7 @@ origin, bent in the x–y plane, metres.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
@@ -22,29 +22,29 @@ class ShapeConfig:
     """Procedural cucumber shape and skin (sizes of slicing cucumbers; image-plane box
     ratios then span the seed's 0.33–3.00, §2.6.2)."""
 
-    length_m: tuple[float, float] = (0.17, 0.30)
+    length_m: tuple[float, float] = field(default=(0.17, 0.30), metadata={"min": 0.01})
     """Centreline length range (metres)."""
-    diameter_m: tuple[float, float] = (0.030, 0.048)
+    diameter_m: tuple[float, float] = field(default=(0.030, 0.048), metadata={"min": 0.001})
     """Largest diameter range (metres)."""
-    straight_fraction: float = 0.35
+    straight_fraction: float = field(default=0.35, metadata={"min": 0.0, "max": 1.0})
     """Share of nearly straight cucumbers (total bend 0–8°); the rest bend ``bend_deg``."""
-    bend_deg: tuple[float, float] = (10.0, 70.0)
+    bend_deg: tuple[float, float] = field(default=(10.0, 70.0), metadata={"min": 0.0, "max": 180.0})
     """Total bend of the centreline arc of a bent cucumber (degrees)."""
-    taper: tuple[float, float] = (0.10, 0.35)
+    taper: tuple[float, float] = field(default=(0.10, 0.35), metadata={"min": 0.0, "max": 0.9})
     """Stem-end thinning (fraction of the radius lost at the stem end)."""
-    bumps: tuple[int, int] = (40, 140)
+    bumps: tuple[int, int] = field(default=(40, 140), metadata={"min": 0})
     """Number of small skin bumps."""
-    bump_height: float = 0.05
+    bump_height: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
     """Bump height as a fraction of the radius."""
-    stripes: tuple[int, int] = (6, 11)
+    stripes: tuple[int, int] = field(default=(6, 11), metadata={"min": 0})
     """Number of lighter stripes around the skin."""
-    rings: int = 36
+    rings: int = field(default=36, metadata={"min": 4})
     """Mesh rings along the centreline."""
-    sectors: int = 20
+    sectors: int = field(default=20, metadata={"min": 3})
     """Mesh vertices around each ring."""
-    capsules: int = 5
+    capsules: int = field(default=5, metadata={"min": 1})
     """Collision capsules along the centreline."""
-    roughness: float = 0.45
+    roughness: float = field(default=0.45, metadata={"min": 0.0, "max": 1.0})
     """PBR roughness (lower = more sheen)."""
 
 

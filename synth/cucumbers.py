@@ -66,21 +66,21 @@ CUCUMBER, BACKGROUND = 1, 2
 class PileConfig:
     """Cucumbers per scene, uniform in [min, max] (the seed empties a box of 50, §2.2)."""
 
-    min: int = 1
-    max: int = 50
+    min: int = field(default=1, metadata={"min": 1})
+    max: int = field(default=50, metadata={"min": 1})
 
 
 @dataclass
 class BoxConfig:
     """The open box the cucumbers lie in."""
 
-    inner_size_m: tuple[float, float] = (0.52, 0.38)
+    inner_size_m: tuple[float, float] = field(default=(0.52, 0.38), metadata={"min": 0.01})
     """Inner floor size x, y (metres)."""
-    wall_height_m: float = 0.14
+    wall_height_m: float = field(default=0.14, metadata={"min": 0.0})
     """Wall height (metres)."""
-    color: tuple[int, int, int] = (168, 150, 122)
+    color: tuple[int, int, int] = field(default=(168, 150, 122), metadata={"min": 0, "max": 255})
     """Box colour (RGB, a cardboard/plastic tone)."""
-    color_jitter: int = 25
+    color_jitter: int = field(default=25, metadata={"min": 0, "max": 255})
     """± per-channel colour jitter per image."""
 
 
@@ -109,7 +109,7 @@ class LightingConfig:
 
     periods: tuple[str, ...] = ("morning", "afternoon", "evening")
     """Periods to draw from (uniformly)."""
-    lamp_probability: float = 0.5
+    lamp_probability: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """Probability that the lamp above the box is on."""
 
 
@@ -117,9 +117,9 @@ class LightingConfig:
 class PriorityConfig:
     """Priority grasp (§2.5): nothing lies on the cucumber and the gripper fits beside it."""
 
-    min_visible_fraction: float = 0.92
+    min_visible_fraction: float = field(default=0.92, metadata={"min": 0.0, "max": 1.0})
     """Visible fraction a priority cucumber needs (the rest may be hidden by the box)."""
-    clearance_mm: float = 20.0
+    clearance_mm: float = field(default=20.0, metadata={"min": 0.0})
     """Free space needed beyond each grab-line end for a finger: the seed opens the gripper
     10 mm wider than the grab line (§2.7.2), i.e. 5 mm per side, plus a 15 mm finger."""
 
@@ -143,11 +143,11 @@ class CucumbersConfig:
     labels: Literal["all", "priority_only"] = "all"
     """"all": every cucumber annotated; "priority_only": only priority cucumbers (the
     seed's dataset style, §2.5)."""
-    min_visible_px: int = 20
+    min_visible_px: int = field(default=20, metadata={"min": 0})
     """Cucumbers with fewer visible pixels are not annotated (they stay background)."""
-    settle_retries: int = 2
+    settle_retries: int = field(default=2, metadata={"min": 0})
     """Re-drops of a pile that did not settle before it is kept and flagged."""
-    splits: tuple[float, float, float] = (8.0, 1.0, 1.0)
+    splits: tuple[float, float, float] = field(default=(8.0, 1.0, 1.0), metadata={"min": 0.0})
     """train:val:test ratios (§2.5: 8:1:1)."""
 
     def check(self) -> None:

@@ -32,25 +32,25 @@ import numpy as np
 class SensorConfig:
     """D435-like artefacts (defaults chosen to look like the seed's raw depth, Fig. 3b)."""
 
-    edge_jump_m: float = 0.01
+    edge_jump_m: float = field(default=0.01, metadata={"min": 0.0})
     """A depth step larger than this between neighbours is a discontinuity (metres)."""
-    edge_dropout_px: int = 1
+    edge_dropout_px: int = field(default=1, metadata={"min": 0})
     """Half-width in pixels of the band of missing readings along discontinuities."""
-    edge_dropout_prob: float = 0.7
+    edge_dropout_prob: float = field(default=0.7, metadata={"min": 0.0, "max": 1.0})
     """Probability that a pixel in that band has no reading."""
-    noise_at_1m_mm: float = 1.5
+    noise_at_1m_mm: float = field(default=1.5, metadata={"min": 0.0})
     """Noise standard deviation at 1 m (mm); it scales with z² (stereo)."""
-    noise_floor_mm: float = 0.5
+    noise_floor_mm: float = field(default=0.5, metadata={"min": 0.0})
     """Noise standard deviation added regardless of distance (mm)."""
-    dropout_blobs_per_mpx: float = 20.0
+    dropout_blobs_per_mpx: float = field(default=20.0, metadata={"min": 0.0})
     """Missing-reading blobs per megapixel (uneven illumination, low texture)."""
-    dropout_blob_radius_px: tuple[float, float] = (2.0, 8.0)
+    dropout_blob_radius_px: tuple[float, float] = field(default=(2.0, 8.0), metadata={"min": 0.0})
     """Range of the blob radii (pixels)."""
-    hot_pixel_fraction: float = 0.002
+    hot_pixel_fraction: float = field(default=0.002, metadata={"min": 0.0, "max": 1.0})
     """Fraction of pixels with a wrong reading (uniform in the valid depth range)."""
-    min_range_m: float = 0.1
+    min_range_m: float = field(default=0.1, metadata={"min": 0.0})
     """Readings nearer than this are missing (D435 minimum range ≈ 0.1–0.2 m)."""
-    max_range_m: float = 3.0
+    max_range_m: float = field(default=3.0, metadata={"min": 0.0})
     """Readings farther than this are missing."""
 
 
@@ -58,15 +58,15 @@ class SensorConfig:
 class FilterConfig:
     """The seed's post-processing (§2.2) and how many frames feed the temporal filter."""
 
-    frames: int = 4
+    frames: int = field(default=4, metadata={"min": 1})
     """Frames simulated and averaged by the temporal filter (1 = no temporal filtering)."""
-    temporal_alpha: float = 0.4
+    temporal_alpha: float = field(default=0.4, metadata={"min": 1e-6, "max": 1.0})
     """EMA weight of the newest frame (RealSense "smooth alpha")."""
-    temporal_delta_m: float = 0.02
+    temporal_delta_m: float = field(default=0.02, metadata={"min": 0.0})
     """A change larger than this resets a pixel instead of smoothing it (metres)."""
-    persistence: int = 2
+    persistence: int = field(default=2, metadata={"min": 0})
     """Frames a missing pixel keeps its last valid value (0 = none)."""
-    hole_fill: str = "farthest"
+    hole_fill: str = field(default="farthest", metadata={"choices": ("farthest", "nearest", "none")})
     """Hole filling from the 4 neighbours: "farthest", "nearest" or "none"."""
     keep_raw: bool = False
     """Also write the unfiltered single-frame depth as channel ``depth_raw``."""
