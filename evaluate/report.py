@@ -13,6 +13,7 @@ writes any of them as ``metrics.json``, ``report.md`` and ``report.html``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -109,9 +110,10 @@ def _find_run_dir(record: dict | None) -> Path | None:
 
 
 def load_grasps(path: Path) -> list[dict]:
-    """Predicted grasps from ``G/grasps.json`` (or a folder holding it): a list of entries
-    with ``annotation_id``, ``rect`` ``[cx, cy, w, h, theta_deg]`` or None, optional ``score``;
-    also accepted wrapped as ``{"grasps": [...]}``."""
+    """Predicted grasps from ``G/grasps.json`` (or a folder holding it), the list
+    ``clutterkit grasp plants`` writes: entries with ``annotation_id`` (int or null),
+    ``rect`` ``[cx, cy, w, h, theta_deg]`` (5 finite numbers) or null, optional finite
+    ``score``. Raises :class:`UserError` naming the file, the entry and the field."""
     path = Path(path)
     if path.is_dir():
         path = path / "grasps.json"
@@ -119,10 +121,25 @@ def load_grasps(path: Path) -> list[dict]:
         raise UserError(f"--grasps {path}: no such file (expected G/grasps.json from "
                         "`clutterkit grasp plants`)")
     data = read_json(path)
-    if isinstance(data, dict):
-        data = data.get("grasps", data.get("predictions"))
     if not isinstance(data, list):
-        raise UserError(f"{path}: expected a list of grasps or {{'grasps': [...]}}")
+        raise UserError(f"{path}: expected a JSON list of grasps, got {type(data).__name__}")
+
+    def finite(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    for k, entry in enumerate(data):
+        if not isinstance(entry, dict):
+            raise UserError(f"{path}: entry {k} is not an object")
+        ann = entry.get("annotation_id")
+        if ann is not None and (not isinstance(ann, int) or isinstance(ann, bool)):
+            raise UserError(f"{path}: entry {k} annotation_id {ann!r} is not an id or null")
+        rect = entry.get("rect")
+        if rect is not None and (not isinstance(rect, list) or len(rect) != 5
+                                 or not all(finite(v) for v in rect)):
+            raise UserError(f"{path}: entry {k} rect {str(rect)[:60]} is not [cx, cy, w, h, "
+                            "theta_deg] of 5 finite numbers or null")
+        if "score" in entry and not finite(entry["score"]):
+            raise UserError(f"{path}: entry {k} score {entry['score']!r} is not a finite number")
     return data
 
 

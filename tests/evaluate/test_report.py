@@ -295,3 +295,20 @@ def test_progress_reports_every_stage_once(tmp_path):
         evaluate_predictions(tmp_path / "P", tmp_path / "D", config=EvaluateConfig(
             figure_dpi=30), progress=seen.append)
         assert tuple(seen) == STAGES
+
+
+@pytest.mark.parametrize("grasps, message", [
+    ({"grasps": []}, "expected a JSON list of grasps, got dict"),
+    ([3], "entry 0 is not an object"),
+    ([{"annotation_id": "1", "rect": None}], "entry 0 annotation_id '1' is not an id"),
+    ([{"annotation_id": 1, "rect": [1, 2, 3, 4]}], "entry 0 rect [1, 2, 3, 4] is not"),
+    ([{"annotation_id": 1, "rect": [1, 2, 3, 4, float("nan")]}], "is not [cx, cy"),
+    ([{"annotation_id": 1, "rect": None, "score": float("inf")}], "score inf is not"),
+])
+def test_bad_grasps_files_are_named(tmp_path, grasps, message):
+    dataset = make_dataset(tmp_path / "D")
+    make_predictions(dataset, tmp_path / "P")
+    (tmp_path / "grasps.json").write_text(json.dumps(grasps))
+    with pytest.raises(UserError) as err:
+        evaluate_predictions(tmp_path / "P", tmp_path / "D", grasps=tmp_path / "grasps.json")
+    assert message in str(err.value)
