@@ -14,10 +14,10 @@ few and counts the rest. What is checked (``../shared/DESIGN.md``, "The dataset 
   ``occluded_by`` entry is another annotation of the same image; every category of a split
   file is the manifest's;
 - files: ``file_name`` (relative to ``images/``), every ``*_file`` (relative to ``D``) and
-  the panoptic PNG exist inside ``D``; unless ``quick``, each decodes at the recorded
-  height × width (images RGB uint8, ``depth*`` uint16);
+  the panoptic PNG exist inside ``D``; each is a complete PNG (every chunk's CRC) that
+  decodes at the recorded height × width (images RGB uint8, ``depth*`` uint16);
 - masks: ``segmentation`` and ``amodal_segmentation`` are compressed RLE with str counts
-  of the image's size, parsed by :func:`clutterkit.masks.rle_problem` *before* pycocotools
+  of the image's size, parsed by :func:`clutterkit.masks.rle_problems` *before* pycocotools
   sees them (a malformed string fails at once instead of hanging pycocotools); ``area`` and
   ``bbox`` are the visible mask's; visible masks of one image never overlap; visible ⊆
   amodal;
@@ -25,8 +25,10 @@ few and counts the rest. What is checked (``../shared/DESIGN.md``, "The dataset 
   (in id order) is segment k with its category and area; other segments are stuff; the
   PNG's ids and pixel counts equal the record's segments.
 
-``quick=True`` skips decoding ``images/`` and the extra channels (their presence is still
-checked): the check ``clutterkit validate --quick`` and the generators run.
+``quick=True`` (``clutterkit validate --quick``) skips decoding ``images/`` and the extra
+channels; their presence is still checked. The generation runner's own call,
+``panoptic_pixels=False``, decodes no PNG and does not re-parse the RLEs pycocotools has
+just encoded (see :func:`check`), so it stays a small part of generation time.
 """
 
 from __future__ import annotations
