@@ -21,6 +21,12 @@ Inputs (``--input``), channel order as listed:
   (non-zero) readings, invalid pixels 0;
 - ``rgbd``  4 channels, ``rgb`` then ``depth``.
 
+Each input kind has an :class:`InputSpec` (:data:`INPUT_SPECS`): its channels with the mean
+and standard deviation the model normalises them with. The dataset hands it to the model
+builder (``BUILDERS[name](num_classes, dataset.input_spec, model_cfg)``) and the engine stores
+``spec.to_dict()`` in every checkpoint's ``meta["input_spec"]``, so a model is rebuilt with the
+statistics it was trained with.
+
 Resizing: with ``input_size`` S > 0 every image becomes S×S (aspect not kept, like YOLACT's
 550² and the thesis's 448² square mode); masks use nearest-neighbour; boxes are recomputed
 from the resized masks and instances that vanish are dropped. ``input_size`` 0 keeps sizes.
@@ -37,7 +43,7 @@ number of workers and after a resume.
 
 from __future__ import annotations
 
-import importlib.util
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -48,17 +54,122 @@ from clutterkit.dataset import Dataset, DatasetError
 from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle
 
-INPUT_CHANNELS = {"rgb": 3, "fused": 3, "depth": 1, "rgbd": 4}
+
+@dataclass(frozen=True)
+class InputSpec:
+    """What a model's input tensor holds: float32 (C, H, W), values in [0, 1] as
+    :func:`to_input` makes them, normalised inside the model as ``(x − mean) / std``.
+
+    ``kind``: the ``--input`` name; ``channels``: one name per channel, in tensor order;
+    ``mean`` / ``std``: per channel, in the [0, 1] units of the tensor; ``colour_channels``:
+    how many leading channels are RGB-like (pretrained first-conv filters are copied to these;
+    every later channel starts as the mean of the colour filters, see
+    :func:`clutterkit.train.models.backbone.adapt_first_conv`).
+    """
+
+    kind: str
+    channels: tuple[str, ...]
+    mean: tuple[float, ...]
+    std: tuple[float, ...]
+    colour_channels: int
+
+    @property
+    def num_channels(self) -> int:
+        """C, the number of input channels."""
+        return len(self.channels)
+
+    def to_dict(self) -> dict:
+        """JSON-able form (the checkpoint's ``meta["input_spec"]``)."""
+        return {"kind": self.kind, "channels": list(self.channels), "mean": list(self.mean),
+                "std": list(self.std), "colour_channels": self.colour_channels}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> InputSpec:
+        """Inverse of :meth:`to_dict`; UserError naming the field when one is missing or the
+        lengths disagree."""
+        try:
+            spec = cls(str(data["kind"]), tuple(str(c) for c in data["channels"]),
+                       tuple(float(v) for v in data["mean"]),
+                       tuple(float(v) for v in data["std"]), int(data["colour_channels"]))
+        except (KeyError, TypeError, ValueError) as err:
+            raise UserError(f"input spec {data!r}: missing or bad field ({err})") from None
+        if not len(spec.channels) == len(spec.mean) == len(spec.std) or \
+                not 0 <= spec.colour_channels <= len(spec.channels) or min(spec.std) <= 0:
+            raise UserError(f"input spec {data!r}: channels, mean and std must have one entry "
+                            "per channel, std > 0, colour_channels ≤ channels")
+        return spec
+
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+"""ImageNet RGB mean (torchvision's weights' transforms), inputs in [0, 1]."""
+IMAGENET_STD = (0.229, 0.224, 0.225)
+"""ImageNet RGB standard deviation."""
+FUSED_MEAN = (0.587, 0.584, 0.538)
+"""F-RGBD channel means, measured over every pixel of the default cucumber set
+``clutterkit synth cucumbers --num 80 --set pile.max=12`` (seed 0; α 0.75, seed 000 §2.4).
+Eq. 1 adds the depth grey level to each colour channel and the per-image min–max rescale
+stretches the result, so the image is brighter and flatter than RGB (that set's RGB:
+mean 0.538/0.534/0.455, std 0.239/0.224/0.206): ImageNet statistics do not fit it."""
+FUSED_STD = (0.190, 0.183, 0.175)
+"""F-RGBD channel standard deviations, same measurement as :data:`FUSED_MEAN`."""
+DEPTH_MEAN, DEPTH_STD = 0.134, 0.092
+"""Mean and standard deviation of :func:`normalise_depth`'s output (per-image min–max of the
+valid readings, 0 = nearest, 1 = farthest), measured on the same cucumber set: piles fill the
+view near the nearest reading, so values crowd towards 0."""
+
+INPUT_SPECS: dict[str, InputSpec] = {
+    "rgb": InputSpec("rgb", ("red", "green", "blue"), IMAGENET_MEAN, IMAGENET_STD, 3),
+    "fused": InputSpec("fused", ("fused_red", "fused_green", "fused_blue"), FUSED_MEAN,
+                       FUSED_STD, 3),
+    "depth": InputSpec("depth", ("depth",), (DEPTH_MEAN,), (DEPTH_STD,), 0),
+    "rgbd": InputSpec("rgbd", ("red", "green", "blue", "depth"), IMAGENET_MEAN + (DEPTH_MEAN,),
+                      IMAGENET_STD + (DEPTH_STD,), 3),
+}
+"""The input spec of each ``--input`` choice."""
+
+INPUT_CHANNELS = {kind: spec.num_channels for kind, spec in INPUT_SPECS.items()}
 """Number of model input channels for each ``--input`` choice."""
 
 AUGMENTS = ("none", "flip", "thesis")
 
 
+def input_spec(input_kind: str) -> InputSpec:
+    """The :class:`InputSpec` of ``input_kind`` (rgb|fused|depth|rgbd); UserError otherwise."""
+    if input_kind not in INPUT_SPECS:
+        raise UserError(f"--input {input_kind!r}: expected one of {', '.join(INPUT_SPECS)}")
+    return INPUT_SPECS[input_kind]
+
+
+LEGACY_KINDS = {1: "depth", 3: "rgb", 4: "rgbd"}
+"""The input kind a bare channel count stands for in :func:`as_input_spec` (callers written
+before input specs passed ``in_channels``)."""
+
+
+def as_input_spec(spec: InputSpec | str | int) -> InputSpec:
+    """An :class:`InputSpec` from itself, an input kind name (``"fused"``) or a bare channel
+    count (1 depth, 3 rgb, 4 rgbd: :data:`LEGACY_KINDS`). ValueError for other counts (pass a
+    spec: a channel count cannot tell rgb from fused statistics)."""
+    if isinstance(spec, InputSpec):
+        return spec
+    if isinstance(spec, str):
+        return input_spec(spec)
+    if isinstance(spec, int) and spec in LEGACY_KINDS:
+        return INPUT_SPECS[LEGACY_KINDS[spec]]
+    raise ValueError(f"input spec {spec!r}: expected an InputSpec, an input kind "
+                     f"({', '.join(INPUT_SPECS)}) or a channel count in {sorted(LEGACY_KINDS)}")
+
+
+def checkpoint_input_spec(meta: dict) -> InputSpec:
+    """The input spec a checkpoint's model was trained with: ``meta["input_spec"]`` (written by
+    the engine), else the spec of ``meta["input"]`` (checkpoints from before input specs)."""
+    if meta.get("input_spec"):
+        return InputSpec.from_dict(meta["input_spec"])
+    return input_spec(meta.get("input", "rgb"))
+
+
 def input_channels(input_kind: str) -> int:
     """Channel count of ``input_kind`` (rgb|fused|depth|rgbd); UserError for anything else."""
-    if input_kind not in INPUT_CHANNELS:
-        raise UserError(f"--input {input_kind!r}: expected one of {', '.join(INPUT_CHANNELS)}")
-    return INPUT_CHANNELS[input_kind]
+    return input_spec(input_kind).num_channels
 
 
 def required_channels(input_kind: str) -> list[str]:
@@ -116,11 +227,6 @@ def to_input(colour: np.ndarray | None, depth: np.ndarray | None) -> np.ndarray:
     return np.concatenate(parts, axis=-1)
 
 
-def load_input(ds: Dataset, image: dict, input_kind: str) -> np.ndarray:
-    """The model input of one image record: float32 (H, W, C) in [0, 1] (see module doc)."""
-    return to_input(*load_raw(ds, image, input_kind))
-
-
 def resize_input(array: np.ndarray, size: int) -> np.ndarray:
     """Resize a float (H, W, C) input to (size, size, C) bilinearly; ``size`` 0 = unchanged."""
     if size <= 0 or array.shape[:2] == (size, size):
@@ -149,6 +255,8 @@ class SegmentationDataset(torch.utils.data.Dataset):
     ``root``: the dataset folder; ``split``: train|val|test; ``input_kind``: rgb|fused|depth|
     rgbd; ``input_size``: square side in pixels (0 = keep); ``augment``: none|flip|thesis;
     ``seed``: the run seed for augmentation. Call :meth:`set_epoch` before each epoch.
+    ``input_spec``: the :class:`InputSpec` of ``input_kind`` (for the model builder);
+    ``channels``: its channel count.
     """
 
     def __init__(self, root: str | Path, split: str, *, input_kind: str = "rgb",
@@ -181,14 +289,12 @@ class SegmentationDataset(torch.utils.data.Dataset):
             anns.sort(key=lambda a: a["id"])
         check_input_available(self.ds, self.images, input_kind, split)
         self.input_kind = input_kind
-        self.channels = input_channels(input_kind)
+        self.input_spec = input_spec(input_kind)
+        self.channels = self.input_spec.num_channels
         self.input_size = int(input_size)
         self.augment = augment
         self.seed = int(seed)
         self.epoch = 0
-        if augment == "thesis" and importlib.util.find_spec("clutterkit.synth.augment") is None:
-            raise UserError("augment thesis: needs clutterkit.synth.augment (the YCB issue's "
-                            "Table 3.1 pipeline), which this installation lacks; use flip")
 
     @property
     def num_classes(self) -> int:

@@ -19,7 +19,7 @@ val_every: 5000
 ckpt_every: 5000
 input_size: 640
 model:
-  backbone: resnet50_fpn
+  backbone: resnet50               # ResNet-50 + FPN, stride-4 features (model.backbone_weights=IMAGENET1K_V1 to start from ImageNet)
   feature_channels: 64
   head_channels: 32
   points_per_image: 6              # Cityscapes (MXNet) setting

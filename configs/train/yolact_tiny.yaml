@@ -9,8 +9,9 @@
 # without warm-up let the ReLU prototypes die early in our runs. With
 # --set model.backbone_weights=IMAGENET1K_V1 the backbone BN is frozen (freeze_bn null = auto)
 # and the paper's lr 0.001 is the safer start.
-# DCN on a CPU is slow (torchvision's deform_conv2d CPU kernel): --set model.dcn=false for
-# speed; benchmarks/infer_fps.py prints its cost.
+# No DCN in this CPU preset: torchvision's deform_conv2d CPU kernel made a training step take
+# 5–15 s (issue 15); the paper preset configs/train/yolact_plus_r50.yaml keeps DCN on, and
+# --set model.dcn=true brings it back here (benchmarks/infer_fps.py prints its cost).
 optimizer: sgd
 lr: 0.01
 momentum: 0.9
@@ -35,6 +36,5 @@ model:
   num_prototypes: 16
   input_size: 320
   anchor_sizes: [14, 28, 56, 112, 224]
-  dcn: true
-  dcn_interval: 1
+  dcn: false                # YOLACT++'s DCNv2 off on CPU (see above)
   rescoring: true

@@ -23,11 +23,10 @@ from clutterkit.dataset import (
     write_annotations,
     write_sample,
 )
-from clutterkit.train.models.adaptis import (
+from clutterkit.train.models.adaptis import AdaptISConfig, build_adaptis
+from clutterkit.train.models.adaptis_greedy import GreedySelector
+from clutterkit.train.models.adaptis_layers import (
     AdaIN,
-    AdaptISConfig,
-    GreedySelector,
-    build_adaptis,
     normalized_focal_loss_sigmoid,
     proposal_labels,
     relative_coord_features,
@@ -302,8 +301,7 @@ ENGINE_MODEL = {**TINY, "points_per_image": 4, "proposal_objects_per_image": 1,
                 "proposal_points_per_object": 6}
 
 
-def test_trains_and_predicts_through_the_engine(shapes_dataset, stage1_weights, tmp_path,
-                                                monkeypatch):
+def test_trains_and_predicts_through_the_engine(shapes_dataset, stage1_weights, tmp_path):
     """Both stages through ``run_training`` (stage 1 fine-tunes the blob model above on the
     engine's shapes set; stage 2 starts from its checkpoint via ``model.weights``, as
     ``--weights``), then ``predict_run``: COCO results load and every panoptic PNG's ids
@@ -312,12 +310,7 @@ def test_trains_and_predicts_through_the_engine(shapes_dataset, stage1_weights, 
 
     from clutterkit.config import load_config
     from clutterkit.dataset import Dataset, read_png, rgb_to_ids
-    from clutterkit.train import models
     from clutterkit.train.engine import read_log, run_training, train_config_class
-    from clutterkit.train.models.adaptis import build
-
-    monkeypatch.setitem(models.MODELS, "adaptis", "clutterkit.train.models.adaptis")
-    monkeypatch.setitem(models.BUILDERS, "adaptis", build)
     cls = train_config_class("adaptis")
     common = ["optimizer=adamw", "lr=0.003", "warmup_steps=0", "schedule=constant",
               "batch_size=2", "workers=0", "val_every=0", "input_size=0", "device=cpu",

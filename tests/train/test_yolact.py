@@ -12,6 +12,7 @@ from pycocotools.coco import COCO
 from torchvision.ops import batched_nms
 
 from clutterkit.errors import UserError
+from clutterkit.train.models.backbone import first_conv
 from clutterkit.train.models.yolact import (
     MaskIoUNet,
     ModulatedDeformConv2d,
@@ -300,7 +301,7 @@ def test_anchors_three_scales_three_ratios_and_seed_ratios():
                            "anchor_sizes": (48.0, 96.0, 192.0, 384.0)})
     model = build_yolact(2, 3, seed)
     assert model.head.cls.out_channels == 15 * 2  # 3 scales × 5 ratios, 1 thing + background
-    assert len(model.fpn.extra) == 1  # P3–P6 for four anchor sizes
+    assert len(model.backbone.fpn.extra_blocks.convs) == 1  # P3–P6 for four anchor sizes
     model.train()
     images, targets = shapes(1, seed=4)
     targets[0]["labels"] = torch.ones_like(targets[0]["labels"])
@@ -354,7 +355,7 @@ def test_rescoring_switch_adds_mask_iou_net():
 
 def test_rgbd_input_and_config_errors():
     model = build_yolact(3, 4, YolactConfig(**TINY))
-    assert model.body.stem[0].in_channels == 4
+    assert first_conv(model.backbone).in_channels == 4
     model.eval()
     with torch.no_grad():
         out = model([torch.rand(4, 64, 64)])[0]
@@ -385,23 +386,22 @@ def test_weights_field_loads_a_run_checkpoint(tmp_path):
         load_weights(other, tmp_path / "missing.pt")
 
 
-@pytest.mark.parametrize("preset, backbone, size, prototypes", [
-    ("yolact_plus_r50.yaml", "resnet50", 550, 32), ("yolact_tiny.yaml", "resnet18", 320, 16)])
-def test_presets_load_into_the_engine_config(preset, backbone, size, prototypes, monkeypatch):
+@pytest.mark.parametrize("preset, backbone, size, prototypes, dcn", [
+    ("yolact_plus_r50.yaml", "resnet50", 550, 32, True),
+    ("yolact_tiny.yaml", "resnet18", 320, 16, False)])
+def test_presets_load_into_the_engine_config(preset, backbone, size, prototypes, dcn):
     from pathlib import Path
 
     from clutterkit.config import load_config
-    from clutterkit.train import models
     from clutterkit.train.engine import train_config_class
 
-    monkeypatch.setitem(models.MODELS, "yolact", "clutterkit.train.models.yolact")
     path = Path(__file__).parents[2] / "configs" / "train" / preset
     cfg = load_config(train_config_class("yolact"), path, [])
     assert (cfg.model.backbone, cfg.model.input_size, cfg.model.num_prototypes) == (
         backbone, size, prototypes)
     assert cfg.input_size == cfg.model.input_size  # the data arrive at the model's size
     assert len(cfg.model.anchor_scales) * len(cfg.model.anchor_ratios) == 9
-    assert cfg.model.dcn and cfg.model.rescoring
+    assert cfg.model.dcn is dcn and cfg.model.rescoring  # the CPU preset has no DCN
 
 
 # ----------------------------------------------------------------------------- shared engine
@@ -410,12 +410,13 @@ def test_presets_load_into_the_engine_config(preset, backbone, size, prototypes,
 def test_cli_trains_and_predicts_through_the_shared_engine(tmp_path, shapes_dataset):
     """``clutterkit train yolact --input fused`` then ``clutterkit predict`` on the engine's
     tiny shapes set (conftest.py): 3 steps, validation, checkpoint, COCO results."""
+    import json
+
     from typer.testing import CliRunner
 
     import clutterkit.cli
-    from clutterkit.evaluate.coco import as_coco, load_results
+    from clutterkit.evaluate.coco import as_coco
     from clutterkit.train.engine import read_log
-    from clutterkit.train.predict import load_results_file
 
     sets = ["max_steps=3", "batch_size=2", "input_size=64", "val_every=3", "ckpt_every=3",
             "log_every=1", "warmup_steps=0", "model.backbone=resnet18", "model.fpn_channels=32",
@@ -438,9 +439,9 @@ def test_cli_trains_and_predicts_through_the_shared_engine(tmp_path, shapes_data
         "predict", str(run), "--split", "test", "--out", str(out), "--checkpoint", "last",
         "--score-threshold", "0", "--device", "cpu"])
     assert result.exit_code == 0, result.output
-    results = load_results_file(out / "results.json")
+    results = json.loads((out / "results.json").read_text())
     gt = as_coco(shapes_dataset / "annotations" / "instances_test.json")
-    assert results and len(load_results(gt, results).getAnnIds()) == len(results)
+    assert results and len(gt.loadRes(results).getAnnIds()) == len(results)
     bad = CliRunner().invoke(clutterkit.cli.app, args[:-2] + ["--set", "model.fpn_chanels=8",
                                                               "--overwrite"])
     assert bad.exit_code == 2 and "fpn_channels" in bad.output

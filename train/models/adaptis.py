@@ -43,17 +43,12 @@ run from stage 1's weights, ``clutterkit train adaptis --data D --out R2 --weigh
 R1/checkpoints/last.pt --set model.stage=proposals`` (the optimizer of a resumed stage-1 run
 holds other parameters, so stage 2 starts a run of its own).
 
-Choices of ours (not in the references): GroupNorm instead of BatchNorm in our own blocks
-(the per-point batch is one image's features repeated; GN is the same in train and eval);
-AdaIN's linear maps carry no bias (zero style = plain instance norm); the instance head's
-first conv is split into a per-image feature term and a per-point CoordConv term (the same
-arithmetic, computed once per image).
+Choices of ours (not in the references), in :mod:`.adaptis_layers`: GroupNorm blocks, AdaIN
+without bias, the instance head's first conv split into a per-image and a per-point term.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -63,9 +58,27 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from clutterkit.errors import UserError
-from clutterkit.train.models import model_config, read_state_dict
+from clutterkit.train.data import InputSpec, as_input_spec
+from clutterkit.train.models.adaptis_greedy import GreedySelector, Segmentation
+from clutterkit.train.models.adaptis_layers import (
+    AdaIN,
+    Controller,
+    InstanceHead,
+    UNetFeatures,
+    conv_head,
+    conv_relu_norm,
+    normalized_focal_loss_sigmoid,
+    normalized_focal_loss_softmax,
+    proposal_labels,
+    relative_coord_features,
+    sample_point_features,
+)
+from clutterkit.train.models.backbone import InputNormalizer, build_backbone
+from clutterkit.train.models.common import load_matching, model_config, read_state_dict
 
-# ----------------------------------------------------------------------------- config
+__all__ = ["AdaIN", "AdaptIS", "AdaptISConfig", "GreedySelector", "Segmentation",
+           "build_adaptis", "load_weights", "normalized_focal_loss_sigmoid", "proposal_labels",
+           "relative_coord_features"]
 
 
 PANOPTIC_THRESHOLD = 0.0
@@ -77,9 +90,15 @@ class AdaptISConfig:
     """Parameters of the AdaptIS-like model (defaults: notes/models.md §2, Toy model)."""
 
     # --- architecture
-    backbone: Literal["resnet50_fpn", "unet"] = "resnet50_fpn"
-    """Feature extractor: torchvision ResNet-50 FPN (stride 4, no weights downloaded) or the
-    Toy U-Net (full resolution)."""
+    backbone: Literal["resnet50", "resnet18", "resnet34", "resnet101", "unet"] = "resnet50"
+    """Feature extractor: a torchvision ResNet + FPN (its stride-4 P2 level;
+    :func:`clutterkit.train.models.backbone.build_backbone`) or the Toy U-Net (full
+    resolution)."""
+    backbone_weights: str | None = None
+    """ResNet start: a torchvision enum name (``IMAGENET1K_V1``…, into torch's cache) or a
+    FILE of its state dict. None = random init (nothing downloaded). Not for ``unet``."""
+    fpn_channels: int = 256
+    """Channels of the ResNet's FPN (torchvision: 256), reduced to ``feature_channels``."""
     unet_width: int = 32
     """Channels of the U-Net's first level, doubled per level (Toy: 32 → 512)."""
     unet_depth: int = 4
@@ -181,361 +200,53 @@ class AdaptISConfig:
                             "must be in (0, 100)")
 
 
-# ----------------------------------------------------------------------------- building blocks
-
-
-def _group_norm(channels: int) -> nn.GroupNorm:
-    """GroupNorm with up to 8 groups (batch-size independent, same in train and eval)."""
-    return nn.GroupNorm(math.gcd(8, channels), channels)
-
-
-def _conv_relu_norm(in_channels: int, out_channels: int) -> nn.Sequential:
-    """3 × 3 conv + ReLU + GroupNorm (the Toy head's conv-ReLU-BN with GN for small batches)."""
-    return nn.Sequential(nn.Conv2d(in_channels, out_channels, 3, padding=1),
-                         nn.ReLU(inplace=True), _group_norm(out_channels))
-
-
-class AdaIN(nn.Module):
-    """Adaptive instance normalisation driven by a style vector.
-
-    ``forward(x (P, C, h, w), style (P, S)) -> (P, C, h, w)``: instance norm without affine,
-    then ``x · (1 + A w) + B w`` with ``A``, ``B`` linear maps *without bias*, so a zero style
-    vector gives exactly the instance-normalised input (the next conv supplies any constant
-    affine). ``scale = 1 + Linear(w)`` follows MXNet AdaptIS (scale bias initialised to 1).
-    """
-
-    def __init__(self, channels: int, style_dim: int):
-        super().__init__()
-        self.scale = nn.Linear(style_dim, channels, bias=False)
-        self.shift = nn.Linear(style_dim, channels, bias=False)
-        nn.init.normal_(self.scale.weight, std=0.01)
-        nn.init.normal_(self.shift.weight, std=0.01)
-
-    def forward(self, x: Tensor, style: Tensor) -> Tensor:
-        normed = F.instance_norm(x)
-        scale = 1.0 + self.scale(style)[:, :, None, None]
-        shift = self.shift(style)[:, :, None, None]
-        return normed * scale + shift
-
-
-def relative_coord_features(points: Tensor, height: int, width: int, stride: int,
-                            radius: float) -> Tensor:
-    """Relative CoordConv channels of query points on a stride-``stride`` feature grid.
-
-    ``points``: float (P, 2) query pixels ``(x, y)`` in input-image pixels (pixel centres at
-    integer coordinates). Feature cell ``(u, v)`` covers input pixels ``[u·s, (u+1)·s)``; its
-    centre is ``(u + 0.5)·s − 0.5``. Returns float (P, 3, height, width): channel 0 =
-    ``(row − y) / radius``, channel 1 = ``(col − x) / radius``, channel 2 = the Euclidean norm
-    of the two, each clipped to [−1, 1] (so the norm lies in [0, 1]).
-    """
-    device, dtype = points.device, points.dtype
-    rows = (torch.arange(height, device=device, dtype=dtype) + 0.5) * stride - 0.5
-    cols = (torch.arange(width, device=device, dtype=dtype) + 0.5) * stride - 0.5
-    dy = (rows[None, :, None] - points[:, 1, None, None]) / radius
-    dx = (cols[None, None, :] - points[:, 0, None, None]) / radius
-    dy, dx = torch.broadcast_tensors(dy, dx)
-    dist = torch.sqrt(dy * dy + dx * dx)
-    return torch.stack([dy, dx, dist], dim=1).clamp(-1.0, 1.0)
-
-
-def sample_point_features(features: Tensor, points: Tensor, stride: int) -> Tensor:
-    """Bilinear feature of ``features`` (C, h, w) at input pixels ``points`` (P, 2) ``(x, y)``.
-
-    The feature map covers ``h·stride × w·stride`` input pixels. Returns float (P, C).
-    """
-    height, width = features.shape[-2:]
-    gx = (points[:, 0] + 0.5) / (width * stride) * 2 - 1
-    gy = (points[:, 1] + 0.5) / (height * stride) * 2 - 1
-    grid = torch.stack([gx, gy], dim=-1).to(features.dtype)[None, :, None, :]  # 1, P, 1, 2
-    sampled = F.grid_sample(features[None], grid, mode="bilinear", align_corners=False)
-    return sampled[0, :, :, 0].t()
-
-
 # ----------------------------------------------------------------------------- backbones
 
 
 class ResNetFPNFeatures(nn.Module):
-    """torchvision ResNet-50 FPN (no weights) → its P2 level → 3 × 3 conv: (B, C, H/4, W/4)."""
+    """A ResNet + FPN (:func:`~clutterkit.train.models.backbone.build_backbone`) → its P2
+    level → 3 × 3 conv: float (B, C, H, W) normalised → (B, ``out_channels``, H/4, W/4)."""
 
     stride = 4
     size_divisor = 32
 
-    def __init__(self, in_channels: int, out_channels: int):
+    def __init__(self, spec: InputSpec, cfg: AdaptISConfig):
         super().__init__()
-        from torchvision.models.detection.backbone_utils import resnet_fpn_backbone
-
-        self.fpn = resnet_fpn_backbone(backbone_name="resnet50", weights=None,
-                                       norm_layer=nn.BatchNorm2d, trainable_layers=5)
-        if in_channels != 3:
-            self.fpn.body.conv1 = nn.Conv2d(in_channels, 64, 7, stride=2, padding=3, bias=False)
-        self.reduce = _conv_relu_norm(self.fpn.out_channels, out_channels)
+        self.fpn = build_backbone(cfg.backbone, spec, weights=cfg.backbone_weights,
+                                  fpn_channels=cfg.fpn_channels)
+        self.reduce = conv_relu_norm(self.fpn.out_channels, cfg.feature_channels)
 
     def forward(self, x: Tensor) -> Tensor:
         return self.reduce(self.fpn(x)["0"])
 
 
-class UNetFeatures(nn.Module):
-    """The Toy U-Net: ``depth`` down blocks (width doubling), skip-connected up blocks,
-    full-resolution output (B, C, H, W). Blocks are 2 × (3 × 3 conv + ReLU + GroupNorm)."""
-
-    stride = 1
-
-    def __init__(self, in_channels: int, width: int, depth: int, out_channels: int):
-        super().__init__()
-        self.size_divisor = 2**depth
-        widths = [width * 2**i for i in range(depth + 1)]
-        self.down = nn.ModuleList()
-        previous = in_channels
-        for w in widths:
-            self.down.append(nn.Sequential(_conv_relu_norm(previous, w), _conv_relu_norm(w, w)))
-            previous = w
-        self.up = nn.ModuleList()
-        for w_skip, w_low in zip(reversed(widths[:-1]), reversed(widths[1:]), strict=True):
-            self.up.append(nn.Sequential(_conv_relu_norm(w_low + w_skip, w_skip),
-                                         _conv_relu_norm(w_skip, w_skip)))
-        self.out = nn.Conv2d(widths[0], out_channels, 1)
-
-    def forward(self, x: Tensor) -> Tensor:
-        skips = []
-        for k, block in enumerate(self.down):
-            if k:
-                x = F.max_pool2d(x, 2)
-            x = block(x)
-            skips.append(x)
-        skips.pop()
-        for block in self.up:
-            skip = skips.pop()
-            x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
-            x = block(torch.cat([x, skip], dim=1))
-        return self.out(x)
-
-
-# ----------------------------------------------------------------------------- heads
-
-
-class Controller(nn.Module):
-    """Point feature (P, C) → MLP (Linear + ReLU per layer) → style vector (P, S)."""
-
-    def __init__(self, in_channels: int, channels: int, layers: int):
-        super().__init__()
-        blocks: list[nn.Module] = []
-        for k in range(layers):
-            blocks += [nn.Linear(in_channels if k == 0 else channels, channels), nn.ReLU()]
-        self.mlp = nn.Sequential(*blocks)
-
-    def forward(self, point_features: Tensor) -> Tensor:
-        return self.mlp(point_features)
-
-
-class InstanceHead(nn.Module):
-    """Instance-selection head: ``[F, CoordConv]`` → ``layers`` × conv → AdaIN(style) →
-    conv (half width) → 1 × 1 → one mask logit per cell, rescaled ``scale · x + bias``.
-
-    The first conv is linear in its input, so its feature part is computed once per image
-    (:meth:`image_part`, the same for every point) and only its 3 CoordConv channels per point
-    (:meth:`forward`): exactly the conv of the concatenation, at a fraction of the cost.
-    ``forward(image_part (C', h, w), coords (P, 3, h, w), style (P, S)) -> (P, h, w)``.
-    """
-
-    def __init__(self, feature_channels: int, channels: int, layers: int, style_dim: int,
-                 logit_scale: float, logit_bias: float):
-        super().__init__()
-        self.feature_channels = feature_channels
-        self.first = nn.Conv2d(feature_channels + 3, channels, 3, padding=1)
-        self.first_norm = _group_norm(channels)
-        self.pre = nn.Sequential(*[_conv_relu_norm(channels, channels) for _ in range(layers - 1)])
-        self.adain = AdaIN(channels, style_dim)
-        self.post = _conv_relu_norm(channels, max(channels // 2, 1))
-        self.logit = nn.Conv2d(max(channels // 2, 1), 1, 1)
-        self.logit_scale = logit_scale
-        self.logit_bias = logit_bias
-
-    def image_part(self, features: Tensor) -> Tensor:
-        """The first conv's feature term (B, C', h, w) of features (B, C, h, w), no bias."""
-        weight = self.first.weight[:, : self.feature_channels]
-        return F.conv2d(features, weight, None, padding=1)
-
-    def forward(self, image_part: Tensor, coords: Tensor, style: Tensor) -> Tensor:
-        weight = self.first.weight[:, self.feature_channels:]
-        x = image_part[None] + F.conv2d(coords, weight, self.first.bias, padding=1)
-        x = self.pre(self.first_norm(F.relu(x)))
-        x = self.post(F.leaky_relu(self.adain(x, style), 0.2))
-        return self.logit(x)[:, 0] * self.logit_scale + self.logit_bias
-
-
-def _conv_head(in_channels: int, channels: int, out_channels: int) -> nn.Sequential:
-    """2 × (3 × 3 conv + ReLU + GroupNorm) + 1 × 1 conv (the Toy's 3-layer ConvHead)."""
-    return nn.Sequential(_conv_relu_norm(in_channels, channels),
-                         _conv_relu_norm(channels, channels),
-                         nn.Conv2d(channels, out_channels, 1))
-
-
-# ----------------------------------------------------------------------------- losses
-
-
-def normalized_focal_loss_sigmoid(logits: Tensor, targets: Tensor, valid: Tensor,
-                                  gamma: float, alpha: float, eps: float = 1e-6) -> Tensor:
-    """Sigmoid normalised focal loss (AdaptIS), mean over samples.
-
-    ``logits``, ``targets`` (0/1), ``valid`` (0/1): float (N, H, W). The focal weights
-    ``(1 − p_t)^γ`` are rescaled per sample by ``N_valid / Σ(1 − p_t)^γ`` (the factor is
-    detached), so the loss keeps its scale as the model grows confident.
-    """
-    logits = logits.float()  # sums over many pixels: never in float16 (AMP)
-    positive = targets > 0.5
-    log_pt = torch.where(positive, F.logsigmoid(logits), F.logsigmoid(-logits))
-    pt = log_pt.exp()
-    alpha_t = torch.where(positive, torch.full_like(logits, alpha),
-                          torch.full_like(logits, 1 - alpha))
-    beta = (1 - pt).pow(gamma) * valid
-    n_valid = valid.sum(dim=(-2, -1), keepdim=True)
-    mult = (n_valid / (beta.sum(dim=(-2, -1), keepdim=True) + eps)).detach()
-    loss = -(alpha_t * beta * mult * log_pt).sum(dim=(-2, -1)) / (n_valid[..., 0, 0] + eps)
-    return loss.mean()
-
-
-def normalized_focal_loss_softmax(logits: Tensor, targets: Tensor, valid: Tensor,
-                                  gamma: float, eps: float = 1e-6) -> Tensor:
-    """Softmax normalised focal loss, mean over images.
-
-    ``logits`` float (B, K, H, W); ``targets`` int64 (B, H, W) class ids; ``valid`` float
-    (B, H, W) 0/1. Per-image normalisation as in :func:`normalized_focal_loss_sigmoid`.
-    """
-    log_pt = F.log_softmax(logits.float(), dim=1).gather(1, targets[:, None])[:, 0]
-    beta = (1 - log_pt.exp()).pow(gamma) * valid
-    n_valid = valid.sum(dim=(-2, -1), keepdim=True)
-    mult = (n_valid / (beta.sum(dim=(-2, -1), keepdim=True) + eps)).detach()
-    loss = -(beta * mult * log_pt).sum(dim=(-2, -1)) / (n_valid[..., 0, 0] + eps)
-    return loss.mean()
-
-
-def proposal_labels(scores: Tensor, percentile: float) -> Tensor:
-    """Soft proposal labels of one object's points from their mask-quality ``scores`` (P,).
-
-    Threshold ``t = 0.95 × percentile(scores)`` (``0.99 × min`` when max − min < 0.1);
-    points at or above ``t`` get ``0.7 + 0.3 (s − t) / (max − t)`` (1.0 when max = t), the
-    others 0 (AdaptIS ``AdaptISProposalsLossIoU``, notes §2). Returns float (P,).
-    """
-    low, high = scores.min(), scores.max()
-    if high - low < 0.1:
-        threshold = 0.99 * low
-    else:
-        threshold = 0.95 * torch.quantile(scores, percentile / 100.0)
-    span = (high - threshold).clamp_min(1e-6)
-    soft = 0.7 + 0.3 * ((scores - threshold) / span).clamp(0, 1)
-    return torch.where(scores >= threshold, soft, torch.zeros_like(scores))
-
-
-# ----------------------------------------------------------------------------- greedy selection
-
-
-@dataclass
-class Segmentation:
-    """One image's greedy result: ``masks`` bool (N, H, W) never overlapping, ``points``
-    float (N, 2) ``(x, y)`` query pixels, ``quality`` float (N,) mean instance probability
-    inside each mask, and ``trace``: every point whose mask was judged, in order, as
-    ``(x, y, accepted)`` (replaying the accepted masks reproduces the occupancy)."""
-
-    masks: Tensor
-    points: Tensor
-    quality: Tensor
-    trace: list[tuple[int, int, bool]]
-
-
-class GreedySelector:
-    """Greedy AdaptIS acceptance over an occupancy map of shape (H, W).
-
-    :meth:`offer` judges a point's instance probability map: it is refused unseen when the
-    point is occupied; otherwise the mask ``prob > mask_threshold`` is accepted when its area
-    ≥ ``min_area`` and its occupied share < ``max_overlap``; its free pixels (area again
-    ≥ ``min_area``) become the instance and the whole mask is marked occupied.
-    """
-
-    def __init__(self, height: int, width: int, device: torch.device, mask_threshold: float,
-                 min_area: int, max_overlap: float):
-        self.occupied = torch.zeros(height, width, dtype=torch.bool, device=device)
-        self.mask_threshold, self.min_area, self.max_overlap = mask_threshold, min_area, max_overlap
-        self.masks: list[Tensor] = []
-        self.points: list[tuple[int, int]] = []
-        self.quality: list[float] = []
-        self.trace: list[tuple[int, int, bool]] = []
-
-    def is_occupied(self, x: int, y: int) -> bool:
-        """Whether input pixel (x, y) lies in an accepted mask."""
-        return bool(self.occupied[y, x])
-
-    def offer(self, x: int, y: int, prob: Tensor) -> bool:
-        """Judge the probability map ``prob`` float (H, W) of query pixel (x, y)."""
-        if self.is_occupied(x, y):
-            return False
-        mask = prob > self.mask_threshold
-        area = int(mask.sum())
-        accepted = False
-        if area >= self.min_area:
-            overlap = int((mask & self.occupied).sum()) / area
-            free = mask & ~self.occupied
-            if overlap < self.max_overlap and int(free.sum()) >= self.min_area:
-                self.masks.append(free)
-                self.points.append((x, y))
-                self.quality.append(float(prob[free].mean()))
-                self.occupied |= mask
-                accepted = True
-        self.trace.append((x, y, accepted))
-        return accepted
-
-    def result(self) -> Segmentation:
-        """The accepted instances as a :class:`Segmentation`."""
-        height, width = self.occupied.shape
-        device = self.occupied.device
-        masks = (torch.stack(self.masks) if self.masks
-                 else torch.zeros(0, height, width, dtype=torch.bool, device=device))
-        points = torch.tensor(self.points, dtype=torch.float32, device=device).reshape(-1, 2)
-        quality = torch.tensor(self.quality, dtype=torch.float32, device=device)
-        return Segmentation(masks, points, quality, list(self.trace))
-
-
 # ----------------------------------------------------------------------------- the model
-
-
-IMAGENET_MEAN, IMAGENET_STD = [0.485, 0.456, 0.406], [0.229, 0.224, 0.225]
-DEPTH_MEAN, DEPTH_STD = 0.5, 0.25
-
-
-def channel_stats(in_channels: int) -> tuple[list[float], list[float]]:
-    """Input mean/std per channel: ImageNet for colour, 0.5/0.25 for depth (rgb, rgbd, depth)."""
-    if in_channels == 3:
-        return IMAGENET_MEAN, IMAGENET_STD
-    if in_channels == 4:
-        return IMAGENET_MEAN + [DEPTH_MEAN], IMAGENET_STD + [DEPTH_STD]
-    return [DEPTH_MEAN] * in_channels, [DEPTH_STD] * in_channels
 
 
 class AdaptIS(nn.Module):
     """AdaptIS-like model; see the module docstring for the train/eval contract.
 
     ``num_classes``: semantic classes *including* the stuff/background class 0, i.e. the
-    thing classes K plus one (labels 1..K). ``in_channels``: 3 (rgb, fused), 1 (depth) or
-    4 (rgbd).
+    thing classes K plus one (labels 1..K). ``spec``: the input's channels and statistics.
     """
 
-    def __init__(self, num_classes: int, in_channels: int, cfg: AdaptISConfig):
+    def __init__(self, num_classes: int, spec: InputSpec, cfg: AdaptISConfig):
         super().__init__()
-        self.num_classes, self.in_channels, self.cfg = num_classes, in_channels, cfg
-        if cfg.backbone == "resnet50_fpn":
-            self.backbone: nn.Module = ResNetFPNFeatures(in_channels, cfg.feature_channels)
+        self.num_classes, self.input_spec, self.cfg = num_classes, spec, cfg
+        self.in_channels = in_channels = spec.num_channels
+        if cfg.backbone == "unet":
+            self.backbone: nn.Module = UNetFeatures(in_channels, cfg.unet_width, cfg.unet_depth,
+                                                    cfg.feature_channels)
         else:
-            self.backbone = UNetFeatures(in_channels, cfg.unet_width, cfg.unet_depth,
-                                         cfg.feature_channels)
+            self.backbone = ResNetFPNFeatures(spec, cfg)
         self.stride = self.backbone.stride
         channels = cfg.feature_channels
-        self.semantic_head = _conv_head(channels, channels, num_classes)
+        self.semantic_head = conv_head(channels, channels, num_classes)
         self.controller = Controller(channels, cfg.controller_channels, cfg.controller_layers)
         self.instance_head = InstanceHead(channels, cfg.head_channels, cfg.head_layers,
                                           cfg.controller_channels, cfg.logit_scale, cfg.logit_bias)
-        self.proposal_head = _conv_head(channels, max(channels // 2, 1), 1)
-        mean, std = channel_stats(in_channels)
-        self.register_buffer("pixel_mean", torch.tensor(mean))
-        self.register_buffer("pixel_std", torch.tensor(std))
+        self.proposal_head = conv_head(channels, max(channels // 2, 1), 1)
+        self.normalize = InputNormalizer(spec)
         self.register_buffer("proposals_trained", torch.zeros((), dtype=torch.bool))
         self._freeze_for_stage()
 
@@ -577,7 +288,7 @@ class AdaptIS(nn.Module):
         batch = images[0].new_zeros(len(images), self.in_channels, height, width)
         for k, image in enumerate(images):
             h, w = sizes[k]
-            batch[k, :, :h, :w] = (image - self.pixel_mean[:, None, None]) / self.pixel_std[:, None, None]
+            batch[k, :, :h, :w] = self.normalize(image[None])[0]
         return batch, sizes
 
     def _to_input_size(self, maps: Tensor) -> Tensor:
@@ -848,24 +559,26 @@ def as_config(config: AdaptISConfig | dict | None) -> AdaptISConfig:
     return model_config(AdaptISConfig, config)
 
 
-def build_adaptis(num_classes: int, in_channels: int = 3,
+def build_adaptis(num_classes: int, input_spec: InputSpec | str | int = "rgb",
                   config: AdaptISConfig | dict | None = None) -> AdaptIS:
     """Build the AdaptIS-like model (the contract of :mod:`clutterkit.train.models`).
 
     ``num_classes``: thing categories + 1 (labels 1..K; class 0 of the semantic head is the
-    stuff/background class); ``in_channels``: 1, 3 or 4; ``config``: :class:`AdaptISConfig`,
-    a dict of its fields, or None for defaults. Nothing is downloaded; ``config.weights``
-    loads a checkpoint (:func:`load_weights`), e.g. stage 1's for ``stage=proposals``.
+    stuff/background class); ``input_spec``: the input's
+    :class:`~clutterkit.train.data.InputSpec` (or a kind name, :func:`as_input_spec`);
+    ``config``: :class:`AdaptISConfig`, a dict of its fields, or None for defaults. Nothing is
+    downloaded unless ``backbone_weights`` names torchvision weights; ``config.weights`` loads a
+    checkpoint (:func:`load_weights`), e.g. stage 1's for ``stage=proposals``.
     """
     cfg = as_config(config)
+    spec = as_input_spec(input_spec)
     if num_classes < 2:
         raise UserError(f"adaptis: num_classes={num_classes}; the dataset needs at least one "
                         "thing category (num_classes counts the background)")
-    if in_channels not in (1, 3, 4):
-        raise UserError(f"adaptis: in_channels={in_channels}; use --input rgb|fused (3), "
-                        "depth (1) or rgbd (4)")
-    model = AdaptIS(num_classes, in_channels, cfg)
-    model.clutterkit_config = dataclasses.asdict(cfg)
+    if cfg.backbone == "unet" and cfg.backbone_weights:
+        raise UserError("model.backbone_weights: the unet backbone has no pretrained weights; "
+                        "use a ResNet backbone (model.backbone=resnet50) or drop the weights")
+    model = AdaptIS(num_classes, spec, cfg)
     if cfg.weights:
         load_weights(model, cfg.weights)
     return model
@@ -875,19 +588,12 @@ build = build_adaptis
 """The contract's builder name (``BUILDERS["adaptis"]`` calls it)."""
 
 
-def load_weights(model: nn.Module, path: str | Path) -> dict:
+def load_weights(model: AdaptIS, path: str | Path) -> dict:
     """Load an AdaptIS checkpoint into ``model``; tensors of another shape stay as they are.
 
     Accepts a state dict, ``{"model": state_dict}`` (clutterkit runs) or ``{"state_dict":
-    ...}``; a ``module.`` prefix (DDP) is stripped. Returns ``{"loaded": n, "skipped":
+    ...}``; a ``module.`` prefix (DDP) is stripped. Returns ``{"loaded": n, "reinitialised":
     [keys], "missing": [keys]}``; UserError when the file is unreadable or nothing matches.
     """
-    state = read_state_dict(path)
-    own = model.state_dict()
-    usable = {k: v for k, v in state.items() if k in own and v.shape == own[k].shape}
-    skipped = sorted(k for k in state if k in own and k not in usable)
-    if not usable:
-        raise UserError(f"--weights {path}: no tensor matches this AdaptIS model "
-                        "(same backbone and feature_channels?)")
-    result = model.load_state_dict(usable, strict=False)
-    return {"loaded": len(usable), "skipped": skipped, "missing": list(result.missing_keys)}
+    return load_matching(model, read_state_dict(path), source=f"--weights {path}",
+                         colour_channels=model.input_spec.colour_channels)

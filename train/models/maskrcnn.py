@@ -1,21 +1,24 @@
-"""Mask R-CNN from torchvision's parts, with configurable backbone, anchors and input channels.
+"""Mask R-CNN from torchvision's parts, with configurable backbone, anchors and input spec.
 
-``build(num_classes, in_channels, config)`` returns a ``torchvision.models.detection.MaskRCNN``
-following the model contract of :mod:`clutterkit.train.models`. Nothing is downloaded: the
-weights are random unless ``config.weights`` names a file (:func:`load_weights`).
+``build(num_classes, input_spec, config)`` returns a ``torchvision.models.detection.MaskRCNN``
+following the model contract of :mod:`clutterkit.train.models`. Nothing is downloaded unless
+the config names torchvision weights.
 
-- Backbones: ``resnet50`` (torchvision's ``maskrcnn_resnet50_fpn``; with ``variant: v2`` the
+- Backbones (:func:`clutterkit.train.models.backbone.build_backbone`, the one builder every
+  model uses): ``resnet50`` (torchvision's ``maskrcnn_resnet50_fpn``; with ``variant: v2`` the
   ``maskrcnn_resnet50_fpn_v2`` heads: 2-conv RPN head, 4-conv+FC box head, BatchNorm in the
-  heads), ``resnet18``, ``resnet101`` (the thesis's, seed 001 Appendix A.1) and
+  heads), ``resnet18``, ``resnet34``, ``resnet101`` (the thesis's, seed 001 Appendix A.1) and
   ``mobilenet_v3_large`` — all with an FPN.
+- Weights: ``backbone_weights`` = an ImageNet enum name (``IMAGENET1K_V1``) or a FILE of the
+  network's state dict; ``weights`` = ``COCO_V1`` (torchvision's COCO Mask R-CNN of the same
+  variant, resnet50 only) or a FILE of a Mask R-CNN checkpoint. Class-specific heads of another
+  class count stay freshly initialised (:func:`load_weights`).
 - Anchors: ``anchor_sizes`` holds one size per FPN level (5 levels P2–P6 for the ResNets).
   The MobileNet FPN has 3 levels; each then gets every size (torchvision's MobileNet rule).
   ``aspect_ratios`` are height/width ratios applied at every level.
 - Inputs: the model does **not** resize (the data pipeline sets the input size); it
-  normalises with ImageNet mean/std for colour channels and 0.5/0.25 for a depth channel,
-  pads the batch to a multiple of 32, and returns boxes and masks in input pixels. With
-  ``in_channels`` ≠ 3 the first convolution is replaced (pretrained colour filters copied,
-  extra channels initialised with their mean).
+  normalises with the input spec's mean/std (torchvision's transform), pads the batch to a
+  multiple of 32, and returns boxes and masks in input pixels.
 - Masks are 28×28 per RoI (torchvision's mask head; the thesis's ``MASK_SHAPE``).
 """
 
@@ -25,12 +28,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-import torch
-import torchvision
 from torch import nn
 from torchvision.models.detection import MaskRCNN
 from torchvision.models.detection.anchor_utils import AnchorGenerator
-from torchvision.models.detection.backbone_utils import BackboneWithFPN, mobilenet_backbone
 from torchvision.models.detection.faster_rcnn import (
     FastRCNNConvFCHead,
     FastRCNNPredictor,
@@ -39,31 +39,42 @@ from torchvision.models.detection.faster_rcnn import (
 from torchvision.models.detection.mask_rcnn import MaskRCNNHeads, MaskRCNNPredictor
 from torchvision.models.detection.rpn import RPNHead
 from torchvision.models.detection.transform import GeneralizedRCNNTransform
-from torchvision.ops.feature_pyramid_network import LastLevelMaxPool
 from torchvision.ops.misc import FrozenBatchNorm2d
 
 from clutterkit.errors import UserError
-from clutterkit.train.models import model_config, read_state_dict
+from clutterkit.train.data import InputSpec, as_input_spec
+from clutterkit.train.models.backbone import (
+    build_backbone,
+    cached_state_dict,
+    is_file_source,
+    weights_enum,
+)
+from clutterkit.train.models.common import load_matching, model_config, read_state_dict
 
-IMAGENET_MEAN = [0.485, 0.456, 0.406]
-IMAGENET_STD = [0.229, 0.224, 0.225]
-DEPTH_MEAN, DEPTH_STD = 0.5, 0.25
+PANOPTIC_THRESHOLD = 0.5
+"""``clutterkit predict``'s default panoptic threshold: detections overlap, keep confident ones."""
 
 
 @dataclass
 class Config:
     """Mask R-CNN parameters; defaults are torchvision's ``maskrcnn_resnet50_fpn`` ones."""
 
-    backbone: Literal["resnet50", "resnet18", "resnet101", "mobilenet_v3_large"] = "resnet50"
+    backbone: Literal["resnet50", "resnet18", "resnet34", "resnet101",
+                      "mobilenet_v3_large"] = "resnet50"
     """Feature extractor under the FPN."""
     variant: Literal["v1", "v2"] = "v1"
     """v1 = ``maskrcnn_resnet50_fpn`` heads; v2 = ``maskrcnn_resnet50_fpn_v2`` heads (resnet50)."""
     weights: str | None = None
-    """A torchvision/COCO Mask R-CNN checkpoint (or a clutterkit one) to start from; the class
-    heads are re-initialised for the dataset's classes. None = random init, nothing downloaded."""
-    frozen_bn: bool = False
-    """FrozenBatchNorm2d in the backbone (for fine-tuning from --weights; the thesis's
-    ``TRAIN_BN False``). From random weights keep it False."""
+    """Whole-model start: ``COCO_V1`` (torchvision's COCO Mask R-CNN of this variant, resnet50
+    only; downloaded into torch's cache) or a FILE (torchvision or clutterkit checkpoint). The
+    class-specific heads are re-initialised for the dataset's classes. None = none."""
+    backbone_weights: str | None = None
+    """Backbone start: a torchvision enum name of the backbone's weights (``IMAGENET1K_V1``…,
+    downloaded into torch's cache) or a FILE of its state dict. None = random init."""
+    frozen_bn: bool | None = None
+    """FrozenBatchNorm2d in the backbone (the thesis's ``TRAIN_BN False``). None = frozen
+    exactly when pretrained weights are loaded (torchvision's rule); from random weights
+    BatchNorm must train."""
     fpn_channels: int = 256
     """Channels of the FPN outputs, RPN head and RoI features (torchvision: 256)."""
     head_norm: bool = False
@@ -118,88 +129,44 @@ class InputSizeTransform(GeneralizedRCNNTransform):
         return image, target
 
 
-def _channel_stats(in_channels: int) -> tuple[list[float], list[float]]:
-    if in_channels == 3:
-        return IMAGENET_MEAN, IMAGENET_STD
-    if in_channels == 4:
-        return IMAGENET_MEAN + [DEPTH_MEAN], IMAGENET_STD + [DEPTH_STD]
-    if in_channels == 1:
-        return [DEPTH_MEAN], [DEPTH_STD]
-    return [0.5] * in_channels, [0.25] * in_channels
+COCO_MODELS = {"v1": "maskrcnn_resnet50_fpn", "v2": "maskrcnn_resnet50_fpn_v2"}
+"""torchvision model whose weights ``weights: COCO_V1`` names, per variant."""
 
 
-def replace_first_conv(module: nn.Module, in_channels: int) -> None:
-    """Swap the first 3-channel ``Conv2d`` of ``module`` for one taking ``in_channels``.
+def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
+          config: Config | dict | None = None) -> MaskRCNN:
+    """Mask R-CNN for ``num_classes`` classes (background included) on inputs of
+    ``input_spec`` (:func:`clutterkit.train.data.as_input_spec`).
 
-    Weights for the first min(3, in_channels) channels are copied; extra channels get the
-    mean of the colour filters.
-    """
-    for parent in module.modules():
-        for name, child in parent.named_children():
-            if isinstance(child, nn.Conv2d) and child.in_channels == 3:
-                new = nn.Conv2d(in_channels, child.out_channels, child.kernel_size, child.stride,
-                                child.padding, child.dilation, child.groups,
-                                child.bias is not None)
-                with torch.no_grad():
-                    _adapt_conv_weight(child.weight, new.weight)
-                    if child.bias is not None:
-                        new.bias.copy_(child.bias)
-                setattr(parent, name, new)
-                return
-    raise ValueError("no 3-channel Conv2d found in the backbone")
-
-
-def _adapt_conv_weight(src: torch.Tensor, dst: torch.Tensor) -> None:
-    """Copy conv weight ``src`` (O, Ci, k, k) into ``dst`` (O, Co, k, k) channel-wise."""
-    shared = min(src.shape[1], dst.shape[1])
-    dst[:, :shared] = src[:, :shared]
-    if dst.shape[1] > shared:
-        dst[:, shared:] = src.mean(dim=1, keepdim=True)
-
-
-def resnet_fpn(name: str, norm: type[nn.Module], trainable_layers: int, channels: int,
-               fpn_norm: type[nn.Module] | None) -> BackboneWithFPN:
-    """torchvision's ResNet-FPN (C2–C5 → P2–P5 + max-pool P6) with ``channels`` FPN channels.
-
-    Module names match torchvision's (``body.*``, ``fpn.*``), so its checkpoints load.
-    Stages outside the last ``trainable_layers`` (of conv1, layer1..layer4) are frozen.
-    """
-    body = getattr(torchvision.models, name)(weights=None, norm_layer=norm)
-    train = ["layer4", "layer3", "layer2", "layer1", "conv1"][:trainable_layers]
-    if trainable_layers == 5:
-        train.append("bn1")
-    for param_name, param in body.named_parameters():
-        if not any(param_name.startswith(prefix) for prefix in train):
-            param.requires_grad_(False)
-    base = body.inplanes // 8  # 64 (resnet18) or 256 (resnet50/101)
-    return BackboneWithFPN(body, {"layer1": "0", "layer2": "1", "layer3": "2", "layer4": "3"},
-                           [base, base * 2, base * 4, base * 8], channels,
-                           extra_blocks=LastLevelMaxPool(), norm_layer=fpn_norm)
-
-
-def build(num_classes: int, in_channels: int = 3, config: Config | dict | None = None) -> MaskRCNN:
-    """Mask R-CNN for ``num_classes`` classes (background included) on ``in_channels`` inputs.
-
-    Returns a ``torchvision.models.detection.MaskRCNN`` (see the module docstring); loads
-    ``config.weights`` when set.
+    Returns a ``torchvision.models.detection.MaskRCNN`` (see the module docstring) with the
+    spec in ``model.input_spec``; loads ``config.weights`` when set.
     """
     cfg = as_config(config)
+    spec = as_input_spec(input_spec)
     if num_classes < 2:
         raise UserError(f"Mask R-CNN needs at least one thing class (num_classes {num_classes})")
     if cfg.variant == "v2" and cfg.backbone != "resnet50":
         raise UserError(f"model.variant v2 exists only for backbone resnet50, not {cfg.backbone}")
     if not 0 <= cfg.trainable_layers <= 5:
         raise UserError(f"model.trainable_layers {cfg.trainable_layers}: expected 0..5")
-    norm = FrozenBatchNorm2d if cfg.frozen_bn else nn.BatchNorm2d
+    if cfg.weights and not is_file_source(cfg.weights) and cfg.backbone != "resnet50":
+        raise UserError(f"model.weights={cfg.weights}: torchvision's COCO Mask R-CNN has a "
+                        f"resnet50 backbone, not {cfg.backbone}; use model.backbone_weights")
+    pretrained = bool(cfg.weights or cfg.backbone_weights)
+    frozen = cfg.frozen_bn if cfg.frozen_bn is not None else pretrained
+    norm = FrozenBatchNorm2d if frozen else nn.BatchNorm2d
     if cfg.backbone == "mobilenet_v3_large":
-        backbone = mobilenet_backbone(backbone_name=cfg.backbone, weights=None, fpn=True,
-                                      norm_layer=norm, trainable_layers=6 if cfg.trainable_layers == 5
-                                      else cfg.trainable_layers)
+        backbone = build_backbone(cfg.backbone, spec, weights=cfg.backbone_weights,
+                                  fpn_channels=cfg.fpn_channels, norm_layer=norm,
+                                  trainable_layers=None if cfg.trainable_layers == 5
+                                  else cfg.trainable_layers)
         levels = 3
     else:
         head_norm = nn.BatchNorm2d if (cfg.variant == "v2" or cfg.head_norm) else None
-        backbone = resnet_fpn(cfg.backbone, norm, cfg.trainable_layers, cfg.fpn_channels,
-                              head_norm)
+        backbone = build_backbone(cfg.backbone, spec, weights=cfg.backbone_weights,
+                                  fpn_channels=cfg.fpn_channels, norm_layer=norm,
+                                  fpn_norm_layer=head_norm,
+                                  trainable_layers=cfg.trainable_layers)
         levels = 5
     if len(cfg.anchor_sizes) == levels:
         sizes = tuple((int(s),) for s in cfg.anchor_sizes)
@@ -229,9 +196,7 @@ def build(num_classes: int, in_channels: int = 3, config: Config | dict | None =
                                             norm_layer=nn.BatchNorm2d if cfg.head_norm else None),
                  "mask_predictor": MaskRCNNPredictor(cfg.mask_head_channels,
                                                      cfg.mask_head_channels, num_classes)}
-    if in_channels != 3:
-        replace_first_conv(backbone.body, in_channels)
-    mean, std = _channel_stats(in_channels)
+    mean, std = list(spec.mean), list(spec.std)
     model = MaskRCNN(
         backbone, num_classes=None if cfg.variant == "v1" else num_classes,
         image_mean=mean, image_std=std,
@@ -248,39 +213,28 @@ def build(num_classes: int, in_channels: int = 3, config: Config | dict | None =
         **extra)
     model.transform = InputSizeTransform(min_size=800, max_size=1333, image_mean=mean,
                                          image_std=std)
+    model.input_spec = spec
     if cfg.weights:
-        load_weights(model, cfg.weights)
+        load_weights(model, cfg.weights, variant=cfg.variant)
     return model
 
 
-def load_weights(model: nn.Module, path: str | Path) -> dict:
+def load_weights(model: MaskRCNN, source: str | Path, *, variant: str = "v1") -> dict:
     """Load a Mask R-CNN checkpoint into ``model``; mismatched heads stay freshly initialised.
 
-    Accepts a plain state dict (torchvision's COCO ``.pth``), ``{"model": state_dict}``
-    (torchvision's reference scripts and clutterkit runs) or ``{"state_dict": ...}``; a
-    ``module.`` prefix (DDP) is stripped. A first convolution with 3 input channels is adapted
-    to the model's channel count. Returns ``{"loaded": n, "reinitialised": [keys],
-    "missing": [keys]}``; UserError when the file is unreadable or nothing matches.
+    ``source``: ``COCO_V1`` (or another enum name of torchvision's ``maskrcnn_resnet50_fpn``
+    weights, ``_v2`` for ``variant`` v2) or a FILE: a plain state dict (torchvision's COCO
+    ``.pth``), ``{"model": state_dict}`` (reference scripts, clutterkit runs) or
+    ``{"state_dict": ...}``. A 3-channel first convolution is adapted to the model's input
+    spec. Returns ``{"loaded": n, "reinitialised": [keys], "missing": [keys]}``; UserError
+    when the file is unreadable, the name unknown, or nothing matches.
     """
-    state = read_state_dict(path)
-    own = model.state_dict()
-    usable, reinit = {}, []
-    for key, value in state.items():
-        if key not in own:
-            continue
-        target = own[key]
-        if value.shape == target.shape:
-            usable[key] = value
-        elif value.ndim == 4 and target.ndim == 4 and value.shape[0] == target.shape[0] \
-                and value.shape[2:] == target.shape[2:] and value.shape[1] == 3:
-            adapted = target.clone()
-            _adapt_conv_weight(value, adapted)
-            usable[key] = adapted
-        else:
-            reinit.append(key)
-    if not usable:
-        raise UserError(f"--weights {path}: no parameter matches this Mask R-CNN "
-                        "(is it a torchvision Mask R-CNN checkpoint of the same backbone?)")
-    result = model.load_state_dict(usable, strict=False)
-    return {"loaded": len(usable), "reinitialised": reinit, "missing": list(result.missing_keys)}
-
+    source = str(source)
+    if is_file_source(source):
+        state, what = read_state_dict(source), f"--weights {source}"
+    else:
+        what = f"model.weights={source}"
+        state = cached_state_dict(weights_enum(COCO_MODELS[variant], source,
+                                               what="model.weights"), what="model.weights")
+    return load_matching(model, state, source=what,
+                         colour_channels=model.input_spec.colour_channels)

@@ -27,39 +27,70 @@ Contract (torchvision's, so the shared engine, ``predict`` and evaluation serve 
   confidence alone)}, ...]``, N ≤ ``max_detections``, sorted by score.
 
 Every image is resized to ``input_size``² (aspect ratio not kept, as YOLACT does) and normalised
-with ImageNet mean/std; outputs are mapped back to each image's own pixel size.
+with the input spec's mean/std; outputs are mapped back to each image's own pixel size. The
+ResNet-FPN comes from :func:`clutterkit.train.models.backbone.build_backbone` (torchvision's
+``FeaturePyramidNetwork``: nearest-neighbour top-down sum, 3×3 output convs; P6/P7 are YOLACT's
+stride-2 convs on P5). Layers: :mod:`.yolact_heads`; anchors, box coding, Fast NMS:
+:mod:`.yolact_boxes`.
+
+Mask re-scoring (issue 20): the IoU head sees the *detached* assembled mask of each positive,
+cropped by that anchor's own (detached) predicted box as at inference, and regresses the IoU of
+that mask (> 0.5) with its GT mask; it ends in a sigmoid (an IoU lies in [0, 1]) instead of
+YOLACT's ReLU, whose output died at 0 in training while the true IoUs rose (the loss then grew
+with them), and its smooth-L1 loss is a mean over the scored masks.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import torch
 import torch.nn.functional as F
-import torchvision
 from torch import Tensor, nn
-from torchvision.ops import DeformConv2d, batched_nms, box_iou
+from torchvision.ops import batched_nms, box_iou
 from torchvision.ops.misc import FrozenBatchNorm2d
 
 from clutterkit.errors import UserError
-from clutterkit.train.models import model_config, read_state_dict
+from clutterkit.train.data import InputSpec, as_input_spec
+from clutterkit.train.models.backbone import InputNormalizer, StridedExtraLevels, build_backbone
+from clutterkit.train.models.common import load_matching, model_config, read_state_dict
+from clutterkit.train.models.yolact_boxes import (
+    BOX_VARIANCES,
+    crop_masks,
+    cxcywh_to_xyxy,
+    decode_boxes,
+    encode_boxes,
+    fast_nms,
+    fast_nms_matrix,
+    make_anchors,
+)
+from clutterkit.train.models.yolact_heads import (
+    MaskIoUNet,
+    ModulatedDeformConv2d,
+    PredictionHead,
+    ProtoNet,
+    to_deformable,
+)
 
-BOX_VARIANCES = (0.1, 0.2)
-"""SSD box-coding variances (centre, size), as in YOLACT (notes §1 Prediction head)."""
+__all__ = ["BOX_VARIANCES", "MaskIoUNet", "ModulatedDeformConv2d", "Yolact", "YolactConfig",
+           "build_yolact", "decode_boxes", "encode_boxes", "fast_nms", "load_weights",
+           "make_anchors"]
+
+PANOPTIC_THRESHOLD = 0.5
+"""``clutterkit predict``'s default panoptic threshold: detections overlap, keep confident ones."""
 
 
 @dataclass
 class YolactConfig:
     """Every setting of a YOLACT++ model; defaults are YOLACT++ R50-550 (notes §1)."""
 
-    backbone: Literal["resnet50", "resnet101", "resnet18"] = "resnet50"
+    backbone: Literal["resnet50", "resnet101", "resnet18", "resnet34"] = "resnet50"
     """torchvision ResNet feeding C3–C5 (the seed, 000 §2.6.1, uses ResNet-50 + FPN)."""
     backbone_weights: str | None = None
-    """torchvision weights name for the ResNet (e.g. ``IMAGENET1K_V1``, downloads), a path to a
-    ResNet state-dict file, or null for random initialisation (the default: no downloads)."""
+    """torchvision weights name for the ResNet (e.g. ``IMAGENET1K_V1``, into torch's cache), a
+    ResNet state-dict FILE, or null for random initialisation (the default: no downloads)."""
     weights: str | None = None
     """A YOLACT checkpoint file to start from (a clutterkit run checkpoint or a state dict,
     see :func:`load_weights`; tensors whose shape differs stay freshly initialised). null =
@@ -111,7 +142,8 @@ class YolactConfig:
     semantic_weight: float = 1.0
     """Weight of the auxiliary semantic-segmentation loss (S)."""
     mask_iou_weight: float = 25.0
-    """Weight of the mask-IoU regression of the re-scoring branch (I)."""
+    """Weight of the mask-IoU regression of the re-scoring branch (I; a mean over the scored
+    masks, see the module docstring)."""
     score_threshold: float = 0.05
     """Inference: anchors whose best foreground score is ≤ this are dropped."""
     nms: Literal["fast", "greedy"] = "fast"
@@ -125,14 +157,6 @@ class YolactConfig:
     out: +0.2 mAP)."""
     max_detections: int = 100
     """Detections kept per image after NMS."""
-    image_mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
-    """Mean of the R, G, B channels (inputs in [0, 1]; ImageNet)."""
-    image_std: tuple[float, float, float] = (0.229, 0.224, 0.225)
-    """Standard deviation of the R, G, B channels (ImageNet)."""
-    depth_mean: float = 0.5
-    """Mean used for input channels past the third (rgbd's depth, scaled to [0, 1])."""
-    depth_std: float = 0.25
-    """Standard deviation used for input channels past the third."""
 
     def check(self) -> None:
         """Cross-field checks; raise UserError naming the field."""
@@ -156,372 +180,49 @@ class YolactConfig:
                 raise UserError(f"model.{name}: must be ≥ 1")
 
 
-# --------------------------------------------------------------------------- backbone
-
-
-class ModulatedDeformConv2d(DeformConv2d):
-    """DCNv2: a deformable conv whose offsets and modulation come from a zero-initialised conv.
-
-    At initialisation the offsets are 0 and the modulation sigmoid(0) = 0.5 everywhere, as in
-    DCNv2. Input/output: float B×C×H×W. The deformable weight is ``self.weight`` (same name
-    and shape as the plain conv it replaces, so ResNet weights load into it).
-    """
-
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 3,
-                 stride: int = 1, padding: int = 1, dilation: int = 1, bias: bool = False):
-        super().__init__(in_channels, out_channels, kernel_size, stride=stride,
-                         padding=padding, dilation=dilation, bias=bias)
-        taps = kernel_size * kernel_size
-        self.offset_mask = nn.Conv2d(in_channels, 3 * taps, kernel_size, stride=stride,
-                                     padding=padding, dilation=dilation, bias=True)
-        nn.init.zeros_(self.offset_mask.weight)
-        nn.init.zeros_(self.offset_mask.bias)
-
-    def forward(self, x: Tensor) -> Tensor:  # type: ignore[override]
-        taps = self.kernel_size[0] * self.kernel_size[1]
-        out = self.offset_mask(x)
-        offset, modulation = out[:, : 2 * taps], out[:, 2 * taps:]
-        return super().forward(x, offset, torch.sigmoid(modulation))
-
-
-def _to_deformable(conv: nn.Conv2d) -> ModulatedDeformConv2d:
-    dcn = ModulatedDeformConv2d(conv.in_channels, conv.out_channels, conv.kernel_size[0],
-                                stride=conv.stride[0], padding=conv.padding[0],
-                                dilation=conv.dilation[0], bias=conv.bias is not None)
-    with torch.no_grad():
-        dcn.weight.copy_(conv.weight)
-        if conv.bias is not None:
-            dcn.bias.copy_(conv.bias)
-    return dcn
-
-
-def _freeze_batchnorm(module: nn.Module) -> nn.Module:
-    """Replace every BatchNorm2d under ``module`` by a FrozenBatchNorm2d with its statistics."""
-    for name, child in module.named_children():
-        if isinstance(child, nn.BatchNorm2d):
-            frozen = FrozenBatchNorm2d(child.num_features, eps=child.eps)
-            frozen.weight.copy_(child.weight.detach())
-            frozen.bias.copy_(child.bias.detach())
-            frozen.running_mean.copy_(child.running_mean)
-            frozen.running_var.copy_(child.running_var)
-            setattr(module, name, frozen)
-        else:
-            _freeze_batchnorm(child)
-    return module
-
-
-def _load_resnet(cfg: YolactConfig) -> nn.Module:
-    builder = getattr(torchvision.models, cfg.backbone)
-    source = cfg.backbone_weights
-    if source is None:
-        return builder(weights=None)
-    path = Path(source)
-    if path.suffix in (".pt", ".pth") or path.exists():
-        if not path.is_file():
-            raise UserError(f"model.backbone_weights: {path} is not a file (give a ResNet "
-                            "state-dict file, a torchvision weights name or null)")
-        net = builder(weights=None)
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        try:
-            net.load_state_dict(state)
-        except RuntimeError as err:
-            raise UserError(f"model.backbone_weights: {path} is not a {cfg.backbone} state dict "
-                            f"({str(err).splitlines()[0]})") from None
-        return net
-    enum_name = {"resnet18": "ResNet18_Weights", "resnet50": "ResNet50_Weights",
-                 "resnet101": "ResNet101_Weights"}[cfg.backbone]
-    try:
-        weights = torchvision.models.get_weight(f"{enum_name}.{source}")
-    except (ValueError, KeyError, AttributeError):
-        raise UserError(f"model.backbone_weights: {source!r} is neither a file nor a "
-                        f"{enum_name} name (e.g. IMAGENET1K_V1)") from None
-    return builder(weights=weights)
-
-
-class ResNetBody(nn.Module):
-    """A torchvision ResNet without its classifier, returning C3, C4, C5 (strides 8, 16, 32).
-
-    ``in_channels`` ≠ 3 widens/narrows the first conv (pretrained RGB filters are kept and new
-    channels start as their mean). With ``dcn`` the 3×3 ``conv2`` of every ``dcn_interval``-th
-    block of C3–C5 (layer2–layer4) becomes a :class:`ModulatedDeformConv2d`.
-    """
-
-    def __init__(self, cfg: YolactConfig, in_channels: int):
-        super().__init__()
-        net = _load_resnet(cfg)
-        if in_channels != 3:
-            old = net.conv1
-            new = nn.Conv2d(in_channels, old.out_channels, old.kernel_size, old.stride,
-                            old.padding, bias=False)
-            if cfg.backbone_weights is not None:
-                with torch.no_grad():
-                    rgb = old.weight
-                    keep = min(3, in_channels)
-                    new.weight[:, :keep] = rgb[:, :keep]
-                    if in_channels > 3:
-                        new.weight[:, 3:] = rgb.mean(dim=1, keepdim=True)
-            net.conv1 = new
-        if cfg.dcn:
-            for layer in (net.layer2, net.layer3, net.layer4):
-                for index, block in enumerate(layer):
-                    if index % cfg.dcn_interval == 0:
-                        block.conv2 = _to_deformable(block.conv2)
-        freeze = cfg.freeze_bn if cfg.freeze_bn is not None else cfg.backbone_weights is not None
-        if freeze:
-            _freeze_batchnorm(net)
-        self.stem = nn.Sequential(net.conv1, net.bn1, net.relu, net.maxpool)
-        self.layer1, self.layer2, self.layer3, self.layer4 = (net.layer1, net.layer2,
-                                                              net.layer3, net.layer4)
-        widths = [layer[-1].conv3.out_channels if hasattr(layer[-1], "conv3")
-                  else layer[-1].conv2.out_channels for layer in (net.layer2, net.layer3,
-                                                                  net.layer4)]
-        self.out_channels = tuple(widths)
-
-    def forward(self, x: Tensor) -> list[Tensor]:
-        """x: float B×C×S×S (normalised) → [C3, C4, C5]."""
-        x = self.layer1(self.stem(x))
-        c3 = self.layer2(x)
-        c4 = self.layer3(c3)
-        c5 = self.layer4(c4)
-        return [c3, c4, c5]
-
-
-class FeaturePyramid(nn.Module):
-    """YOLACT's FPN: 1×1 laterals, bilinear top-down sum, 3×3 conv + ReLU per level, then
-    ``num_extra`` 3×3 stride-2 convs (no ReLU) stacked on the last level (P6, P7)."""
-
-    def __init__(self, in_channels: tuple[int, ...], width: int, num_extra: int):
-        super().__init__()
-        self.laterals = nn.ModuleList(nn.Conv2d(c, width, 1) for c in in_channels)
-        self.smooth = nn.ModuleList(nn.Conv2d(width, width, 3, padding=1) for _ in in_channels)
-        self.extra = nn.ModuleList(nn.Conv2d(width, width, 3, stride=2, padding=1)
-                                   for _ in range(num_extra))
-
-    def forward(self, features: list[Tensor]) -> list[Tensor]:
-        """[C3, C4, C5] → [P3, …, P(5+num_extra)], each float B×width×h×w."""
-        merged: list[Tensor] = []
-        top = None
-        for feat, lateral in zip(reversed(features), reversed(self.laterals), strict=True):
-            x = lateral(feat)
-            if top is not None:
-                x = x + F.interpolate(top, size=x.shape[-2:], mode="bilinear",
-                                      align_corners=False)
-            merged.insert(0, x)
-            top = x
-        outs = [F.relu(conv(x)) for conv, x in zip(self.smooth, merged, strict=True)]
-        for conv in self.extra:
-            outs.append(conv(outs[-1]))
-        return outs
-
-
-class ProtoNet(nn.Module):
-    """On P3: 3×(3×3 conv + ReLU), bilinear ×2, 3×3 conv + ReLU, 1×1 conv → k, ReLU.
-
-    Output: float B×k×(2·h3)×(2·w3), 1/4 of the input resolution.
-    """
-
-    def __init__(self, width: int, num_prototypes: int):
-        super().__init__()
-        self.before = nn.Sequential(*[m for _ in range(3) for m in
-                                      (nn.Conv2d(width, width, 3, padding=1), nn.ReLU())])
-        self.after = nn.Sequential(nn.Conv2d(width, width, 3, padding=1), nn.ReLU(),
-                                   nn.Conv2d(width, num_prototypes, 1), nn.ReLU())
-
-    def forward(self, p3: Tensor) -> Tensor:
-        x = self.before(p3)
-        x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
-        return self.after(x)
-
-
-class PredictionHead(nn.Module):
-    """Shared over levels: 3×3 conv + ReLU, then parallel 3×3 convs for box (4a), class
-    ((C+1)a) and tanh mask coefficients (k·a), a = anchors per location."""
-
-    def __init__(self, width: int, num_things: int, num_prototypes: int, anchors: int):
-        super().__init__()
-        self.num_classes, self.num_prototypes, self.anchors = num_things, num_prototypes, anchors
-        self.upfeature = nn.Conv2d(width, width, 3, padding=1)
-        self.box = nn.Conv2d(width, 4 * anchors, 3, padding=1)
-        self.cls = nn.Conv2d(width, (num_things + 1) * anchors, 3, padding=1)
-        self.coef = nn.Conv2d(width, num_prototypes * anchors, 3, padding=1)
-
-    def forward(self, levels: list[Tensor]) -> tuple[Tensor, Tensor, Tensor]:
-        """Levels → (box B×A×4, class logits B×A×(C+1), coefficients B×A×k), anchors ordered
-        level, row, column, then (scale, ratio) as :func:`make_anchors` lists them."""
-        boxes, logits, coefs = [], [], []
-        for x in levels:
-            x = F.relu(self.upfeature(x))
-            b = x.shape[0]
-            boxes.append(self.box(x).permute(0, 2, 3, 1).reshape(b, -1, 4))
-            logits.append(self.cls(x).permute(0, 2, 3, 1).reshape(b, -1, self.num_classes + 1))
-            coefs.append(torch.tanh(self.coef(x)).permute(0, 2, 3, 1)
-                         .reshape(b, -1, self.num_prototypes))
-        return torch.cat(boxes, 1), torch.cat(logits, 1), torch.cat(coefs, 1)
-
-
-class MaskIoUNet(nn.Module):
-    """YOLACT++'s fast mask re-scoring: 5×(3×3 stride-2 conv + ReLU; 8/16/32/64/128 ch), 1×1
-    conv → C, ReLU, global max-pool. Input float N×1×h×w (cropped masks before thresholding);
-    output float N×C, the predicted IoU per class. Padding 1 (the original uses 0) so that
-    prototype maps smaller than ~94 px still reach a 1×1 map."""
-
-    def __init__(self, num_things: int):
-        super().__init__()
-        layers: list[nn.Module] = []
-        channels = 1
-        for width in (8, 16, 32, 64, 128):
-            layers += [nn.Conv2d(channels, width, 3, stride=2, padding=1), nn.ReLU()]
-            channels = width
-        layers += [nn.Conv2d(channels, num_things, 1), nn.ReLU()]
-        self.net = nn.Sequential(*layers)
-
-    def forward(self, masks: Tensor) -> Tensor:
-        return torch.amax(self.net(masks), dim=(2, 3))
-
-
-# --------------------------------------------------------------------------- geometry
-
-
-def make_anchors(feature_sizes: list[tuple[int, int]], input_size: int,
-                 sizes: tuple[float, ...], scales: tuple[float, ...],
-                 ratios: tuple[float, ...]) -> Tensor:
-    """Anchors of all levels: float A×4 (cx, cy, w, h) in input pixels.
-
-    Level ``l`` with an h×w feature map puts anchors at cell centres ((j+½)/w·S, (i+½)/h·S),
-    each with len(scales)·len(ratios) boxes of side ``sizes[l]·scale`` and aspect ratio r = w/h
-    (w = s·√r, h = s/√r). Order: level, row i, column j, scale, ratio.
-    """
-    per_level = []
-    for (h, w), base in zip(feature_sizes, sizes, strict=True):
-        ys = (torch.arange(h, dtype=torch.float32) + 0.5) / h * input_size
-        xs = (torch.arange(w, dtype=torch.float32) + 0.5) / w * input_size
-        cy, cx = torch.meshgrid(ys, xs, indexing="ij")
-        shapes = torch.tensor([[base * s * math.sqrt(r), base * s / math.sqrt(r)]
-                               for s in scales for r in ratios], dtype=torch.float32)
-        a = shapes.shape[0]
-        centres = torch.stack([cx, cy], -1).reshape(-1, 1, 2).expand(-1, a, 2)
-        per_level.append(torch.cat([centres, shapes.expand(h * w, a, 2)], -1).reshape(-1, 4))
-    return torch.cat(per_level, 0)
-
-
-def cxcywh_to_xyxy(boxes: Tensor) -> Tensor:
-    """(cx, cy, w, h) → (x1, y1, x2, y2), any leading shape."""
-    centre, size = boxes[..., :2], boxes[..., 2:]
-    return torch.cat([centre - size / 2, centre + size / 2], -1)
-
-
-def encode_boxes(gt_xyxy: Tensor, anchors: Tensor) -> Tensor:
-    """SSD coding of GT boxes (N×4 xyxy) against anchors (N×4 cxcywh), variances (0.1, 0.2)."""
-    centre = (gt_xyxy[:, :2] + gt_xyxy[:, 2:]) / 2
-    size = (gt_xyxy[:, 2:] - gt_xyxy[:, :2]).clamp(min=1e-3)
-    d_centre = (centre - anchors[:, :2]) / (BOX_VARIANCES[0] * anchors[:, 2:])
-    d_size = torch.log(size / anchors[:, 2:]) / BOX_VARIANCES[1]
-    return torch.cat([d_centre, d_size], 1)
-
-
-def decode_boxes(offsets: Tensor, anchors: Tensor) -> Tensor:
-    """Inverse of :func:`encode_boxes`: offsets (…×A×4) and anchors (A×4 cxcywh) → xyxy."""
-    centre = anchors[:, :2] + offsets[..., :2] * BOX_VARIANCES[0] * anchors[:, 2:]
-    log_scale = (offsets[..., 2:] * BOX_VARIANCES[1]).clamp(max=math.log(1000.0 / 16))
-    size = anchors[:, 2:] * torch.exp(log_scale)
-    return torch.cat([centre - size / 2, centre + size / 2], -1)
-
-
-def crop_masks(masks: Tensor, boxes: Tensor, padding: float = 1.0) -> Tensor:
-    """Zero ``masks`` (float N×h×w) outside ``boxes`` (N×4 xyxy in mask pixels, ±``padding``).
-
-    A pixel (row r, column c) is kept when x1 − padding ≤ c < x2 + padding and the same for
-    rows, as YOLACT's ``crop``.
-    """
-    n, h, w = masks.shape
-    cols = torch.arange(w, dtype=masks.dtype, device=masks.device).view(1, 1, w)
-    rows = torch.arange(h, dtype=masks.dtype, device=masks.device).view(1, h, 1)
-    x1, y1, x2, y2 = (boxes[:, i].view(n, 1, 1) for i in range(4))
-    inside = ((cols >= x1 - padding) & (cols < x2 + padding)
-              & (rows >= y1 - padding) & (rows < y2 + padding))
-    return masks * inside
-
-
-def _batched_iou(a: Tensor, b: Tensor) -> Tensor:
-    """IoU of box sets sharing a leading dim: a G×K×4, b G×M×4 (xyxy) → G×K×M."""
-    area_a = (a[..., 2] - a[..., 0]).clamp(min=0) * (a[..., 3] - a[..., 1]).clamp(min=0)
-    area_b = (b[..., 2] - b[..., 0]).clamp(min=0) * (b[..., 3] - b[..., 1]).clamp(min=0)
-    lt = torch.maximum(a[:, :, None, :2], b[:, None, :, :2])
-    rb = torch.minimum(a[:, :, None, 2:], b[:, None, :, 2:])
-    inter = (rb - lt).clamp(min=0).prod(-1)
-    union = area_a[:, :, None] + area_b[:, None, :] - inter
-    return inter / union.clamp(min=1e-9)
-
-
-def fast_nms_matrix(boxes: Tensor, iou_threshold: float) -> Tensor:
-    """YOLACT's Fast NMS on per-class candidate lists already sorted by descending score.
-
-    boxes: float C×K×4 xyxy. Returns bool C×K: box j survives when its IoU with every
-    higher-scored box of its class (suppressed or not: the deliberate approximation) is
-    ≤ ``iou_threshold`` (upper-triangular IoU matrix, column maximum).
-    """
-    iou = _batched_iou(boxes, boxes).triu(diagonal=1)
-    return iou.amax(dim=1) <= iou_threshold
-
-
-def fast_nms(boxes: Tensor, scores: Tensor, labels: Tensor, iou_threshold: float) -> Tensor:
-    """Fast NMS per class on a flat list, torchvision's ``batched_nms`` signature.
-
-    boxes float N×4 xyxy, scores float N, labels int N. Returns int64 indices of the kept
-    boxes sorted by descending score. Keeps a subset of what greedy ``batched_nms`` keeps
-    (a suppressed box still suppresses), equal when no suppressed box overlaps another.
-    """
-    if boxes.numel() == 0:
-        return torch.empty(0, dtype=torch.int64, device=boxes.device)
-    order = torch.argsort(scores, descending=True, stable=True)
-    order = order[torch.argsort(labels[order], stable=True)]
-    _, group, counts = torch.unique_consecutive(labels[order], return_inverse=True,
-                                                return_counts=True)
-    starts = torch.cumsum(counts, 0) - counts
-    position = torch.arange(order.numel(), device=boxes.device) - starts[group]
-    index = torch.full((counts.numel(), int(counts.max())), -1, dtype=torch.int64,
-                       device=boxes.device)
-    index[group, position] = order
-    valid = index >= 0
-    padded = boxes[index.clamp(min=0)] * valid[..., None]
-    keep = fast_nms_matrix(padded, iou_threshold) & valid
-    kept = index[keep]
-    return kept[torch.argsort(scores[kept], descending=True, stable=True)]
-
-
 # --------------------------------------------------------------------------- model
 
 
 class Yolact(nn.Module):
-    """YOLACT++ (see the module docstring for inputs and outputs)."""
+    """YOLACT++ (see the module docstring for inputs and outputs).
 
-    def __init__(self, num_classes: int, in_channels: int, cfg: YolactConfig):
+    ``num_classes`` counts the background; ``spec``: the input's channels and statistics.
+    Parts: ``backbone`` (ResNet C3–C5 + FPN P3…), ``protonet``, ``head``, ``semantic``,
+    ``mask_iou`` (None without re-scoring).
+    """
+
+    def __init__(self, num_classes: int, spec: InputSpec, cfg: YolactConfig):
         super().__init__()
-        self.num_classes, self.in_channels, self.cfg = num_classes, in_channels, cfg
+        self.num_classes, self.input_spec, self.cfg = num_classes, spec, cfg
+        self.in_channels = spec.num_channels
         num_things = num_classes - 1
         self.num_things = num_things
-        self.body = ResNetBody(cfg, in_channels)
-        levels = len(cfg.anchor_sizes)
-        self.fpn = FeaturePyramid(self.body.out_channels, cfg.fpn_channels, levels - 3)
+        freeze = cfg.freeze_bn if cfg.freeze_bn is not None else cfg.backbone_weights is not None
+        extra = StridedExtraLevels(cfg.fpn_channels, len(cfg.anchor_sizes) - 3)
+        self.backbone = build_backbone(
+            cfg.backbone, spec, weights=cfg.backbone_weights, fpn_channels=cfg.fpn_channels,
+            returned_layers=[2, 3, 4], extra_blocks=extra,
+            norm_layer=FrozenBatchNorm2d if freeze else nn.BatchNorm2d)
+        if cfg.dcn:  # after the weights: the deformable conv starts from the plain one
+            body = self.backbone.body
+            for layer in (body.layer2, body.layer3, body.layer4):
+                for index, block in enumerate(layer):
+                    if index % cfg.dcn_interval == 0:
+                        block.conv2 = to_deformable(block.conv2)
+        self.normalize = InputNormalizer(spec)
         self.protonet = ProtoNet(cfg.fpn_channels, cfg.num_prototypes)
         per_location = len(cfg.anchor_scales) * len(cfg.anchor_ratios)
         self.head = PredictionHead(cfg.fpn_channels, num_things, cfg.num_prototypes,
                                    per_location)
         self.semantic = nn.Conv2d(cfg.fpn_channels, num_things, 1)
         self.mask_iou = MaskIoUNet(num_things) if cfg.rescoring else None
-        for module in [self.fpn, self.protonet, self.head, self.semantic, self.mask_iou]:
+        for module in [extra, self.protonet, self.head, self.semantic, self.mask_iou]:
             if module is None:
                 continue
             for m in module.modules():
                 if isinstance(m, nn.Conv2d):
                     nn.init.xavier_uniform_(m.weight)
                     nn.init.zeros_(m.bias)
-        mean = [cfg.image_mean[c] if c < 3 and in_channels >= 3 else cfg.depth_mean
-                for c in range(in_channels)]
-        std = [cfg.image_std[c] if c < 3 and in_channels >= 3 else cfg.depth_std
-               for c in range(in_channels)]
-        self.register_buffer("mean", torch.tensor(mean).view(1, -1, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(std).view(1, -1, 1, 1), persistent=False)
         self._anchor_cache: dict[tuple, Tensor] = {}
 
     # ---- shared forward
@@ -545,14 +246,14 @@ class Yolact(nn.Module):
                                  f"got {tuple(img.shape)}")
             batch.append(F.interpolate(img[None].float(), size=(size, size), mode="bilinear",
                                        align_corners=False)[0])
-        return (torch.stack(batch) - self.mean) / self.std
+        return self.normalize(torch.stack(batch))
 
     def forward(self, images: list[Tensor], targets: list[dict] | None = None):
         """Train mode: loss dict; eval mode: list of detections (see the module docstring)."""
         if self.training and targets is None:
             raise ValueError("targets are required in train mode")
         x = self._preprocess(images)
-        levels = self.fpn(self.body(x))
+        levels = list(self.backbone(x).values())
         protos = self.protonet(levels[0])  # B×k×hp×wp
         box_offsets, logits, coefs = self.head(levels)
         anchors = self._anchors(levels)
@@ -629,7 +330,9 @@ class Yolact(nn.Module):
           ``masks_to_train`` random positives per image (rescaled), ÷ P;
         - S: 1×1 conv on P3 → K channels, sigmoid BCE vs per-class union masks, ÷ h·w ÷ batch;
         - I (re-scoring on): smooth-L1 of the predicted IoU of the GT class vs IoU(mask > 0.5,
-          GT), GT masks ≤ ``discard_mask_area`` px skipped, mask input detached, ÷ P.
+          GT mask) of the detached assembled mask cropped by the anchor's own detached predicted
+          box (what inference scores), GT masks ≤ ``discard_mask_area`` px skipped, mean over
+          the scored masks.
         """
         cfg = self.cfg
         batch = len(images)
@@ -673,9 +376,9 @@ class Yolact(nn.Module):
                 idx, gt_idx = idx[pick], gt_idx[pick]
             rescale = num_pos[b].float() / idx.numel()
             proto = protos[b].flatten(1)  # k×(hp·wp)
-            pred = torch.sigmoid(coefs[b, idx] @ proto).view(-1, hp, wp)
+            assembled = torch.sigmoid(coefs[b, idx] @ proto).view(-1, hp, wp)
             gt_box = gt["boxes"][gt_idx] * to_proto
-            pred = crop_masks(pred, gt_box)
+            pred = crop_masks(assembled, gt_box)
             gt_mask = gt["proto_masks"][gt_idx].float()
             bce = F.binary_cross_entropy(pred.clamp(0, 1), gt_mask, reduction="none").sum((1, 2))
             box_area = ((gt_box[:, 2] - gt_box[:, 0]) * (gt_box[:, 3] - gt_box[:, 1])).clamp(min=1)
@@ -684,11 +387,14 @@ class Yolact(nn.Module):
             if self.mask_iou is not None:
                 big = gt_mask.sum((1, 2)) > cfg.discard_mask_area
                 if big.any():
-                    binary = (pred[big] > 0.5).float()
-                    inter = (binary * gt_mask[big]).sum((1, 2))
-                    union = (binary + gt_mask[big]).clamp(max=1).sum((1, 2))
+                    with torch.no_grad():  # the head scores masks; it never shapes them
+                        own_box = decode_boxes(box_offsets[b, idx[big]], anchors[idx[big]])
+                        scored = crop_masks(assembled[big], own_box * to_proto)
+                        binary, truth = scored > 0.5, gt_mask[big] > 0.5
+                        inter = (binary & truth).sum((1, 2)).float()
+                        union = (binary | truth).sum((1, 2)).float()
                     iou_targets.append(inter / union.clamp(min=1))
-                    iou_inputs.append(pred[big].detach()[:, None])
+                    iou_inputs.append(scored[:, None])
                     iou_labels.append(gt["labels"][gt_idx[big]] - 1)
 
         losses = {"loss_class": loss_class * cfg.class_weight / total_pos,
@@ -708,10 +414,10 @@ class Yolact(nn.Module):
             if iou_inputs:
                 predicted = self.mask_iou(torch.cat(iou_inputs))
                 chosen_iou = predicted.gather(1, torch.cat(iou_labels)[:, None]).squeeze(1)
-                loss_iou = F.smooth_l1_loss(chosen_iou, torch.cat(iou_targets), reduction="sum")
+                loss_iou = F.smooth_l1_loss(chosen_iou, torch.cat(iou_targets))
             else:
                 loss_iou = sum(p.sum() for p in self.mask_iou.parameters()) * 0
-            losses["loss_mask_iou"] = loss_iou * cfg.mask_iou_weight / total_pos
+            losses["loss_mask_iou"] = loss_iou * cfg.mask_iou_weight
         return losses
 
     # ---- inference
@@ -771,7 +477,6 @@ class Yolact(nn.Module):
             final = scores
             if self.mask_iou is not None and masks.shape[0]:
                 predicted_iou = self.mask_iou(masks[:, None]).gather(1, classes[:, None])[:, 0]
-                predicted_iou = predicted_iou.clamp(0, 1)  # an IoU; the ReLU head is unbounded
                 final = scores * predicted_iou
             order = final.argsort(descending=True)
             h, w = image.shape[-2:]
@@ -797,19 +502,19 @@ def as_config(config: YolactConfig | dict | None) -> YolactConfig:
     return model_config(YolactConfig, config)
 
 
-def build_yolact(num_classes: int, in_channels: int = 3,
+def build_yolact(num_classes: int, input_spec: InputSpec | str | int = "rgb",
                  cfg: YolactConfig | dict | None = None) -> Yolact:
     """A YOLACT++ model for ``num_classes`` classes **including background** (torchvision's
-    convention: labels 1..num_classes−1 are things) on ``in_channels``-channel inputs (3 rgb or
-    fused, 4 rgbd, 1 depth). ``cfg``: a config, a dict of its fields, or None = YOLACT++
-    R50-550 with a random backbone (nothing is downloaded)."""
+    convention: labels 1..num_classes−1 are things) on inputs of ``input_spec``
+    (:func:`clutterkit.train.data.as_input_spec`: rgb, fused, depth, rgbd …). ``cfg``: a
+    config, a dict of its fields, or None = YOLACT++ R50-550 with a random backbone (nothing is
+    downloaded)."""
     cfg = as_config(cfg)
+    spec = as_input_spec(input_spec)
     if num_classes < 2:
         raise UserError(f"YOLACT needs at least one thing class (num_classes {num_classes}, "
                         "background included)")
-    if in_channels < 1:
-        raise UserError(f"in_channels: {in_channels}; need at least one input channel")
-    model = Yolact(num_classes, in_channels, cfg)
+    model = Yolact(num_classes, spec, cfg)
     if cfg.weights:
         load_weights(model, cfg.weights)
     return model
@@ -827,12 +532,5 @@ def load_weights(model: Yolact, path: str | Path) -> dict:
     "reinitialised": [keys with another shape], "missing": [keys not in the file]}``;
     UserError when the file is unreadable or nothing matches.
     """
-    state = read_state_dict(path)
-    own = model.state_dict()
-    usable = {k: v for k, v in state.items() if k in own and v.shape == own[k].shape}
-    reinit = [k for k, v in state.items() if k in own and v.shape != own[k].shape]
-    if not usable:
-        raise UserError(f"--weights {path}: no parameter matches this YOLACT model "
-                        "(same backbone and settings?)")
-    result = model.load_state_dict(usable, strict=False)
-    return {"loaded": len(usable), "reinitialised": reinit, "missing": list(result.missing_keys)}
+    return load_matching(model, read_state_dict(path), source=f"--weights {path}",
+                         colour_channels=model.input_spec.colour_channels)
