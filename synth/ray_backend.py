@@ -141,7 +141,9 @@ def generate_on_ray(generator: Any, out: Path, seed: int, plan: Sequence[dict],
     when the caller stops early (an error, Ctrl-C) are cancelled.
     """
     with connected(address, num_cpus) as ray:
-        from ray.exceptions import RayTaskError
+        from ray.exceptions import RayError, RayTaskError
+
+        from clutterkit.dataset import image_stem
 
         task = ray.remote(max_retries=MAX_RETRIES, retry_exceptions=False)(_generate_chunk)
         cpus = int(ray.cluster_resources().get("CPU", 1))
@@ -150,20 +152,30 @@ def generate_on_ray(generator: Any, out: Path, seed: int, plan: Sequence[dict],
         queue = list(todo)
         position = 0
         in_flight: list = []
+        chunk_of: dict = {}  # object ref -> the indices of its chunk (for error messages)
         try:
             while position < len(queue) or in_flight:
                 while position < len(queue) and len(in_flight) < WINDOW_PER_CPU * cpus:
                     size = chunk_size(len(queue) - position, cpus)
-                    in_flight.append(task.remote(run_id, shared, queue[position:position + size]))
+                    chunk = queue[position:position + size]
+                    ref = task.remote(run_id, shared, chunk)
+                    in_flight.append(ref)
+                    chunk_of[ref] = chunk
                     position += size
                 ready, in_flight = ray.wait(in_flight, num_returns=1)
+                chunk = chunk_of.pop(ready[0])
                 try:
                     results = ray.get(ready[0])
-                except RayTaskError as err:
+                except RayTaskError as err:  # the generator raised: as it would locally
                     cause = getattr(err, "cause", None)
                     if isinstance(cause, UserError):
                         raise UserError(str(cause)) from None
                     raise
+                except RayError as err:  # workers or nodes lost more often than Ray retries
+                    span = f"{image_stem(chunk[0])}-{image_stem(chunk[-1])}"
+                    raise UserError(f"--backend ray: images {span} failed {MAX_RETRIES + 1} "
+                                    f"times ({type(err).__name__}); the images already made "
+                                    "are kept: rerun with --resume") from None
                 yield from results
         finally:
             if in_flight:  # stopped early: let no task write into --out after we return

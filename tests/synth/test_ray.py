@@ -121,6 +121,33 @@ def test_ray_run_with_killed_driver_resumes_to_same_bytes(local_ray, tmp_path):
     assert tree_digest(out) == tree_digest(tmp_path / "local")
 
 
+class DiesOnce:
+    """The plant generator whose worker process dies the first time it starts image 3."""
+
+    def __init__(self, marker):
+        self.inner, self.marker = build_plants(None, PLANT_SETS), marker
+        self.name, self.config = self.inner.name, self.inner.config
+        self.categories, self.plan = self.inner.categories, self.inner.plan
+
+    def generate(self, index, rng, plan):
+        if index == 3 and not self.marker.exists():
+            self.marker.write_text("died once")
+            os._exit(1)  # a lost worker, as when a node goes away
+        return self.inner.generate(index, rng, plan)
+
+
+@needs_ray
+def test_chunk_of_a_lost_worker_is_rerun_by_ray(local_ray, tmp_path):
+    from ray import cloudpickle
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers cannot import tests
+    options = dict(num=8, seed=4, progress=False)
+    run(DiesOnce(tmp_path / "died"), RunOptions(out=tmp_path / "ray", backend="ray", **options))
+    assert (tmp_path / "died").exists()
+    run(build_plants(None, PLANT_SETS), RunOptions(out=tmp_path / "local", **options))
+    assert tree_digest(tmp_path / "ray") == tree_digest(tmp_path / "local")
+
+
 def test_ray_missing_fails_in_one_line_before_touching_out(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
     with pytest.raises(UserError, match=r"pip install 'clutterkit\[ray\]'"):
