@@ -10,10 +10,12 @@ hits all of them alike.
 Reported per model: mean, median and p90 milliseconds, FPS (1000 / mean), detections per image
 (random weights put every model at its cap, ``--detections``, 100 by default, so
 post-processing does its full work; Mask R-CNN's mask head runs once per detection, so a
-lower cap, as a trained model on a sparse scene gives, narrows the gap), and the
-YOLACT++ / Mask R-CNN FPS ratio. The seed (``000_ab76e0d81fdef510.txt``, Table 2) measured
-11.62 vs 3.06 FPS = 3.8× on a GTX 1650 Ti; the issue's target is ≥ 3×. Also the cost of each
-YOLACT++ part: the same model with DCN off and with re-scoring off.
+lower cap, as a trained model on a sparse scene gives, narrows the gap), and two FPS ratios
+at the same input size and backbone: YOLACT++ without DCN (the CPU preset,
+``configs/train/yolact_tiny.yaml``) / Mask R-CNN (issue 15's target ≥ 3×), and the full
+YOLACT++ (DCN on, the paper preset) / Mask R-CNN. The seed (``000_ab76e0d81fdef510.txt``,
+Table 2) measured 11.62 vs 3.06 FPS = 3.8× on a GTX 1650 Ti. Also the cost of each YOLACT++
+part: the same model with DCN off and with re-scoring off.
 
     .venv/bin/python benchmarks/infer_fps.py --sizes 320 550 --detections 100 20 --iters 5
     .venv/bin/python benchmarks/infer_fps.py --device cuda --sizes 550 --iters 50
@@ -135,7 +137,8 @@ def main() -> None:
     for size, cap in [(size, cap) for size in args.sizes for cap in args.detections]:
         figures = run(size, args.iters, args.warmup, args.classes, args.backbone, device, cap)
         yolact, rcnn = figures["yolact++"], figures["mask r-cnn"]
-        ratio = yolact["fps"] / rcnn["fps"]
+        ratio = figures["yolact++ no DCN"]["fps"] / rcnn["fps"]
+        ratio_dcn = yolact["fps"] / rcnn["fps"]
         dcn_cost = yolact["mean_ms"] - figures["yolact++ no DCN"]["mean_ms"]
         rescoring_cost = yolact["mean_ms"] - figures["yolact++ no re-scoring"]["mean_ms"]
         print(f"\n{size}×{size}, ≤ {cap} detections")
@@ -144,12 +147,16 @@ def main() -> None:
         for name, f in figures.items():
             print(f"  {name:<24} {f['params_M']:>7.2f}M {f['mean_ms']:>9.1f} {f['p50_ms']:>9.1f} "
                   f"{f['p90_ms']:>9.1f} {f['fps']:>7.2f} {f['detections']:>5.0f}")
-        print(f"  FPS ratio YOLACT++ / Mask R-CNN: {ratio:.2f}× (seed 3.8×, target ≥ 3×)")
+        print(f"  FPS ratio YOLACT++ no DCN (CPU preset) / Mask R-CNN: {ratio:.2f}× "
+              f"(target ≥ 3×; same {size}² input, {args.backbone}-FPN)")
+        print(f"  FPS ratio YOLACT++ with DCN (paper preset) / Mask R-CNN: {ratio_dcn:.2f}× "
+              "(seed 3.8× on a GPU)")
         print(f"  DCN costs {dcn_cost:+.1f} ms ({dcn_cost / yolact['mean_ms']:+.0%} of YOLACT++); "
               f"re-scoring costs {rescoring_cost:+.1f} ms "
               f"({rescoring_cost / yolact['mean_ms']:+.0%})")
         report["runs"].append({"size": size, "max_detections": cap, "models": figures,
-                               "fps_ratio": ratio, "dcn_cost_ms": dcn_cost,
+                               "fps_ratio_no_dcn": ratio, "fps_ratio_dcn": ratio_dcn,
+                               "dcn_cost_ms": dcn_cost,
                                "rescoring_cost_ms": rescoring_cost})
     if args.json:
         args.json.write_text(json.dumps(report, indent=1) + "\n")

@@ -118,7 +118,7 @@ def _add_train_command(model_name: str) -> None:
         weights: Path | None = typer.Option(None, "--weights", help="Start from a torchvision/"
                                             "COCO checkpoint (class heads re-initialised)."),
         seed: int = SEED,
-        workers: int | None = typer.Option(None, "--workers", "-j", min=0, help="DataLoader "
+        workers: int | None = typer.Option(None, "--workers", "-j", help="DataLoader "
                                            "processes per training process, 0 = load in the "
                                            "main process (default: the config's, 2)."),
         resume: bool = RESUME,
@@ -144,17 +144,17 @@ def predict_command(
     checkpoint: str = typer.Option("auto", "--checkpoint", help="best|last|auto|FILE (auto = "
                                    "best when present, else last)."),
     score_threshold: float | None = typer.Option(
-        None, "--score-threshold", min=0.0, help="Keep detections scoring at least this. "
+        None, "--score-threshold", help="Keep detections scoring at least this. "
         "Default: the run's score_threshold, the one its validation scored with (0: every "
         "detection the model returns after its own candidate threshold, e.g. Mask R-CNN's "
         "model.box_score_thresh 0.05), so a model with a non-zero validation AP never predicts "
         "nothing and --ap reproduces the AP that train logged."),
-    panoptic_threshold: float | None = typer.Option(None, "--panoptic-threshold", min=0.0,
+    panoptic_threshold: float | None = typer.Option(None, "--panoptic-threshold",
                                                     help="Score a detection needs to enter "
                                                     "panoptic/ (default: the model's, 0.5; "
                                                     "AdaptIS 0)."),
     device: str = DEVICE,
-    num: int = typer.Option(0, "--num", "-n", "--max-images", min=0, help="Predict at most "
+    num: int = typer.Option(0, "--num", "-n", "--max-images", help="Predict at most "
                             "this many images, the first by image id (0 = the whole split)."),
     overwrite: bool = OVERWRITE,
     ap: bool = typer.Option(False, "--ap", help="Also print the COCO mask AP table of the "
@@ -166,8 +166,10 @@ def predict_command(
 
     for flag, value in (("--score-threshold", score_threshold),
                         ("--panoptic-threshold", panoptic_threshold)):
-        if value is not None and not math.isfinite(value):
-            raise UserError(f"{flag} {value}: expected a finite number")
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise UserError(f"{flag} {value}: expected a finite number ≥ 0")
+    if num < 0:
+        raise UserError(f"--num {num}: expected ≥ 0 (0 = the whole split)")
     summary = predict_run(run, data, split, out, checkpoint=checkpoint,
                           score_threshold=score_threshold, panoptic_threshold=panoptic_threshold,
                           device=device, overwrite=overwrite, max_images=num,
@@ -189,10 +191,13 @@ def predict_command(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``clutterkit train <model>`` (one per model) and ``clutterkit predict``."""
-    from clutterkit.train.models import MODELS
+    """Add ``clutterkit train <model>`` (one per model) and ``clutterkit predict``.
 
-    for name in MODELS:
+    The model names come from :data:`MODEL_HELP`, not from ``clutterkit.train.models``: that
+    imports torch, and registering runs for every ``clutterkit`` command (``--help``,
+    ``synth plants``…), so it must stay cheap. Keep the two in step.
+    """
+    for name in MODEL_HELP:
         _add_train_command(name)
     app.add_typer(train_app, name="train")
     app.command("predict")(predict_command)

@@ -99,6 +99,12 @@ def rgb_only_dataset(tmp_path_factory) -> Path:
                          num_test=1, channels=False)
 
 
+@pytest.fixture(scope="session")
+def dataset_builder():
+    """:func:`build_dataset` itself, for a test that needs a dataset of its own shape."""
+    return build_dataset
+
+
 @pytest.fixture
 def tiny_model() -> dict:
     """Mask R-CNN config fields of a model small enough for CPU tests (a fresh dict)."""

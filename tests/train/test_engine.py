@@ -176,3 +176,47 @@ def test_cli_resume_continues_a_copied_run(tiny_run, shapes_dataset, tmp_path):
     steps = [r["step"] for r in read_log(run / "log.jsonl") if r["kind"] == "train"]
     assert steps == list(range(1, 22))  # the saved config (log_every 1) was used
     assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 21
+
+
+def test_checkpoints_carry_a_checksum_that_loading_verifies(tmp_path):
+    from clutterkit.errors import UserError
+    from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
+
+    payload = {"format": CHECKPOINT_FORMAT, "step": 3, "model": {"w": torch.arange(64.0)},
+               "config": {"lr": 0.1, "milestones": [0.5]}, "best_mAP": float("nan")}
+    path = tmp_path / "c.pt"
+    save_checkpoint(payload, path)
+    loaded = load_checkpoint(path)
+    assert loaded["checksum"]["algorithm"] == "sha256" and torch.equal(loaded["model"]["w"],
+                                                                       payload["model"]["w"])
+    for tamper in ({"model": {"w": torch.arange(64.0) + 1}}, {"step": 4},
+                   {"config": {"lr": 0.1, "milestones": [0.6]}}):
+        torch.save({**loaded, **tamper}, path)  # a changed value keeps the old checksum
+        with pytest.raises(UserError, match="damaged"):
+            load_checkpoint(path)
+    legacy = {k: v for k, v in payload.items()}  # written before checksums: loads unverified
+    torch.save(legacy, path)
+    assert load_checkpoint(path)["step"] == 3
+
+
+def test_unknown_category_annotations_are_counted(shapes_dataset, tmp_path):
+    import shutil
+
+    from clutterkit.train.engine import run_training
+
+    data = tmp_path / "data"
+    shutil.copytree(shapes_dataset, data)
+    path = data / "annotations" / "instances_train.json"
+    coco = json.loads(path.read_text())
+    coco["annotations"][0]["category_id"] = 99
+    coco["annotations"][1]["category_id"] = 3  # the stuff category: not learned either
+    path.write_text(json.dumps(coco))
+    cfg = _cfg(max_steps=1, val_every=0)
+    cls = train_config_class("maskrcnn")
+    cfg = build(cls, {**{k: getattr(cfg, k) for k in ("max_steps", "batch_size", "workers",
+                                                       "input_size", "val_every", "device")},
+                      "model": {"backbone": "resnet18", "fpn_channels": 32}})
+    summary = run_training("maskrcnn", data, tmp_path / "r", cfg, progress=False)
+    assert summary["skipped_annotations"] == {"train": 2, "val": 0}
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["skipped_annotations"] == {
+        "train": 2, "val": 0}

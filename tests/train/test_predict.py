@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
+import pytest
+import torch
 from typer.testing import CliRunner
 
 from clutterkit.cli import app
@@ -74,3 +77,59 @@ def test_panoptic_segments_paint_by_score_without_overlap():
     assert [s["category_id"] for s in segments] == [1, 2, 7]
     assert segments[0]["area"] == 36 and segments[1]["area"] == 25 - 9
     assert (ids[a] == 1).all() and int((ids == 2).sum()) == 16 and (ids > 0).all()
+
+
+@pytest.fixture(scope="module")
+def fitted_run(tmp_path_factory, dataset_builder) -> tuple[Path, Path]:
+    """(run, data): configs/train/tiny.yaml's Mask R-CNN fitted for 20 steps at 64 px to 2
+    images and validated on them (``val_split=train``), so its logged AP is well above 0."""
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("fitted")
+    data = dataset_builder(root / "data", num_train=3, num_val=1, num_test=1, seed=3)
+    repo = Path(__file__).resolve().parents[2]
+    args = ["train", "maskrcnn", "--data", str(data), "--out", str(root / "run"), "--quiet",
+            "--config", str(repo / "configs/train/tiny.yaml"), "--device", "cpu",
+            "--workers", "0"]
+    for key, value in {"input_size": 64, "max_steps": 20, "log_every": 10, "warmup_steps": 3,
+                       "schedule": "constant", "lr": 0.03, "val_every": 20, "val_split": "train",
+                       "ckpt_every": 20, "model.rpn_batch_size_per_image": 64,
+                       "model.box_batch_size_per_image": 32,
+                       "model.anchor_sizes": [8, 16, 32, 64, 128],
+                       "model.box_score_thresh": 0.0}.items():
+        args += ["--set", f"{key}={json.dumps(value)}"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return root / "run", data
+
+
+def test_predict_ap_reproduces_the_ap_train_logged(fitted_run, tmp_path):
+    """One scoring rule: `predict --ap` on a split and the checkpoint of a validation gives
+    exactly the AP `train` logged there, with predict's default threshold."""
+    from clutterkit.train.engine import load_checkpoint, read_log
+    from clutterkit.train.predict import predict_run
+
+    run, data = fitted_run
+    logged = [r for r in read_log(run / "log.jsonl") if r["kind"] == "val"][-1]
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == logged["step"] == 20
+    assert logged["segm"]["AP50"] > 0.2 and logged["bbox"]["AP50"] > 0.2  # a test that can fail
+    summary = predict_run(run, data, "train", tmp_path / "p", checkpoint="last", device="cpu",
+                          ap=True)
+    for iou_type in ("segm", "bbox"):
+        for key in ("mAP", "AP50", "AP75", "AP_by_iou", "AR", "num_results"):
+            assert summary["metrics"][iou_type][key] == logged[iou_type][key], (iou_type, key)
+    assert summary["score_threshold"] == 0.0 and summary["detections"] > 0
+    cli = CliRunner().invoke(app, ["predict", str(run), "--data", str(data), "--split", "train",
+                                   "--checkpoint", "last", "--out", str(tmp_path / "q"),
+                                   "--device", "cpu", "--ap", "--quiet"])
+    assert cli.exit_code == 0, cli.output
+    assert f"{logged['segm']['mAP']:.4f}" in cli.output
+    assert f"bbox AP {logged['bbox']['mAP']:.4f}" in cli.output
+
+
+def test_num_and_max_images_limit_the_images(tiny_run, shapes_dataset, tmp_path):
+    for flag in ("--num", "--max-images"):
+        result = _predict(tiny_run, shapes_dataset, tmp_path / flag.strip("-"), flag, "1",
+                          "--quiet")
+        assert "predicted 1 images" in result.output
+        timing = json.loads((tmp_path / flag.strip("-") / "timing.json").read_text())
+        assert timing["images"] == 1
