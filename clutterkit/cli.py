@@ -33,7 +33,7 @@ def _usage_error_exit(err: click_exceptions.ClickException) -> typer.Exit:
     ctx = getattr(err, "ctx", None)
     where = f"{ctx.command_path}: " if ctx is not None else ""
     hint = " (see --help)" if isinstance(err, click_exceptions.UsageError) else ""
-    print_error(f"{where}{err.format_message()}{hint}")
+    print_error(f"{where}{err.format_message().rstrip('.')}{hint}")
     return typer.Exit(2)
 
 
@@ -45,7 +45,7 @@ class OneLineErrorGroup(TyperGroup):
     the group's help (click's ``no_args_is_help``).
     """
 
-    def make_context(self, info_name, args, parent=None, **extra):  # noqa: D102
+    def make_context(self, info_name, args, parent=None, **extra):
         try:
             return super().make_context(info_name, args, parent=parent, **extra)
         except click_exceptions.NoArgsIsHelpError:
@@ -53,7 +53,7 @@ class OneLineErrorGroup(TyperGroup):
         except click_exceptions.ClickException as err:
             raise _usage_error_exit(err) from None
 
-    def invoke(self, ctx: typer.Context):  # noqa: D102
+    def invoke(self, ctx: typer.Context):
         try:
             return super().invoke(ctx)
         except click_exceptions.NoArgsIsHelpError:
