@@ -18,15 +18,16 @@ each stage and the ratio render / bare (the issue's target is ≤ 3×). No pass/
     python benchmarks/synth_ycb.py                      # 4 images per scene type
     python benchmarks/synth_ycb.py --num 8 --scenes piled cluttered --background plain
 
-Measured on the 2-core development machine, ``--num 4 --scenes cluttered piled``:
+Measured on the 2-core development machine (shared, so absolute seconds drift; steps do not):
 
-- before the shared simulation world (commit 833e270, physics stepped by a copy of
-  ``drop_and_settle`` inside ycb.py, all bodies checked together, hulls rebuilt per scene),
-  machine idle: cluttered 0.24 images/s (physics 3.39 s, 77 %), 2250 steps/image; piled
-  0.62 images/s (physics 0.68 s).
-- after (``physics.World``: per-body rest, hulls cached per worker), the same two runs
-  interleaved in one session (``after`` / ``before`` ratio, machine shared): see the note
-  of issue 13; steps per cluttered image 2250 → 1580.
+- before the shared simulation world (commit 833e270: a copy of ``drop_and_settle`` inside
+  ycb.py, collision hulls rebuilt for every scene), ``--num 4 --scenes cluttered piled`` on
+  the idle machine: cluttered 0.24 images/s (physics 3.39 s, 77 % of the time), piled 0.62.
+- before vs after (``physics.World``, hulls prepared once per worker), cluttered, 4 images,
+  the two codes run alternately in one session under load: 0.234 → 0.347 and 0.314 → 0.487
+  images/s (×1.5), physics 3.58 → 2.14 and 2.60 → 1.60 s per image, 1965 → 1630 steps per
+  image (the settling rule is the same; the scenes differ since the target is now placed by
+  its footprint centre).
 """
 
 from __future__ import annotations
