@@ -303,6 +303,11 @@ def load_timing(path: Path) -> dict | None:
     timing = read_json(path)
     if not isinstance(timing, dict):
         raise UserError(f"{path}: expected a JSON object with 'fps', 'mean_ms', …")
+    for key in ("fps", "mean_ms", "p50_ms", "p90_ms", "ms_per_image"):
+        value = timing.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                  or not math.isfinite(value) or value < 0):
+            raise UserError(f"{path}: {key!r} is {value!r}; expected a finite number >= 0")
     if timing.get("fps") is None and timing.get("mean_ms"):
         timing["fps"] = 1000.0 / float(timing["mean_ms"])
     return timing

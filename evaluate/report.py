@@ -46,6 +46,7 @@ from clutterkit.evaluate.sections import (
     panoptic_section,
     quality_section,
 )
+from clutterkit.evaluate.training import read_run_config
 
 STAGES = ("results", "AP", "mask quality", "panel", "grab lines", "panoptic quality",
           "grasps", "occlusion", "figures")
@@ -69,20 +70,6 @@ class EvaluateConfig:
     panel_images: int = field(default=3, metadata={"min": 0, "max": 12})
     """Images in the predictions panel, spread over the ranking by mean mask IoU (3: the
     best, the median and the worst; 0: no panel)."""
-
-
-def read_run_config(run_dir: Path | None) -> dict | None:
-    """``R/config.yaml`` of a training run as a dict (None for no run); UserError when the
-    run has no config.yaml or it is not YAML."""
-    if run_dir is None:
-        return None
-    path = Path(run_dir) / "config.yaml"
-    if not path.is_file():
-        raise UserError(f"--run {run_dir}: no config.yaml (expected a `clutterkit train` run)")
-    try:
-        return yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise UserError(f"{path}: not valid YAML ({err})") from None
 
 
 def _read_predict_record(pred_dir: Path) -> dict | None:

@@ -28,6 +28,7 @@ from clutterkit.evaluate.reference import (
     SEED_002_TABLE2,
 )
 from clutterkit.evaluate.render import Figure, Section, Table, fmt
+from clutterkit.evaluate.training import read_text
 
 
 def ap_row(row: dict) -> list[str]:
@@ -268,7 +269,7 @@ def card_summary(root: Path, manifest: dict, max_lines: int) -> str:
     card = Path(root) / "card.md"
     if card.is_file():
         lines, headings = [], 0
-        text = card.read_text()
+        text = read_text(card)
         if text.startswith("---\n"):  # YAML front matter (Hugging Face card metadata)
             end = text.find("\n---", 4)
             text = text[end + 4:] if end > 0 else text

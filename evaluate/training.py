@@ -10,11 +10,33 @@ from typing import Any
 import yaml
 
 from clutterkit import __version__
+from clutterkit.config import load_yaml
 from clutterkit.dataset import utc_now
 from clutterkit.errors import UserError
 from clutterkit.evaluate.figures import figure_training
 from clutterkit.evaluate.render import Figure, Report, Section, Table, fmt
-from clutterkit.evaluate.report import read_run_config
+
+
+def read_text(path: Path) -> str:
+    """A UTF-8 text file's content; :class:`UserError` naming the file when it cannot be
+    read or is not UTF-8."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise UserError(f"{path}: not UTF-8 text (byte at offset {err.start})") from None
+    except OSError as err:
+        raise UserError(f"{path}: cannot be read ({err.strerror})") from None
+
+
+def read_run_config(run_dir: Path | None) -> dict | None:
+    """``R/config.yaml`` of a training run as a dict (None for no run); UserError when the
+    run has no config.yaml or it is not UTF-8 YAML."""
+    if run_dir is None:
+        return None
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise UserError(f"--run {run_dir}: no config.yaml (expected a `clutterkit train` run)")
+    return load_yaml(read_text(path), str(path))
 
 
 def _flatten(record: dict, prefix: str = "") -> dict[str, Any]:
@@ -48,7 +70,7 @@ def read_training_log(run_dir: Path) -> dict:
     losses: dict[str, list] = {}
     lr: list = []
     count = 0
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path).splitlines(), 1):
         if not line.strip():
             continue
         try:

@@ -137,3 +137,22 @@ def test_report_embeds_the_predictions_panel(world):
     assert "fig-predictions" in metrics["report"]["figures"]
     assert (world / "E" / "figures" / "fig-predictions.png").is_file()
     assert "worst: image 2, 0.500" in (world / "E" / "report.md").read_text()
+
+
+def test_malformed_side_files_are_one_line_errors(world):
+    bad = world / "P3"
+    shutil.copytree(world / "P", bad)
+    (bad / "timing.json").write_text('{"mean_ms": "fast"}')
+    refused(world, [bad, "--data", world / "D", "--out", world / "new", *FAST],
+            "'mean_ms' is 'fast'; expected a finite number >= 0")
+    (bad / "timing.json").unlink()
+    (bad / "results.json").write_bytes(b"\xff\xfe[")
+    refused(world, [bad, "--data", world / "D", "--out", world / "new", *FAST], "not UTF-8")
+    run = world / "R"
+    run.mkdir()
+    (run / "log.jsonl").write_bytes(b"\xff\xfe")
+    refused(world, ["run", run, "--out", world / "new"], "log.jsonl: not UTF-8 text")
+    (run / "log.jsonl").write_text('{"step": 1, "loss": 1.0}\n')
+    (run / "config.yaml").write_bytes(b"\xff: [")
+    refused(world, ["run", run, "--out", world / "new"], "config.yaml: not UTF-8 text")
+    assert not (world / "new").exists()

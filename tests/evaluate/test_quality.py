@@ -19,6 +19,7 @@ from clutterkit.dataset import (
     write_annotations,
     write_sample,
 )
+from clutterkit.errors import UserError
 from clutterkit.evaluate.coco import coco_eval
 from clutterkit.evaluate.quality import (
     APConfig,
@@ -27,6 +28,7 @@ from clutterkit.evaluate.quality import (
     boundary_iou,
     boundary_width,
     count_components,
+    load_timing,
     mask_quality,
 )
 from clutterkit.masks import encode_rle, mask_bbox
@@ -192,3 +194,14 @@ def test_score_threshold_and_wrong_class_do_not_match(tmp_path):
                            QualityConfig(score_threshold=0.5))
     assert quality["per_gt"][0]["iou"] == 0.0
     assert quality["num_matched"] == 0
+
+
+def test_timing_file_values_are_checked(tmp_path):
+    path = tmp_path / "timing.json"
+    assert load_timing(tmp_path / "absent.json") is None
+    path.write_text(json.dumps({"mean_ms": 80.0}))
+    assert load_timing(path)["fps"] == 12.5
+    for bad, shown in (({"mean_ms": "x"}, "'x'"), ({"fps": -1}, "-1"), ({"p90_ms": True}, "True")):
+        path.write_text(json.dumps(bad))
+        with pytest.raises(UserError, match=f"is {shown}; expected a finite number >= 0"):
+            load_timing(path)
