@@ -315,6 +315,7 @@ def augment_to(dataset: Path, out: Path, *, copies: int = 2, seed: int = 0,
     folder holding it. Returns the one-line summary.
     """
     from clutterkit.dataset import read_manifest
+    from clutterkit.options import MAX_IMAGES
     from clutterkit.outdir import claim_dir
     from clutterkit.progress import ProgressBar
     from clutterkit.synth.card import write_card
@@ -334,6 +335,9 @@ def augment_to(dataset: Path, out: Path, *, copies: int = 2, seed: int = 0,
     if not (Path(dataset) / MANIFEST).is_file():
         raise UserError(f"{dataset}: not a clutterkit dataset (no {MANIFEST})")
     total = sum(read_manifest(dataset)["splits"].values())
+    if total * (1 + copies) > MAX_IMAGES:
+        raise UserError(f"--copies {copies}: {total} images with {copies} copies each exceed "
+                        f"{MAX_IMAGES} images, the most one dataset holds")
     existed = Path(out).exists()
     claim = claim_dir(out, DATASET_KIND, owned=DATASET_OUTPUTS, overwrite=overwrite,
                       inputs=[dataset], legacy=dataset_legacy(out))

@@ -232,7 +232,7 @@ def card_command(dataset: Path = DATASET) -> None:
 def show_command(
     dataset: Path = DATASET,
     split: str = typer.Option("train", "--split", help="Split to show."),
-    num: int = typer.Option(16, "--num", "-n", min=1, max=400, help="Number of tiles."),
+    num: int = typer.Option(16, "--num", "-n", min=1, help="Number of tiles (at most 400)."),
     out: Path = out_option("PNG to write (contact sheet)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a contact sheet that "
                                    "`clutterkit show` wrote (never another file)."),
@@ -277,8 +277,8 @@ def fuse_command(
 def augment_command(
     dataset: Path = typer.Argument(..., metavar="DATASET", help="Source dataset folder."),
     out: Path = OUT,
-    copies: int = typer.Option(2, "--copies", "-k", min=1, max=100, help="Augmented copies "
-                               "per image."),
+    copies: int = typer.Option(2, "--copies", "-k", min=1, help="Augmented copies per "
+                               "image."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed; copy c of image i is drawn from "
                              "default_rng([seed, i, c])."),
     splits: str = typer.Option("train", "--splits", help="Comma list of splits to augment; "

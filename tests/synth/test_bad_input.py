@@ -164,6 +164,14 @@ def test_usage_errors_are_one_line_without_a_panel(tmp_path):
     refused(invoke("no-such-command"), "No such command")
 
 
+def test_counts_past_their_range_touch_nothing(work):
+    before = tree(work)
+    refused(invoke("show", work / "s1", "--num", 401, "--out", work / "sheet.png"), "400")
+    refused(invoke("augment", work / "s1", "--out", work / "a", "--copies", 10**6),
+            "--copies", "exceed")
+    assert tree(work) == before
+
+
 def test_resume_refuses_what_it_cannot_continue(work):
     mine = work / "mine"
     mine.mkdir()
