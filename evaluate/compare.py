@@ -26,15 +26,30 @@ from clutterkit.evaluate.sections import (
     quality_row,
 )
 
+SECTIONS = ("ap", "quality", "grab_lines", "panoptic", "grasps")
+"""The blocks of a ``clutterkit evaluate P`` metrics.json that a comparison reads."""
+
 
 def load_metrics(path: Path) -> dict:
-    """The ``metrics.json`` of an evaluation folder (or the file itself); UserError when absent."""
+    """The ``metrics.json`` of a ``clutterkit evaluate P`` folder (or the file itself).
+
+    Raises :class:`UserError` when it is absent, not JSON, not from ``evaluate P`` (its
+    ``kind``), or lacks one of the :data:`SECTIONS` objects.
+    """
     path = Path(path)
     file = path / "metrics.json" if path.is_dir() else path
     if not file.is_file():
         raise UserError(f"{path}: no metrics.json (write one with `clutterkit evaluate P --data D "
                         "--out E`)")
-    return read_json(file)
+    metrics = read_json(file)
+    kind = metrics.get("kind") if isinstance(metrics, dict) else None
+    if kind != "predictions":
+        raise UserError(f"{path}: metrics.json is not from `clutterkit evaluate P` (kind {kind!r})")
+    missing = [k for k in SECTIONS if not isinstance(metrics.get(k), dict)]
+    if missing:
+        raise UserError(f"{file}: no {missing[0]!r} object; re-run `clutterkit evaluate P` to "
+                        "rewrite it")
+    return metrics
 
 
 def _compare_summary(m: dict) -> dict:
@@ -62,10 +77,6 @@ def compare_evaluations(dirs: list[Path], names: list[str] | None = None,
     if len(names) != len(dirs):
         raise UserError(f"--names: {len(names)} names for {len(dirs)} folders; give one per folder")
     loaded = [load_metrics(Path(d)) for d in dirs]
-    for d, m in zip(dirs, loaded, strict=True):
-        if m.get("kind") != "predictions":
-            raise UserError(f"{d}: metrics.json is not from `clutterkit evaluate P` "
-                            f"(kind {m.get('kind')!r})")
     sections = []
     ap_section_ = Section("Mask and box AP (seed 000 Table 1, Fig. 7b)")
     for iou_type, label in (("segm", "Mask"), ("bbox", "Box")):

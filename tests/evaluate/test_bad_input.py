@@ -156,3 +156,13 @@ def test_malformed_side_files_are_one_line_errors(world):
     (run / "config.yaml").write_bytes(b"\xff: [")
     refused(world, ["run", run, "--out", world / "new"], "config.yaml: not UTF-8 text")
     assert not (world / "new").exists()
+
+
+def test_compare_refuses_foreign_or_damaged_metrics(world):
+    (world / "U" / "metrics.json").write_text('{"kind": "run"}')
+    refused(world, ["compare", world / "E", world / "U", "--out", world / "new"],
+            "metrics.json is not from `clutterkit evaluate P` (kind 'run')")
+    (world / "U" / "metrics.json").write_text('{"kind": "predictions", "ap": {}}')
+    refused(world, ["compare", world / "E", world / "U", "--out", world / "new"],
+            "no 'quality' object; re-run")
+    assert not (world / "new").exists()
