@@ -4,9 +4,16 @@ import numpy as np
 import pytest
 import trimesh
 
-from clutterkit.synth.render import Light, RenderObject, SceneRenderer, colored_mesh, look_at
+from clutterkit.synth.render import (
+    Light,
+    PinholeCamera,
+    RenderObject,
+    SceneRenderer,
+    colored_mesh,
+    look_at,
+)
 
-K = np.array([[100.0, 0, 47.5], [0, 100.0, 35.5], [0, 0, 1]])
+K = PinholeCamera(96, 72, fx=100.0, fy=100.0).intrinsics()
 
 
 @pytest.fixture(scope="module")
@@ -83,3 +90,15 @@ def test_visibility_is_exact_at_silhouette_edges(renderer):
     # the sphere's silhouette edge: a one-pixel ring where it meets the plate
     ring = res.amodal[1] & ~np.pad(res.amodal[1], 1)[2:, 1:-1] & ~bar_alone
     assert ring.any() and (res.instance_ids[ring] == 2).all()
+
+
+def test_one_pinhole_camera_with_opencv_pixel_centres():
+    assert np.array_equal(K, [[100.0, 0, 47.5], [0, 100.0, 35.5], [0, 0, 1]])  # (W-1)/2, (H-1)/2
+    assert PinholeCamera(96, 72, cx=40.0, cy=30.0).intrinsics()[:2, 2].tolist() == [40.0, 30.0]
+    from clutterkit.synth.cucumbers import CameraConfig as CucumberCamera
+    from clutterkit.synth.ycb_config import CameraConfig as YcbCamera
+
+    for camera in (CucumberCamera(), YcbCamera()):  # both generators use this one camera
+        assert isinstance(camera, PinholeCamera)
+        assert np.array_equal(camera.intrinsics(), PinholeCamera().intrinsics())
+        assert camera.intrinsics()[0, 2] == (camera.width - 1) / 2

@@ -248,9 +248,8 @@ def test_distractors_occlude_but_are_not_annotated():
                 in_front = mask & result.amodal[j] & (near < result.amodal_depth[j] - 1e-3)
                 assert not (inst.visible & in_front).any()  # hidden where the distractor is nearer
             # where the distractor is the nearest surface, no instance claims the pixel
-            nearest = mask & np.isclose(result.depth, near, atol=1e-4)
-            assert not any((inst.visible & nearest & (near < result.amodal_depth[j] - 1e-3)).any()
-                           for j, inst in enumerate(s.instances))
+            nearest = mask & (near <= result.depth + 1e-4)
+            assert (result.instance_ids[nearest] == 0).all()
     assert seen > 0
 
 
