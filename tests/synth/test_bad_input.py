@@ -85,6 +85,16 @@ def test_merge_of_a_missing_input_leaves_no_output(work):
     assert tree(work) == before
 
 
+def test_merge_refused_half_way_leaves_no_half_dataset(work):
+    manifest = work / "s2" / "dataset.json"
+    manifest.write_text(manifest.read_text().replace('"generator": "plants"',
+                                                     '"generator": "ycb"'))
+    before = tree(work)
+    refused(invoke("synth", "merge", work / "s1", work / "s2", "--out", work / "m"),
+            "generator or categories differ")
+    assert tree(work) == before
+
+
 def test_augment_overwrite_spares_a_user_folder_and_the_source(work):
     mine = work / "mine"
     mine.mkdir()
