@@ -32,7 +32,6 @@ import typer
 from typer.core import TyperGroup
 
 from clutterkit import options
-from clutterkit.config import load_config
 from clutterkit.errors import UserError, handle_user_errors
 from clutterkit.outdir import check_dir, claim_dir, claim_file
 from clutterkit.progress import ProgressBar
@@ -88,6 +87,7 @@ def predictions_command(
 ) -> None:
     """All metrics that apply: AP tables, mask quality, a predictions panel, grab lines, PQ,
     grasps, OoS."""
+    from clutterkit.config import load_config
     from clutterkit.evaluate.render import write_report
     from clutterkit.evaluate.report import (
         STAGES,
