@@ -95,10 +95,16 @@ def test_merge_refused_half_way_leaves_no_half_dataset(work):
     assert tree(work) == before
 
 
-def test_augment_overwrite_spares_a_user_folder_and_the_source(work):
-    mine = work / "mine"
+def user_folder(root: Path) -> Path:
+    """``root/mine``: a folder of the user's, holding one file of theirs."""
+    mine = root / "mine"
     mine.mkdir()
     (mine / "thesis.tex").write_text("years of work")
+    return mine
+
+
+def test_augment_overwrite_spares_a_user_folder_and_the_source(work):
+    mine = user_folder(work)
     before = tree(work)
     refused(invoke("augment", work / "s1", "--out", mine, "--overwrite"), "not a folder "
             "clutterkit wrote")
@@ -183,9 +189,7 @@ def test_counts_past_their_range_touch_nothing(work):
 
 
 def test_resume_refuses_what_it_cannot_continue(work):
-    mine = work / "mine"
-    mine.mkdir()
-    (mine / "a.txt").write_text("a")
+    mine = user_folder(work)
     before = tree(work)
     refused(invoke("synth", "plants", "--out", mine, "--resume", *CLI_SETS), "not a folder "
             "clutterkit wrote")
