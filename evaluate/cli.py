@@ -26,6 +26,7 @@ wrote.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import typer
@@ -61,10 +62,21 @@ evaluate_app = typer.Typer(
          "`clutterkit evaluate P --data D --out E` is short for `evaluate predictions P ...`.")
 
 
-def _owned() -> tuple[str, ...]:
-    from clutterkit.evaluate.render import REPORT_FILES
+def _report_into(out: Path, inputs: list[Path], overwrite: bool, make_report: Callable):
+    """Check ``out`` (nothing touched), run ``make_report()``, then claim ``out`` (kind
+    :data:`KIND`) and write the report there. Returns the report."""
+    from clutterkit.evaluate.render import REPORT_FILES, write_report
 
-    return REPORT_FILES
+    claim_args = {"owned": REPORT_FILES, "overwrite": overwrite, "inputs": inputs,
+                  "legacy": LEGACY_FILE}
+    check_dir(out, KIND, **claim_args)
+    report = make_report()
+    claim = claim_dir(out, KIND, **claim_args)
+    try:
+        write_report(report, claim.path)
+    finally:
+        claim.release()
+    return report
 
 
 @evaluate_app.command("predictions")
@@ -88,7 +100,6 @@ def predictions_command(
     """All metrics that apply: AP tables, mask quality, a predictions panel, grab lines, PQ,
     grasps, OoS."""
     from clutterkit.config import load_config
-    from clutterkit.evaluate.render import write_report
     from clutterkit.evaluate.report import (
         STAGES,
         EvaluateConfig,
@@ -96,17 +107,15 @@ def predictions_command(
         evaluate_predictions,
     )
 
+    def make_report():
+        cfg = load_config(EvaluateConfig, config, sets)
+        check_inputs(pred_dir, data, split)
+        with ProgressBar("evaluating", len(STAGES), enabled=not quiet) as bar:
+            return evaluate_predictions(pred_dir, data, split, cfg, run_dir=run, grasps=grasps,
+                                        progress=lambda stage: bar.advance())
+
     inputs = [p for p in (pred_dir, data, run, grasps) if p is not None]
-    check_dir(out, KIND, owned=_owned(), overwrite=overwrite, inputs=inputs, legacy=LEGACY_FILE)
-    cfg = load_config(EvaluateConfig, config, sets)
-    check_inputs(pred_dir, data, split)
-    with ProgressBar("evaluating", len(STAGES), enabled=not quiet) as bar:
-        report = evaluate_predictions(pred_dir, data, split, cfg, run_dir=run, grasps=grasps,
-                                      progress=lambda stage: bar.advance())
-    claim = claim_dir(out, KIND, owned=_owned(), overwrite=overwrite, inputs=inputs,
-                      legacy=LEGACY_FILE)
-    write_report(report, claim.path)
-    claim.release()
+    report = _report_into(out, inputs, overwrite, make_report)
     segm = report.metrics["ap"].get("segm", {}).get("overall", {})
     pq = report.metrics["panoptic"]
     pq_text = (f", PQ(things) {100 * pq['overall']['things']['pq']:.1f}"
@@ -128,15 +137,9 @@ def compare_command(
 ) -> None:
     """Several evaluations side by side, in the seeds' table layouts."""
     from clutterkit.evaluate.compare import compare_evaluations
-    from clutterkit.evaluate.render import write_report
 
-    check_dir(out, KIND, owned=_owned(), overwrite=overwrite, inputs=dirs, legacy=LEGACY_FILE)
     labels = [n.strip() for n in names.split(",")] if names else None
-    report = compare_evaluations(dirs, labels)
-    claim = claim_dir(out, KIND, owned=_owned(), overwrite=overwrite, inputs=dirs,
-                      legacy=LEGACY_FILE)
-    write_report(report, claim.path)
-    claim.release()
+    _report_into(out, list(dirs), overwrite, lambda: compare_evaluations(dirs, labels))
     typer.echo(f"compared {len(dirs)} evaluations → {Path(out) / 'report.html'}")
 
 
@@ -149,16 +152,9 @@ def run_command(
     overwrite: bool = options.OVERWRITE,
 ) -> None:
     """Training curves (val mask AP and losses against iteration, seed 000 Fig. 7a)."""
-    from clutterkit.evaluate.render import write_report
     from clutterkit.evaluate.training import training_report
 
-    check_dir(out, KIND, owned=_owned(), overwrite=overwrite, inputs=[run_dir],
-              legacy=LEGACY_FILE)
-    report = training_report(run_dir)
-    claim = claim_dir(out, KIND, owned=_owned(), overwrite=overwrite, inputs=[run_dir],
-                      legacy=LEGACY_FILE)
-    write_report(report, claim.path)
-    claim.release()
+    report = _report_into(out, [run_dir], overwrite, lambda: training_report(run_dir))
     typer.echo(f"{report.metrics['curves']['num_records']} log records → "
                f"{Path(out) / 'report.html'}")
 
