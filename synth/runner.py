@@ -51,7 +51,7 @@ from clutterkit.errors import UserError
 from clutterkit.options import MAX_IMAGES, MAX_WORKERS
 from clutterkit.outdir import MARKER, Claim, atomic_write_json, check_dir, claim_dir
 from clutterkit.progress import ProgressBar
-from clutterkit.rng import assign_exact, image_rng
+from clutterkit.rng import assign_splits, image_rng
 
 PARTS = ".parts"
 RUN_STATE = ".run.json"
@@ -205,6 +205,21 @@ def done_indices(out: Path, indices: Sequence[int]) -> set[int]:
     return done
 
 
+def remove_interrupted_writes(out: Path) -> None:
+    """Delete the temp files of atomic writes a killed run left in ``out``'s image folders.
+
+    :func:`clutterkit.outdir.atomic_write` names them ``.<file>.<random>.tmp`` beside their
+    target; nothing else in a dataset folder starts with a dot and ends with ``.tmp``.
+    """
+    for name in DATASET_OUTPUTS:
+        folder = out / name
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        for path in folder.iterdir():
+            if path.name.startswith(".") and path.name.endswith(".tmp") and path.is_file():
+                path.unlink(missing_ok=True)
+
+
 def discard_new_output(claim: Claim, existed: bool) -> None:
     """Undo a fresh claim after its command failed: delete what the command wrote there
     (only ``claim.owned`` names and the marker) and the folder itself when ``existed`` is
@@ -347,7 +362,7 @@ def run(generator: Generator, options: RunOptions,
              "split_ratios": list(options.split_ratios), "created": utc_now()}
     # The plan may refuse the settings (e.g. --num vs a per-class count): ask before --out.
     plan = generator.plan(options.num, options.seed)
-    labels = assign_exact(options.num, list(options.split_ratios), options.seed, "split")
+    labels = assign_splits(options.num, list(options.split_ratios), options.seed)
     splits = [SPLITS[k] for k in labels]
     indices = list(shard_indices(options.num, options.shard))
     claim_options = {"owned": DATASET_OUTPUTS, "resume": options.resume,
@@ -374,6 +389,8 @@ def _generate(generator: Generator, options: RunOptions, out: Path, *, claim_sta
     config, shard_text = state["config"], state["shard"]
     if claim_state != "resumed":
         atomic_write_json(out / RUN_STATE, state)
+    else:
+        remove_interrupted_writes(out)
     (out / PARTS).mkdir(exist_ok=True)
     start = time.perf_counter()
     todo = [i for i in indices if i not in done]

@@ -61,6 +61,8 @@ def test_interrupted_run_resumed_equals_one_run(tmp_path):
     assert len(list((tmp_path / "cut" / ".parts").glob("*.json"))) == 6
     with pytest.raises(UserError, match="--resume"):
         generate(tmp_path / "cut")
+    # a kill during an atomic write leaves a temp file beside its target: resume removes it
+    (tmp_path / "cut" / "images" / ".000006.png.abc123.tmp").write_bytes(b"half a png")
     generate(tmp_path / "cut", resume=True)
     assert tree_digest(tmp_path / "full") == tree_digest(tmp_path / "cut")
 
@@ -98,3 +100,10 @@ def test_splits_are_8_1_1_and_shards_partition():
     assert [int((labels == k).sum()) for k in range(3)] == [80, 10, 10]
     blocks = [list(shard_indices(11, (k, 3))) for k in (1, 2, 3)]
     assert sum(blocks, []) == list(range(11))
+
+
+def test_small_sets_give_every_split_an_image(tmp_path):
+    summary = run(build_generator(None, SETS),
+                  RunOptions(out=tmp_path / "six", num=6, seed=0, progress=False))
+    assert summary.per_split == {"train": 4, "val": 1, "test": 1}
+    assert check(tmp_path / "six") == []
