@@ -40,19 +40,19 @@ from clutterkit.masks import decode_rle, rle_bytes
 class QualityConfig:
     """Settings of the mask-quality metrics (seed 000 section 3.1.3–3.1.4)."""
 
-    score_threshold: float = 0.5
+    score_threshold: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """Predictions scoring below this are not candidates for the per-GT best match (the seed
     scores the masks its networks output, i.e. after the usual 0.5 confidence cut)."""
-    match_iou: float = 0.5
+    match_iou: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """A GT counts as matched when its best-match IoU exceeds this (as PQ's IoU > 0.5, which
     makes the match unique because GT visible masks do not overlap)."""
-    connectivity: int = 8
+    connectivity: int = field(default=8, metadata={"choices": (4, 8)})
     """Pixel connectivity of the continuity test (seed 000 Eq. 13: connected domains; 8)."""
-    min_component_px: int = 1
+    min_component_px: int = field(default=1, metadata={"min": 1})
     """Components smaller than this many pixels are not counted (1 = every pixel counts)."""
-    boundary_dilation_ratio: float = 0.02
+    boundary_dilation_ratio: float = field(default=0.02, metadata={"min": 0.0, "max": 1.0})
     """Boundary band width as a fraction of the image diagonal (Cheng et al. 2021: 0.02)."""
-    histogram_bins: int = 20
+    histogram_bins: int = field(default=20, metadata={"min": 1, "max": 1000})
     """Bins of the IoU histogram over [0, 1] (Fig. 8)."""
 
 
@@ -60,7 +60,7 @@ class QualityConfig:
 class APConfig:
     """Settings of the COCO AP tables (seed 000 Table 1)."""
 
-    max_detections: int = 100
+    max_detections: int = field(default=100, metadata={"min": 1})
     """Detections per image kept by COCOeval (pycocotools' default 100; raise it for bins
     with more than 100 objects — the AP is then read from the precision array directly)."""
     iou_types: list[str] = field(default_factory=lambda: ["segm", "bbox"])
