@@ -63,7 +63,7 @@ from clutterkit.outdir import atomic_write_text, check_dir, claim_dir
 from clutterkit.train import dist
 from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
 from clutterkit.train.data import collate
-from clutterkit.train.sampler import EpochKeyed, StepBatchSampler
+from clutterkit.train.sampler import EpochKeyed, StepBatchSampler, batches
 
 __all__ = ["CHECKPOINT_FORMAT", "RUN_OWNED", "EpochKeyed", "StepBatchSampler", "TrainConfig",
            "fit", "load_checkpoint", "read_log", "run_training", "train_config_class"]
@@ -384,7 +384,7 @@ def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str |
     speed = 0.0
     try:
         tick = time.perf_counter()
-        for images, targets in loader:
+        for images, targets in batches(loader):
             data_time = time.perf_counter() - tick
             torch.manual_seed(step_seed(cfg.seed, info.rank, step))
             train_model.train()
@@ -538,11 +538,12 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
         resume_checkpoint = load_checkpoint(last)
     train = SegmentationDataset(data, "train", input_kind=cfg.input, input_size=cfg.input_size,
                                 augment=cfg.augment, seed=cfg.seed)
+    train[0]  # the first image decodes: a broken dataset fails before --out is touched
     val = validation_set(data, cfg)
     skipped = {"train": sum(skipped_annotations(train).values()),
                "val": sum(skipped_annotations(val).values()) if val is not None else 0}
     torch.manual_seed(cfg.seed)
-    model = BUILDERS[model_name](train.num_classes, train.channels, cfg.model)
+    model = BUILDERS[model_name](train.num_classes, train.input_spec, cfg.model)
     info = dist.init(device.type)
     claim = None
     try:
@@ -550,7 +551,7 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
         meta = {"model_name": model_name, "data": str(Path(data).resolve()),
                 "num_classes": train.num_classes, "in_channels": train.channels,
                 "input": cfg.input, "input_size": cfg.input_size,
-                "categories": train.categories,
+                "input_spec": train.input_spec.to_dict(), "categories": train.categories,
                 "label_to_category": {str(k): v for k, v in train.label_to_category.items()},
                 "world_size": info.world_size}
         if info.is_main:

@@ -225,7 +225,9 @@ def model_from_checkpoint(ckpt: dict) -> nn.Module:
     for key in ("weights", "backbone_weights"):
         if key in model_cfg:
             model_cfg[key] = None
-    model = BUILDERS[name](meta["num_classes"], meta["in_channels"], model_cfg)
+    from clutterkit.train.data import checkpoint_input_spec
+
+    model = BUILDERS[name](meta["num_classes"], checkpoint_input_spec(meta), model_cfg)
     try:
         model.load_state_dict(ckpt["model"])
     except RuntimeError as err:
@@ -259,9 +261,9 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
     """``clutterkit predict``: write results.json, panoptic/, panoptic.json, timing.json to ``out``.
 
     ``data`` defaults to the dataset the run trained on. ``score_threshold`` defaults to the
-    run's (:func:`default_score_threshold`). ``panoptic_threshold`` defaults to the model
-    module's ``PANOPTIC_THRESHOLD`` (0.5 when it has none; AdaptIS, whose masks are already
-    selected and non-overlapping, uses 0). ``max_images`` 0 = the whole split. Returns
+    run's (:func:`default_score_threshold`). ``panoptic_threshold`` defaults to the model's
+    (:class:`clutterkit.train.models.ModelInfo`: 0.5; AdaptIS, whose masks are already
+    selected and non-overlapping, 0). ``max_images`` 0 = the whole split. Returns
     ``{"images", "detections", "timing", "out", "data", "score_threshold"}`` and, with ``ap``,
     ``"metrics"``: :func:`score_results` of the predicted images.
     """
@@ -288,9 +290,9 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
     amp = bool((ckpt.get("config") or {}).get("amp")) and torch_device.type == "cuda"
     model = model_from_checkpoint(ckpt)
     if panoptic_threshold is None:
-        from clutterkit.train.models import model_module
+        from clutterkit.train.models import model_info
 
-        panoptic_threshold = getattr(model_module(meta["model_name"]), "PANOPTIC_THRESHOLD", 0.5)
+        panoptic_threshold = model_info(meta["model_name"]).panoptic_threshold
     stuff = [c["id"] for c in dataset.ds.categories if not c.get("isthing", 1)]
     stuff_id = stuff[0] if len(stuff) == 1 else None
     dataset[0]  # the first image decodes: a broken dataset fails before --out is touched

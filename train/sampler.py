@@ -66,3 +66,32 @@ class EpochKeyed(torch.utils.data.Dataset):
         if callable(set_epoch):
             set_epoch(epoch)
         return self.dataset[index]
+
+
+def worker_error_line(message: str) -> str:
+    """The user's one line inside a DataLoader worker's re-raised error.
+
+    torch re-raises an exception of a worker process in the main process with the worker's
+    traceback as its message ("Caught UserError in DataLoader worker process 0. Original
+    Traceback ... clutterkit.errors.UserError: <line>"); this returns ``<line>`` (the message
+    itself when it is not such a wrapper).
+    """
+    if "Original Traceback" not in message:
+        return message
+    last = [line for line in message.strip().splitlines() if line.strip()][-1]
+    return last.split(": ", 1)[1] if ": " in last else last
+
+
+def batches(loader) -> Iterator:
+    """Iterate ``loader``; a UserError raised in a worker surfaces as its one line."""
+    from clutterkit.errors import UserError
+
+    iterator = iter(loader)
+    while True:
+        try:
+            batch = next(iterator)
+        except StopIteration:
+            return
+        except UserError as err:
+            raise UserError(worker_error_line(str(err))) from None
+        yield batch

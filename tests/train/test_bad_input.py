@@ -169,3 +169,13 @@ def test_resume_keeps_the_runs_seed(run_copy, shapes_dataset):
 def test_resume_and_overwrite_together_are_refused(run_copy, shapes_dataset):
     refused(_train(shapes_dataset, run_copy, "--resume", "--overwrite"), run_copy,
             text="--resume and --overwrite")
+
+
+def test_an_unreadable_image_in_a_data_worker_is_one_line(shapes_dataset, tmp_path):
+    data = Path(shutil.copytree(shapes_dataset, tmp_path / "data"))
+    for image in sorted((data / "images").glob("*.png"))[1:8]:  # train images after the first
+        image.write_bytes(b"not a png")
+    line = refused(_train(data, tmp_path / "r", "--workers", "1", "--set", "max_steps=4",
+                          "--set", "batch_size=2", "--set", "val_every=0"), data,
+                   text="not a readable image")
+    assert "Traceback" not in line and "worker" not in line
