@@ -49,7 +49,7 @@ import numpy as np
 
 from clutterkit import __version__
 from clutterkit.errors import UserError
-from clutterkit.masks import encode_rle, mask_bbox, rle_areas_and_boxes, rle_bbox
+from clutterkit.masks import encode_rle, mask_bbox, rle_areas_and_boxes
 from clutterkit.outdir import atomic_write_bytes, atomic_write_json
 
 FORMAT_NAME = "clutterkit-dataset"
@@ -397,62 +397,6 @@ def _assemble(path: Path, head: dict, images, annotations, categories: list[dict
         out.write(json.dumps(categories, separators=(",", ":")))
         out.write("}\n")
     os.replace(tmp, path)
-
-
-# ----------------------------------------------------------------------------- results
-
-
-def read_results(path: Path, images: list[dict], categories: list[dict], *,
-                 need_masks: bool = False) -> list[dict]:
-    """Read and check a COCO results file (``P/results.json``) against a split's records.
-
-    Each result needs ``image_id`` (an id of ``images``), ``category_id`` (an id of
-    ``categories``, not a model's 0-based index), ``score`` and ``bbox`` ``[x, y, w, h]``
-    (filled from the mask when absent); ``segmentation`` (compressed RLE of the image's size)
-    is required when ``need_masks``. An empty list is a valid result (a model with no
-    detections). Raises :class:`UserError` naming the file, the entry and the field.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"{path}: missing (expected the results.json `clutterkit predict` "
-                           "writes)")
-    results = read_json(path)
-    if not isinstance(results, list):
-        raise DatasetError(f"{path}: expected a JSON list of detections, got "
-                           f"{type(results).__name__}")
-    image_ids = {img["id"] for img in images}
-    sizes = {img["id"]: (img["height"], img["width"]) for img in images}
-    cat_ids = {c["id"] for c in categories}
-    for k, det in enumerate(results):
-        if not isinstance(det, dict):
-            raise DatasetError(f"{path}: entry {k} is not an object")
-        for key in ("image_id", "category_id", "score"):
-            if key not in det:
-                raise DatasetError(f"{path}: entry {k} has no {key!r}")
-        if det["image_id"] not in image_ids:
-            raise DatasetError(
-                f"{path}: entry {k} has image_id {det['image_id']!r}, which is not an image of "
-                f"the GT split ({len(image_ids)} images); predict on the same --data and --split")
-        if det["category_id"] not in cat_ids:
-            raise DatasetError(
-                f"{path}: entry {k} has category_id {det['category_id']!r}; the dataset's thing "
-                f"categories are {sorted(cat_ids)} (use the dataset's ids, not 0-based indices)")
-        seg = det.get("segmentation")
-        if seg is None and need_masks:
-            raise DatasetError(f"{path}: entry {k} has no 'segmentation' (compressed RLE); "
-                               "write masks with clutterkit predict")
-        if seg is not None:
-            if not isinstance(seg, dict) or not isinstance(seg.get("counts"), (str, bytes)):
-                raise DatasetError(f"{path}: entry {k} segmentation is not compressed RLE "
-                                   "({'size': [H, W], 'counts': str})")
-            if tuple(seg.get("size", ())) != sizes[det["image_id"]]:
-                raise DatasetError(f"{path}: entry {k} mask size {seg.get('size')} differs "
-                                   f"from image {det['image_id']}'s {list(sizes[det['image_id']])}")
-        if "bbox" not in det:
-            if seg is None:
-                raise DatasetError(f"{path}: entry {k} has neither 'bbox' nor 'segmentation'")
-            det["bbox"] = rle_bbox(seg)
-    return results
 
 
 # ----------------------------------------------------------------------------- reader

@@ -51,7 +51,12 @@ def merge(inputs: list[Path], out: Path,
     extra = {} if same else {"merged_from": [
         {"path": str(d), "seed": m.get("seed"), "config": m.get("config")}
         for d, m in zip(inputs, manifests, strict=True)]}
-    keep = {k: first[k] for k in ("split_ratios",) if k in first and same}
+    # Dataset-level records (split_ratios, a generator's manifest_fields such as the plants'
+    # `sources` or the YCB `objects`) survive when every input has the same value; what a
+    # shard says about itself does not.
+    standard = set(make_manifest("", None, None, [], {})) | {"shard", "num_total", "merged_from"}
+    keep = {k: v for k, v in first.items()
+            if k not in standard and same and all(m.get(k) == v for m in manifests)}
     manifest = make_manifest(first["generator"], first.get("config") if same else None,
                              first.get("seed") if same else None, first["categories"], counts,
                              created=first["created"], **keep, **extra)

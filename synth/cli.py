@@ -110,15 +110,18 @@ def plants_command(
     config: Path | None = CONFIG, set_: list[str] = set_option(SET_EXAMPLES["plants"]),
     shard: str | None = SHARD, resume: bool = RESUME, overwrite: bool = OVERWRITE,
     quiet: bool = QUIET, backend: str = BACKEND, address: str | None = ADDRESS,
-    source: str | None = typer.Option(None, "--source", metavar="coco:FILE|labelme:DIR",
-                                      help="Instances from annotated real images (default: "
-                                      "built-in procedural cuttings)."),
+    source: list[str] = typer.Option([], "--source", metavar="coco:FILE|labelme:DIR",
+                                     help="Instances from annotated real images, repeatable "
+                                     "(default: built-in procedural cuttings). --set "
+                                     "source_labels=keep keeps their labels as categories; "
+                                     "--set source_categories=[a,b] picks labels."),
     backgrounds: Path | None = typer.Option(None, "--backgrounds", help="Folder of empty "
                                             "flat-surface images (default: procedural)."),
 ) -> None:
     run_generator("plants", out=out, num=num, seed=seed, workers=workers, config=config,
                   sets=set_, shard=shard, resume=resume, overwrite=overwrite, quiet=quiet,
-                  backend=backend, address=address, source=source, backgrounds=backgrounds)
+                  backend=backend, address=address, source=(source[0] if len(source) == 1 else source) or None,
+                  backgrounds=backgrounds)
 
 
 def _add_plain_generator(name: str) -> None:

@@ -319,6 +319,10 @@ class CucumberGenerator:
     def categories(self) -> list[dict]:
         return [dict(c) for c in CATEGORIES]
 
+    def manifest_fields(self) -> dict:
+        """No dataset-level records beyond the config (see the runner's ``Generator``)."""
+        return {}
+
     def plan(self, num: int, seed: int) -> list[dict]:
         """No dataset-level decisions: every image is drawn from its own rng."""
         return [{} for _ in range(num)]

@@ -78,6 +78,10 @@ class Generator(Protocol):
     def generate(self, index: int, rng, plan: dict) -> Sample:
         """Make image ``index`` from ``rng`` (``default_rng([seed, index])``) and its plan."""
 
+    def manifest_fields(self) -> dict:
+        """Dataset-level records for ``dataset.json`` beside the config (e.g. the plants'
+        ``sources``, the YCB ``objects``); JSON-able, ``{}`` when there are none."""
+
 
 @dataclass
 class RunOptions:
@@ -428,6 +432,7 @@ def _generate(generator: Generator, options: RunOptions, out: Path, *, claim_sta
     flagged = sorted(set(flagged) | _flags_of(out, [i for i in indices if i in done]))
     counts = {s: sum(1 for i in indices if splits[i] == s) for s in SPLITS}
     extra = {"shard": shard_text, "num_total": options.num} if shard_text else {}
+    extra.update(generator.manifest_fields())
     manifest = make_manifest(generator.name, config, options.seed, generator.categories(),
                              counts, created=created, split_ratios=list(options.split_ratios),
                              **extra)

@@ -205,6 +205,7 @@ class Interrupted:
         self.inner, self.stop = build_generator(None, SETS), stop
         self.name, self.config = self.inner.name, self.inner.config
         self.categories, self.plan = self.inner.categories, self.inner.plan
+        self.manifest_fields = self.inner.manifest_fields
 
     def generate(self, index, rng, plan):
         if index == self.stop:

@@ -95,3 +95,4 @@ def test_validate_and_shard_errors(tmp_path):
     assert result.exit_code == 2 and "not a clutterkit dataset" in error_line(result)
     result = invoke("synth", "plants", "--out", tmp_path / "d", "--shard", "3/2", "--quiet")
     assert result.exit_code == 2 and "1 <= k <= N" in error_line(result)
+

@@ -86,6 +86,7 @@ SLOW_DRIVER = textwrap.dedent("""
         def __init__(self, inner):
             self.inner, self.name, self.config = inner, inner.name, inner.config
             self.categories, self.plan = inner.categories, inner.plan
+            self.manifest_fields = inner.manifest_fields
 
         def generate(self, index, rng, plan):
             time.sleep(0.3)
@@ -128,6 +129,7 @@ class DiesOnce:
         self.inner, self.marker = build_plants(None, PLANT_SETS), marker
         self.name, self.config = self.inner.name, self.inner.config
         self.categories, self.plan = self.inner.categories, self.inner.plan
+        self.manifest_fields = self.inner.manifest_fields
 
     def generate(self, index, rng, plan):
         if index == 3 and not self.marker.exists():

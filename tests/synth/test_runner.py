@@ -50,6 +50,7 @@ def test_interrupted_run_resumed_equals_one_run(tmp_path):
             self.inner = build_generator(None, SETS)
             self.name, self.config = self.inner.name, self.inner.config
             self.categories, self.plan = self.inner.categories, self.inner.plan
+            self.manifest_fields = self.inner.manifest_fields
 
         def generate(self, index, rng, plan):
             if index == 6:

@@ -264,7 +264,8 @@ def test_provenance_and_card_for_sourced_data(tmp_path, labelme_folder):
     assert [(s["format"], s["instances"], s["images"]) for s in sources] == [
         ("labelme", 7, 2), ("coco", 3, 1)]
     assert sources[1]["skipped"] == {"iscrowd": 1, "no segmentation": 1}
-    manifest = {**read_manifest(tmp_path / "d"), **gen.manifest_fields()}
+    manifest = read_manifest(tmp_path / "d")
+    assert manifest["sources"] == sources  # the runner records the generator's fields
     stats = CardStats(manifest)
     ds = Dataset(tmp_path / "d")
     for split in ds.splits():
@@ -281,10 +282,8 @@ def test_provenance_and_card_for_sourced_data(tmp_path, labelme_folder):
     assert f"| instances | coco | `{coco_path}` | 1 | 3 | `iscrowd` 1, `no segmentation` 1 |" in card
     chosen = {**manifest, "config": {**manifest["config"], "card": {"license": "cc0-1.0"}}}
     assert "license: cc0-1.0" in render_card(chosen, stats)
-    # The card the runner wrote (manifest without `sources`) names the sources from the config.
     written = (tmp_path / "d" / "card.md").read_text()
-    assert "license: other" in written and f"`{coco_path}`" in written
-    assert "Built-in instances" not in written
+    assert written == card
 
 
 def test_windows_image_path_and_distractor_source(tmp_path, labelme_folder):
@@ -302,3 +301,19 @@ def test_windows_image_path_and_distractor_source(tmp_path, labelme_folder):
     s = gen.generate(0, np.random.default_rng([0, 0]), gen.plan(1, 0)[0])
     assert 1 <= s.fields["distractors"] <= 2
     assert all(i.fields.get("source") is None for i in s.instances)  # not annotated
+
+
+def test_cli_source_is_repeatable(tmp_path, labelme_folder):
+    from typer.testing import CliRunner
+
+    from clutterkit.cli import app
+
+    folder, _ = labelme_folder
+    coco_path, _ = coco_file(tmp_path / "coco")
+    result = CliRunner().invoke(app, [
+        "synth", "plants", "--out", str(tmp_path / "d"), "--num", "3", "--workers", "1",
+        "--quiet", "--set", "size=[128,128]", "--set", "instances=[2,4]",
+        "--source", f"labelme:{folder}", "--source", f"coco:{coco_path}"])
+    assert result.exit_code == 0, result.output
+    sources = read_manifest(tmp_path / "d")["sources"]
+    assert [(s["format"], s["instances"]) for s in sources] == [("labelme", 7), ("coco", 3)]
