@@ -100,8 +100,9 @@ class OosConfig:
 class PlantsConfig:
     """Parameters of the plant-cutting compositor (seed 002, sections 3.1–3.2)."""
 
-    size: tuple[int, int] = (640, 640)
-    """Image ``[height, width]`` in pixels (the seed's AdaptIS input is 640 px, 4.1)."""
+    size: tuple[int, int] = field(default=(640, 640), metadata={"min": 16, "max": 8192})
+    """Image ``[height, width]`` in pixels (the seed's AdaptIS input is 640 px, 4.1); at
+    most 8192 a side, so a typo cannot ask for tens of GB per image."""
     instances: tuple[int, int] = (3, 8)
     """Instances per image, ``[min, max]``, Remains included."""
     remains_rate: float = field(default=0.15, metadata={"min": 0.0, "max": 1.0})

@@ -64,10 +64,10 @@ class PinholeCamera:
     class with where the camera goes.
     """
 
-    width: int = field(default=640, metadata={"min": 8})
-    """Image width in pixels."""
-    height: int = field(default=480, metadata={"min": 8})
-    """Image height in pixels."""
+    width: int = field(default=640, metadata={"min": 8, "max": 8192})
+    """Image width in pixels (at most 8192)."""
+    height: int = field(default=480, metadata={"min": 8, "max": 8192})
+    """Image height in pixels (at most 8192)."""
     fx: float = field(default=615.0, metadata={"min": 1e-3})
     """Focal length along x in pixels (RealSense D435 colour at 640×480 ≈ 615)."""
     fy: float = field(default=615.0, metadata={"min": 1e-3})

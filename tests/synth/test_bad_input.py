@@ -167,10 +167,17 @@ def test_synth_overwrite_keeps_a_users_file_in_a_dataset_folder(work):
     (["--set", "splits=[8,1,.nan]"], ["splits"]),
     (["--bogus"], ["No such option"]),
     (["--resume", "--overwrite"], ["exclude each other"]),
+    (["--set", "size=[60000,60000]"], ["size[0]", "above its maximum 8192"]),
 ])
 def test_bad_flags_are_one_line_and_touch_nothing(tmp_path, flags, words):
     out = tmp_path / "d"
     refused(invoke("synth", "plants", "--out", out, *CLI_SETS, *flags), *words)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_huge_camera_is_one_line(tmp_path):
+    refused(invoke("synth", "ycb", "--out", tmp_path / "d", "--set", "camera.width=60000"),
+            "camera.width", "above its maximum 8192")
     assert list(tmp_path.iterdir()) == []
 
 
