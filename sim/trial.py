@@ -1,0 +1,294 @@
+"""One target-driven grasping trial: the state machine of seed 001 §3.4 (Algorithms 1–4).
+
+Each iteration: *recognition* (render the camera; the ``gt`` detector sees object k where at
+least ``min_pixels`` of it are visible, with confidence 1), then *grasping* (the ``gt``
+grasper: antipodal candidates inside the chosen object's visible mask, each tested on a copy
+of the object alone, :mod:`clutterkit.sim.labels`; the tested ones are the grasp set), then
+*analysis* (what reached which tray). States as Table 3.2: TargetGrasp when the target is
+seen; NonTargetGrasp otherwise, aimed at the seen non-target that hides most of the
+target's silhouette (the largest seen one when none does), placed in the non-target tray.
+
+Active segmentation (§3.3): the closed gripper goes round the object's bounding box padded
+by 17 px (at 640 px width; scaled to the camera), from its bottom-right corner, just above
+the table. It runs when no grasp is found for the aimed object, when the next grasp of a
+failed one collides with another object (Algorithm 4), and, for the target, when less than
+``push_visibility`` of it is visible (at most ``visibility_pushes`` times per trial).
+
+Failures, exactly Table 4.2 (:data:`FAILURES`). With the ``gt`` detector the confidence
+never drops, so "Detection Confidence Too Low" cannot occur. A trial that runs
+``max_iterations`` iterations without ending (grasps that hold but drop on the way, over
+and over) ends as "Failed To Find Grasp Point (> 3)".
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from clutterkit.sim.gripper import Gripper, GripperConfig
+from clutterkit.sim.labels import (
+    GraspCandidate,
+    LabelConfig,
+    execute_grasp,
+    grasp_candidates,
+    label_grasps,
+)
+from clutterkit.sim.world import GraspWorld, WorldConfig
+
+FAILURES = (
+    "Target in NonTargetTray",
+    "NonTarget in TargetTray",
+    "Failed To Find Grasp Point (> 3)",
+    "Detection Confidence Too Low (< 0.45)",
+    "Too Many Isolation Steps (> 10)",
+    "Target Out of Detection Area",
+)
+"""The failure reasons of Table 4.2, verbatim."""
+
+HOME = (0.0, 0.0, 0.68)  # tool point parked above the rays' start (0.6 m) and out of the way
+
+
+@dataclass
+class TrialConfig:
+    """Everything one trial needs besides the scenario and the seed."""
+
+    world: WorldConfig = field(default_factory=WorldConfig)
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    labels: LabelConfig = field(default_factory=LabelConfig)
+    min_pixels: int = field(default=30, metadata={"min": 1})
+    """The gt detector sees an object with at least this many visible pixels."""
+    push_visibility: float = field(default=0.15, metadata={"min": 0.0, "max": 1.0})
+    """Push around the target when less than this fraction of it is visible."""
+    visibility_pushes: int = field(default=2, metadata={"min": 0})
+    """Most pushes per trial for low visibility alone."""
+    pad_px: float = field(default=17.0, metadata={"min": 0.0})
+    """Box padding of a segmentation step at 640 px image width (§3.3)."""
+    max_segmentation_steps: int = field(default=10, metadata={"min": 0})
+    """More segmentation steps than this fail the trial (Algorithm 1)."""
+    max_find_failures: int = field(default=3, metadata={"min": 0})
+    """More consecutive 'no grasp found' than this fail the trial (Algorithm 3)."""
+    max_iterations: int = field(default=30, metadata={"min": 1})
+    """Safety cap on iterations (module doc)."""
+    carry_height: float = field(default=0.3, metadata={"min": 0.05})
+    """Tool height while carrying to a tray, metres."""
+
+
+@dataclass
+class TrialResult:
+    """What a trial did: ``success`` (target in the target tray), ``failure`` (a
+    :data:`FAILURES` entry or None), ``visibility`` (visible / full-silhouette pixels of the
+    target after the scene was built), ``segmentation_moves``, ``grasp_attempts``,
+    ``states`` (per iteration), ``sim_steps`` and wall ``seconds``."""
+
+    scenario: str
+    index: int
+    target: str
+    objects: list[str]
+    success: bool
+    failure: str | None
+    visibility: float
+    segmentation_moves: int
+    grasp_attempts: int
+    states: list[str]
+    sim_steps: int
+    seconds: float
+
+    def to_dict(self) -> dict:
+        """Plain JSON-ready dict."""
+        return asdict(self)
+
+
+@dataclass
+class Seen:
+    """The gt detector's view: per object k, visible pixel count, visible and full masks."""
+
+    pixels: np.ndarray
+    visible: list[np.ndarray]
+    amodal: list[np.ndarray]
+    depth: np.ndarray
+
+
+def detect(world: GraspWorld, config: TrialConfig) -> Seen:
+    """Render and list what the camera sees (objects outside the area count as unseen)."""
+    result = world.render()
+    n = len(world.names)
+    visible = [result.instance_ids == k + 1 for k in range(n)]
+    pixels = np.array([int(m.sum()) if world.in_area(k) else 0 for k, m in enumerate(visible)])
+    pixels[pixels < config.min_pixels] = 0
+    return Seen(pixels, visible, result.amodal, result.depth)
+
+
+def visibility(seen: Seen, k: int) -> float:
+    """Visible fraction of object ``k``'s own silhouette (0 when unseen)."""
+    full = int(seen.amodal[k].sum())
+    return float(seen.pixels[k] / full) if full else 0.0
+
+
+def mask_points(world: GraspWorld, seen: Seen, k: int, count: int,
+                rng: np.random.Generator) -> np.ndarray:
+    """World x, y (P, 2) of up to ``count`` visible pixels of object ``k`` (drawn from
+    ``rng``), back-projected with the depth image."""
+    v, u = np.nonzero(seen.visible[k])
+    if len(u) > count:
+        pick = np.sort(rng.choice(len(u), count, replace=False))
+        u, v = u[pick], v[pick]
+    d = seen.depth[v, u].astype(float)
+    K, pose = world.K, world.cam_to_world
+    cam = np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], 1)
+    return (cam @ pose[:3, :3].T + pose[:3, 3])[:, :2]
+
+
+class Trial:
+    """The state machine of one trial in ``world`` (built already; target = object 0)."""
+
+    def __init__(self, world: GraspWorld, config: TrialConfig, rng: np.random.Generator):
+        self.world, self.config, self.rng = world, config, rng
+        physics = world.physics
+        self.gripper = Gripper(world.client, physics.step, physics.options.time_step,
+                               config.gripper, home=HOME)
+        self.seg_steps = 0
+        self.attempts = 0
+        self.states: list[str] = []
+
+    # ------------------------------------------------------------------ modules
+    def grasps_for(self, k: int, seen: Seen) -> tuple[list[GraspCandidate], bool]:
+        """The gt grasper: tested grasps on object ``k`` (best first) and whether any
+        candidate collided with another object."""
+        w, cfg = self.world, self.config
+        pts = mask_points(w, seen, k, cfg.labels.samples, self.rng)
+        handle = w.handles[k]
+        candidates = grasp_candidates(w.client, handle, pts, w.com(k), cfg.gripper,
+                                      cfg.labels, ignore=(self.gripper.body,))
+        body = w.body(w.names[k])
+        labels = label_grasps(body, w.physics.pose(handle), candidates, w.physics.shapes,
+                              cfg.gripper, cfg.labels)
+        return labels, any(c.collides for c in candidates)
+
+    def segmentation_step(self, mask: np.ndarray) -> None:
+        """§3.3: the closed gripper round the padded box of ``mask`` (H, W bool)."""
+        w, g = self.world, self.gripper
+        v, u = np.nonzero(mask)
+        pad = self.config.pad_px * w.config.camera.width / 640.0
+        u0, u1, v0, v1 = u.min() - pad, u.max() + pad, v.min() - pad, v.max() + pad
+        z = self.config.gripper.tip_offset + 0.008
+        corners = w.pixel_to_world(np.array([u1, u0, u0, u1, u1]), np.array([v1, v1, v0, v0, v1]),
+                                   z=z)
+        g.close(steps=30)
+        g.move(corners[0] + [0.0, 0.0, 0.15], yaw=0.0)
+        g.move(corners[0], speed=0.15)
+        for corner in corners[1:]:
+            g.move(corner, speed=0.1)
+        g.move(corners[-1] + [0.0, 0.0, 0.15])
+        g.teleport(HOME)
+        w.settle(400)
+        self.seg_steps += 1
+
+    def pick_and_place(self, grasp: GraspCandidate, k: int, tray: float) -> bool:
+        """Grasp object ``k`` with ``grasp``, lift, carry to the tray on side ``tray`` (±1)
+        and let go; True when the grasp held object ``k`` at carrying height."""
+        w, g, cfg = self.world, self.gripper, self.config
+        self.attempts += 1
+        execute_grasp(g, grasp)
+        lift = grasp.centre.copy()
+        lift[2] = cfg.carry_height
+        g.move(lift, speed=0.2)
+        held = g.holds(w.handles[k])
+        if held:
+            over = np.array([tray * w.config.tray_x, 0.0, cfg.carry_height])
+            g.move(over, speed=0.25)
+            g.move(over - [0.0, 0.0, 0.12], speed=0.2)
+        g.open(steps=60)
+        g.move(g.position + [0.0, 0.0, 0.1])
+        g.teleport(HOME)
+        w.settle(400)
+        return held
+
+    # ------------------------------------------------------------------ the loop
+    def _aim(self, seen: Seen) -> int | None:
+        """The object to grasp: the target when seen, else the seen non-target hiding
+        most of the target's silhouette, else the largest seen non-target; None: nothing."""
+        if seen.pixels[0] > 0:
+            return 0
+        target_full = seen.amodal[0]
+        cover = [int((seen.visible[k] & target_full).sum()) if seen.pixels[k] else -1
+                 for k in range(len(seen.pixels))]
+        cover[0] = -1
+        if max(cover) > 0:
+            return int(np.argmax(cover))
+        if seen.pixels[1:].max(initial=0) > 0:
+            return int(np.argmax(seen.pixels[1:]) + 1)
+        return None
+
+    def run(self) -> tuple[bool, str | None, float]:
+        """Run to success or a failure; (success, failure reason or None, visibility of the
+        target in the first view)."""
+        w, cfg = self.world, self.config
+        gidx, find_failures, low_vis_pushes = 0, 0, 0
+        first_visibility = None
+        for _ in range(cfg.max_iterations):
+            if not w.in_area(0) and w.in_tray(0) == 0:
+                return False, FAILURES[5], first_visibility or 0.0
+            if self.seg_steps > cfg.max_segmentation_steps:
+                return False, FAILURES[4], first_visibility or 0.0
+            seen = detect(w, cfg)
+            if first_visibility is None:
+                first_visibility = visibility(seen, 0)
+            k = self._aim(seen)
+            if k is None:  # NothingFound: nothing left to see, and the target is not seen
+                return False, FAILURES[5], first_visibility
+            state = "TargetGrasp" if k == 0 else "NonTargetGrasp"
+            self.states.append(state)
+            if (k == 0 and visibility(seen, 0) < cfg.push_visibility
+                    and low_vis_pushes < cfg.visibility_pushes):
+                low_vis_pushes += 1
+                self.segmentation_step(seen.visible[0])
+                continue
+            grasps, collided = self.grasps_for(k, seen)
+            if not grasps or gidx >= len(grasps):
+                find_failures += 1
+                gidx = 0
+                if find_failures > cfg.max_find_failures:
+                    return False, FAILURES[2], first_visibility
+                self.segmentation_step(seen.visible[k])
+                continue
+            find_failures = 0
+            tray = 1.0 if k == 0 else -1.0
+            held = self.pick_and_place(grasps[gidx], k, tray)
+            if held:
+                gidx = 0
+            elif collided:  # Algorithm 4: the next grasp collides: isolate the object
+                self.segmentation_step(seen.visible[k])
+                gidx = 0
+            else:
+                gidx += 1
+            outcome = self._analyse(k)
+            if outcome is not None:
+                return outcome[0], outcome[1], first_visibility
+        return False, FAILURES[2], first_visibility or 0.0
+
+    def _analyse(self, k: int) -> tuple[bool, str | None] | None:
+        """Algorithm 4's destination checks: (success, reason) when the trial ends."""
+        w = self.world
+        trays = [w.in_tray(j) for j in range(len(w.names))]
+        if trays[0] < 0:
+            return False, FAILURES[0]
+        if k == 0 and any(t > 0 for t in trays[1:]):
+            return False, FAILURES[1]
+        if trays[0] > 0:
+            return True, None
+        return None
+
+
+def run_trial(world: GraspWorld, scenario: str, index: int, target: str,
+              config: TrialConfig, rng: np.random.Generator) -> TrialResult:
+    """Build ``scenario`` around ``target`` in the empty ``world`` and run one trial.
+    Draws from ``rng``: the scene, then the grasp sample points."""
+    start = time.perf_counter()
+    world.build(scenario, target, rng)
+    trial = Trial(world, config, rng)
+    success, failure, vis = trial.run()
+    return TrialResult(scenario, index, target, list(world.names), success, failure,
+                       round(vis, 4), trial.seg_steps, trial.attempts, trial.states,
+                       world.physics.steps, round(time.perf_counter() - start, 3))
