@@ -1,0 +1,1 @@
+"""clutterkit.experiment: the source works' headline experiments, one command each."""

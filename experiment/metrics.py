@@ -1,0 +1,165 @@
+"""Numbers of an experiment's targets: the metric expressions of recipes, evaluated.
+
+A target is an arm (its evaluation ``X/eval/<arm>/metrics.json`` and its detection score)
+or a grasps entry (its rectangle-metric grid and CIP timing, ``X/scores/<name>.json``).
+:func:`metric_value` evaluates one expression of :mod:`clutterkit.experiment.recipe` on
+them; a number the data cannot give (no complex-occlusion test image, no grab lines) is
+None, never a made-up 0.
+
+:func:`detection_score` is the thesis's object-detection test (``001_3a30fc69cbf3b219.txt``
+§4.6, Table 4.4): every GT instance of the test split is one test; it is *correct* when a
+detection scoring at least the confidence (0.8) has its category and mask IoU ≥ 0.5 with it,
+an *empty prediction* when its image has no detection at that confidence, else *wrongly
+predicted*; performance = correct / instances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from clutterkit.experiment.recipe import parse_metric
+
+
+@dataclass
+class Target:
+    """What the metrics of one target are read from (any part may be missing)."""
+
+    evaluation: dict | None = None
+    """``metrics.json`` of ``clutterkit evaluate`` (arms)."""
+    detection: dict | None = None
+    """:func:`detection_score` of the arm's predictions."""
+    grasps: dict | None = None
+    """``{"grid": rectangle_metric_grid, "timing": CIP timing}`` (grasps entries)."""
+    extra: dict = field(default_factory=dict)
+
+
+def detection_score(gt: dict, results: list[dict], confidence: float,
+                    min_iou: float = 0.5) -> dict:
+    """Seed 001 Table 4.4 counts over the GT instances of a COCO instances dict ``gt``.
+
+    ``results``: COCO results with RLE ``segmentation`` and ``score``. Returns
+    ``{"instances", "correct", "wrong", "empty", "performance", "confidence"}``
+    (performance = correct / instances, None without instances).
+    """
+    from pycocotools import mask as mask_utils
+
+    from clutterkit.masks import rle_bytes
+
+    by_image: dict[int, list[dict]] = {}
+    for res in results:
+        if float(res.get("score", 0.0)) >= confidence:
+            by_image.setdefault(int(res["image_id"]), []).append(res)
+    counts = {"instances": 0, "correct": 0, "wrong": 0, "empty": 0}
+    for ann in gt["annotations"]:
+        if ann.get("iscrowd", 0):
+            continue
+        counts["instances"] += 1
+        dets = by_image.get(int(ann["image_id"]), [])
+        if not dets:
+            counts["empty"] += 1
+            continue
+        ious = np.asarray(mask_utils.iou([rle_bytes(d["segmentation"]) for d in dets],
+                                         [rle_bytes(ann["segmentation"])], [0]),
+                          np.float64).reshape(-1)
+        hit = any(iou >= min_iou and int(d["category_id"]) == int(ann["category_id"])
+                  for d, iou in zip(dets, ious, strict=True))
+        counts["correct" if hit else "wrong"] += 1
+    n = counts["instances"]
+    return {**counts, "performance": counts["correct"] / n if n else None,
+            "confidence": confidence, "min_iou": min_iou}
+
+
+def _dig(tree, *keys):
+    """``tree[k1][k2]…`` or None where any level is missing."""
+    for key in keys:
+        if not isinstance(tree, dict) or key not in tree:
+            return None
+        tree = tree[key]
+    return tree
+
+
+def _panoptic(ev: dict, name: str, args: list[str]):
+    pq = _dig(ev, "panoptic")
+    if not pq or not pq.get("applicable", True):
+        return None
+    level = args[0]
+    block = pq.get("overall") if level == "all" else _dig(pq, "by_occlusion", level)
+    if block is None:
+        return None
+    if len(args) == 1:
+        return _dig(block, "things", name)
+    for entry in (block.get("per_class") or {}).values():
+        if entry.get("name") == args[1]:
+            return entry.get(name)
+    return None
+
+
+def _grid_cell(grid: dict | None, iou: float, angle: float):
+    if not grid:
+        return None
+    for i, t in enumerate(grid["iou_thresholds"]):
+        for j, a in enumerate(grid["angle_thresholds_deg"]):
+            if abs(t - iou) < 1e-9 and abs(a - angle) < 1e-9:
+                return grid["accuracy"][i][j]
+    return None
+
+
+def _grab(ev: dict, *keys):
+    grab = _dig(ev, "grab_lines")
+    if not grab or not grab.get("applicable"):
+        return None
+    return _dig(grab, "references", "annotation", *keys)
+
+
+def raw_metric(target: Target, name: str, args: list[str]):
+    """The value of metric ``name`` with ``args`` on ``target`` (None when not available)."""
+    ev = target.evaluation or {}
+    quality = _dig(ev, "quality") or {}
+    applicable = quality.get("applicable", True)
+    if name == "mask_ap":
+        return _dig(ev, "ap", "segm", "overall", "ap", f"{float(args[0]):.2f}")
+    if name in ("mask_mean_050", "mask_mean_080"):
+        return _dig(ev, "ap", "segm", "overall", name[5:])
+    if name == "mask_iou_mean":
+        return _dig(quality, "iou_matched", "mean") if applicable else None
+    if name == "mask_iou_std":
+        return _dig(quality, "iou_matched", "std") if applicable else None
+    if name == "continuity":
+        return _dig(quality, "continuity", "pred_ratio") if applicable else None
+    if name == "fps":
+        return quality.get("fps")
+    if name.startswith("grab_"):
+        field_ = {"grab_position_mean": ("position_px", "mean"),
+                  "grab_position_std": ("position_px", "std"),
+                  "grab_angle_mean": ("angle_deg", "mean"),
+                  "grab_angle_std": ("angle_deg", "std"),
+                  "grab_below_10px": ("share_position_below_px", "share")}[name]
+        return _grab(ev, *field_)
+    if name in ("pq", "sq", "rq"):
+        return _panoptic(ev, name, args)
+    if name == "oos":
+        variant, level = args
+        occ = _dig(ev, "occlusion") or {}
+        block = occ.get("all_images") if level == "all" else _dig(occ, "by_occlusion", level,
+                                                                    "all_images")
+        return _dig(block, variant)
+    if name == "detection":
+        return _dig(target.detection, args[0])
+    if name == "grasp":
+        return _grid_cell(_dig(target.grasps, "grid"), float(args[0]), float(args[1]))
+    if name == "grasp_ms_per_image":
+        return _dig(target.grasps, "timing", "ms_per_image")
+    raise KeyError(name)
+
+
+def metric_value(target: Target | None, expr: str, where: str = "metric") -> float | None:
+    """Evaluate metric expression ``expr`` (``name[:args][*factor]``) on ``target``."""
+    name, args, factor = parse_metric(expr, where)
+    if target is None:
+        return None
+    value = raw_metric(target, name, args)
+    if value is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return float(value) * factor

@@ -1,0 +1,406 @@
+"""The experiment recipe: a typed YAML schema of datasets, arms, grasps, claims and seed tables.
+
+A recipe (``configs/experiments/<name>.yaml`` or a user's file) is read into :class:`Recipe`
+by :func:`load_recipe` through :func:`clutterkit.config.build`, so an unknown key, a wrong
+type or an out-of-range value is a one-line :class:`~clutterkit.errors.UserError` naming the
+key. ``--set`` overrides address list items by their ``name`` (or index):
+``--set arms.YRGB.cpu.steps=500``, ``--set datasets.cucumbers.smoke.num=6``.
+
+Scales: every dataset and arm carries one :class:`DatasetScale` / :class:`ArmScale` per
+scale (``smoke``, ``cpu``, ``paper``); the scale's overrides come after the spec's own, so
+a scale only states what differs (image size, counts, steps).
+
+Metric expressions (claims and seed-table columns) are ``name[:arg[:arg]][*factor]``, e.g.
+``mask_mean_050``, ``mask_ap:0.75``, ``pq:complex``, ``pq:normal:Target Cutting*100``,
+``grasp:0.5:30*100``, ``detection:performance*100``; :data:`METRIC_ARGS` lists the names
+and how many arguments each takes (:mod:`clutterkit.experiment.metrics` computes them).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from clutterkit.config import build, load_yaml, parse_set
+from clutterkit.errors import UserError
+
+SCALES = ("smoke", "cpu", "paper")
+"""``--scale``: seconds per stage (tests), ≤ 30 min per experiment on 2 CPU cores, the seed's."""
+
+METRIC_ARGS: dict[str, tuple[int, int]] = {
+    "mask_ap": (1, 1),          # mask AP at one IoU threshold (seed 000 Table 1 columns)
+    "mask_mean_050": (0, 0),    # mean mask AP over IoU 0.50:0.95 (000 Table 1 "Mean@0.50")
+    "mask_mean_080": (0, 0),    # mean mask AP over IoU 0.80:0.95 ("Mean@0.80")
+    "mask_iou_mean": (0, 0),    # mean per-GT mask IoU of matched GT (000 Table 2)
+    "mask_iou_std": (0, 0),
+    "continuity": (0, 0),       # share of predicted masks in one piece (000 Table 2)
+    "fps": (0, 0),              # images per second of `clutterkit predict` (timing)
+    "grab_position_mean": (0, 0),  # grab-line position error, px (000 Table 3)
+    "grab_position_std": (0, 0),
+    "grab_angle_mean": (0, 0),     # grab-line angle error, degrees
+    "grab_angle_std": (0, 0),
+    "grab_below_10px": (0, 0),     # share of position errors < 10 px (000 §3.3.2)
+    "pq": (1, 2), "sq": (1, 2), "rq": (1, 2),  # level normal|complex|all [, class name]
+    "oos": (2, 2),              # variant bbox|convex|amodal, level normal|complex|all
+    "detection": (1, 1),        # performance|correct|wrong|empty|instances (001 Table 4.4)
+    "grasp": (2, 2),            # rectangle metric at IoU, angle° (002 Table 3)
+    "grasp_ms_per_image": (0, 0),  # CIP runtime (timing)
+}
+"""Metric names of an expression and their (min, max) argument counts."""
+
+TIMING_METRICS = ("fps", "grasp_ms_per_image")
+"""Metrics measured with a clock: not reproducible bit for bit between two runs."""
+
+
+def parse_metric(expr: str, where: str) -> tuple[str, list[str], float]:
+    """``"pq:normal:Target Cutting*100"`` → ``("pq", ["normal", "Target Cutting"], 100.0)``."""
+    text, factor = expr, 1.0
+    if "*" in expr:
+        text, raw = expr.rsplit("*", 1)
+        try:
+            factor = float(raw)
+        except ValueError:
+            raise UserError(f"{where}: metric {expr!r}: factor {raw!r} is not a number") from None
+    name, *args = [p.strip() for p in text.split(":")]
+    if name not in METRIC_ARGS:
+        import difflib
+
+        close = difflib.get_close_matches(name, list(METRIC_ARGS), n=1)
+        hint = f"; did you mean {close[0]}?" if close else ""
+        raise UserError(f"{where}: unknown metric {name!r}{hint} (valid: "
+                        f"{', '.join(METRIC_ARGS)})")
+    low, high = METRIC_ARGS[name]
+    if not low <= len(args) <= high:
+        raise UserError(f"{where}: metric {name!r} takes {low}–{high} ':' arguments, got "
+                        f"{len(args)} in {expr!r}")
+    return name, args, factor
+
+
+@dataclass
+class DatasetScale:
+    """A dataset at one scale."""
+
+    num: int = field(default=4, metadata={"min": 1})
+    """Images to generate (over all splits)."""
+    overrides: list[str] = field(default_factory=list)
+    """``key=value`` generator overrides for this scale (after the dataset's own)."""
+
+
+@dataclass
+class DatasetSpec:
+    """A dataset the experiment makes with ``clutterkit synth <generator>``."""
+
+    name: str = ""
+    """Folder name under ``X/data/`` and how arms refer to it."""
+    generator: str = field(default="plants", metadata={"choices": ("plants", "cucumbers", "ycb")})
+    """The generator (``clutterkit synth <generator>``)."""
+    seed: int = field(default=0, metadata={"min": 0})
+    """Master seed of the dataset."""
+    config: str | None = None
+    """A generator config YAML (path relative to the recipe's folder or the repository)."""
+    overrides: list[str] = field(default_factory=list)
+    """``key=value`` generator overrides at every scale."""
+    smoke: DatasetScale = field(default_factory=DatasetScale)
+    cpu: DatasetScale = field(default_factory=lambda: DatasetScale(num=200))
+    paper: DatasetScale = field(default_factory=lambda: DatasetScale(num=1000))
+
+
+@dataclass
+class ArmScale:
+    """An arm's training at one scale."""
+
+    steps: int = field(default=2, metadata={"min": 1})
+    """Training steps (``max_steps``)."""
+    overrides: list[str] = field(default_factory=list)
+    """``key=value`` training overrides for this scale (after the arm's own)."""
+
+
+@dataclass
+class ArmSpec:
+    """One trained model: ``clutterkit train <model> --data X/data/<data>``, then predicted
+    and evaluated on ``test``'s ``split``."""
+
+    name: str = ""
+    """Row name (e.g. YRGBD) and folder name under ``X/runs``, ``X/pred``, ``X/eval``."""
+    model: str = field(default="maskrcnn", metadata={"choices": ("maskrcnn", "yolact", "adaptis")})
+    data: str = ""
+    """Training dataset (a ``datasets`` name)."""
+    input: str = field(default="rgb", metadata={"choices": ("rgb", "fused", "depth", "rgbd")})
+    """Input channels (``--input``)."""
+    preset: str | None = None
+    """Training config YAML, e.g. ``configs/train/yolact_tiny.yaml``."""
+    overrides: list[str] = field(default_factory=list)
+    """``key=value`` training overrides at every scale."""
+    weights_from: str | None = None
+    """Start from this other arm's last checkpoint (e.g. AdaptIS stage 2 from stage 1)."""
+    test: str | None = None
+    """Dataset to predict and evaluate on (default: ``data``)."""
+    split: str = field(default="test", metadata={"choices": ("train", "val", "test")})
+    """Split of ``test`` to predict and evaluate."""
+    evaluate: bool = True
+    """Predict and evaluate this arm (off for an intermediate stage such as AdaptIS stage 1)."""
+    smoke: ArmScale = field(default_factory=ArmScale)
+    cpu: ArmScale = field(default_factory=lambda: ArmScale(steps=300))
+    paper: ArmScale = field(default_factory=lambda: ArmScale(steps=20000))
+
+
+@dataclass
+class GraspSpec:
+    """CIP stem grasps (``clutterkit grasp plants``) on GT or an arm's predicted masks."""
+
+    name: str = ""
+    """Folder name under ``X/grasps/`` and the target name of claims."""
+    data: str = ""
+    """Plant dataset (a ``datasets`` name)."""
+    split: str = field(default="test", metadata={"choices": ("train", "val", "test")})
+    masks: str = "gt"
+    """``gt`` (the dataset's masks) or an arm name (that arm's predicted masks)."""
+    match_iou: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
+    """Mask IoU a predicted mask needs to be matched to a GT cutting."""
+    overrides: list[str] = field(default_factory=list)
+    """``key=value`` CIP config overrides (:class:`clutterkit.grasp.cip_config.CIPConfig`)."""
+
+
+@dataclass
+class Operand:
+    """One number of a claim: ``metric`` of ``target`` (an arm or a grasps name)."""
+
+    target: str = ""
+    metric: str = ""
+
+
+@dataclass
+class ClaimSpec:
+    """A claim of the source work and the rule that decides whether ours reproduces it.
+
+    ``kind``: ``difference`` (a − b has the seed's sign), ``ratio`` (a / b is on the seed's
+    side of 1), ``close`` (|a − b| ≤ ``tolerance``), ``at_least`` (a ≥ seed_a − ``tolerance``).
+    """
+
+    id: str = ""
+    statement: str = ""
+    """The claim in words, e.g. "F-RGBD beats RGB for YOLACT++"."""
+    source: str = ""
+    """Where the seed states it, e.g. "000 Table 1"."""
+    kind: str = field(default="difference",
+                      metadata={"choices": ("difference", "ratio", "close", "at_least")})
+    a: Operand = field(default_factory=Operand)
+    b: Operand | None = None
+    seed_a: float = 0.0
+    """The seed's value of ``a`` (in the metric expression's units)."""
+    seed_b: float | None = None
+    """The seed's value of ``b``."""
+    tolerance: float = field(default=0.0, metadata={"min": 0.0})
+
+
+@dataclass
+class SeedRow:
+    """One row of a seed table: the seed's values and, when we have it, our target."""
+
+    label: str = ""
+    values: list[float | None] = field(default_factory=list)
+    """The seed's numbers as printed (None: a cell the seed leaves empty)."""
+    target: str | None = None
+    """Our arm or grasps name for this row (None: a row we do not reproduce, e.g. COCO)."""
+    metrics: list[str] | None = None
+    """Metric expressions of this row's cells (default: the table's ``metrics``)."""
+
+
+@dataclass
+class SeedTable:
+    """A table of the source work, transcribed, with the metric of each column."""
+
+    id: str = ""
+    caption: str = ""
+    source: str = ""
+    """Table/section of the seed, e.g. "002_5fee67a01e17e683.txt Table 2"."""
+    header: list[str] = field(default_factory=list)
+    """Column names (after the row label)."""
+    metrics: list[str] = field(default_factory=list)
+    """Metric expression per column (rows may override)."""
+    digits: int = field(default=4, metadata={"min": 0, "max": 8})
+    rows: list[SeedRow] = field(default_factory=list)
+
+
+@dataclass
+class Recipe:
+    """An experiment: datasets → arms (train, predict, evaluate) → grasps → claims → report."""
+
+    name: str = ""
+    title: str = ""
+    seed_work: str = ""
+    """The source work's file in ``seeds/``."""
+    summary: str = ""
+    """What the experiment measures, in a few sentences (goes into the report)."""
+    device: str = field(default="auto", metadata={"choices": ("auto", "cpu", "cuda")})
+    detection_confidence: float = field(default=0.8, metadata={"min": 0.0, "max": 1.0})
+    """Confidence a detection needs in the ``detection`` metric (001 §4.6: 0.8)."""
+    scale_notes: dict = field(default_factory=dict)
+    """Per scale, a sentence for the report (e.g. paper: the expected GPU time)."""
+    datasets: list[DatasetSpec] = field(default_factory=list)
+    arms: list[ArmSpec] = field(default_factory=list)
+    grasps: list[GraspSpec] = field(default_factory=list)
+    claims: list[ClaimSpec] = field(default_factory=list)
+    seed_tables: list[SeedTable] = field(default_factory=list)
+
+    def check(self) -> None:
+        """Names unique and references resolvable; metric expressions parse."""
+        for kind, items in (("datasets", self.datasets), ("arms", self.arms),
+                            ("grasps", self.grasps), ("claims", self.claims)):
+            names = [getattr(i, "name", None) or getattr(i, "id", "") for i in items]
+            if any(not n or "/" in n or n.startswith(".") for n in names):
+                raise UserError(f"recipe {self.name!r}: every item of {kind} needs a plain "
+                                "name (no '/', not starting with '.')")
+            if len(set(names)) != len(names):
+                raise UserError(f"recipe {self.name!r}: {kind} names repeat: {names}")
+        data = {d.name for d in self.datasets}
+        arms = {a.name: a for a in self.arms}
+        targets = set(arms) | {g.name for g in self.grasps}
+        if len(targets) != len(arms) + len(self.grasps):
+            raise UserError(f"recipe {self.name!r}: an arm and a grasps entry share a name")
+        for i, arm in enumerate(self.arms):
+            for ref in (arm.data, arm.test or arm.data):
+                if ref not in data:
+                    raise UserError(f"arms.{arm.name}: dataset {ref!r} is not in datasets "
+                                    f"({', '.join(sorted(data))})")
+            if arm.weights_from is not None and arm.weights_from not in {a.name for a in
+                                                                          self.arms[:i]}:
+                raise UserError(f"arms.{arm.name}.weights_from: {arm.weights_from!r} is not an "
+                                "arm listed before it")
+        for g in self.grasps:
+            if g.data not in data:
+                raise UserError(f"grasps.{g.name}.data: {g.data!r} is not in datasets")
+            if g.masks != "gt" and (g.masks not in arms or not arms[g.masks].evaluate):
+                raise UserError(f"grasps.{g.name}.masks: {g.masks!r} is neither gt nor an "
+                                "evaluated arm")
+        for c in self.claims:
+            for side, op in (("a", c.a), ("b", c.b)):
+                if op is None:
+                    continue
+                if op.target not in targets:
+                    raise UserError(f"claims.{c.id}.{side}.target: {op.target!r} is not an arm "
+                                    "or grasps name")
+                parse_metric(op.metric, f"claims.{c.id}.{side}")
+            if c.kind != "at_least" and (c.b is None or c.seed_b is None):
+                raise UserError(f"claims.{c.id}: kind {c.kind} needs b and seed_b")
+            if c.kind == "ratio" and not c.seed_b:
+                raise UserError(f"claims.{c.id}: a ratio claim needs a non-zero seed_b")
+        for t in self.seed_tables:
+            for r in t.rows:
+                metrics = r.metrics if r.metrics is not None else t.metrics
+                if len(r.values) != len(t.header):
+                    raise UserError(f"seed_tables.{t.id}: row {r.label!r} has {len(r.values)} "
+                                    f"values for {len(t.header)} columns")
+                if r.target is not None:
+                    if r.target not in targets:
+                        raise UserError(f"seed_tables.{t.id}: row {r.label!r} target "
+                                        f"{r.target!r} is not an arm or grasps name")
+                    if len(metrics) != len(t.header):
+                        raise UserError(f"seed_tables.{t.id}: row {r.label!r} needs one metric "
+                                        f"per column ({len(t.header)})")
+                    for m in metrics:
+                        if m != "-":
+                            parse_metric(m, f"seed_tables.{t.id}")
+        for scale in self.scale_notes:
+            if scale not in SCALES:
+                raise UserError(f"scale_notes: {scale!r} is not a scale ({', '.join(SCALES)})")
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def builtin_dir() -> Path:
+    """``configs/experiments/`` of this checkout (the built-in recipes)."""
+    return Path(__file__).resolve().parent.parent / "configs" / "experiments"
+
+
+def repo_root() -> Path:
+    """The folder holding ``configs/`` (where recipes' relative preset paths start)."""
+    return builtin_dir().parent.parent
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in recipes (``configs/experiments/*.yaml``), sorted."""
+    folder = builtin_dir()
+    return sorted(p.stem for p in folder.glob("*.yaml")) if folder.is_dir() else []
+
+
+def recipe_path(name_or_file: str) -> Path:
+    """The YAML file of a built-in recipe name or a user's recipe file."""
+    path = Path(name_or_file)
+    if path.suffix in (".yaml", ".yml") or path.is_file():
+        if not path.is_file():
+            raise UserError(f"recipe {name_or_file}: no such file")
+        return path
+    builtin = builtin_dir() / f"{name_or_file}.yaml"
+    if not builtin.is_file():
+        raise UserError(f"experiment {name_or_file!r}: not a built-in experiment "
+                        f"({', '.join(builtin_names()) or 'none found'}) nor a recipe file")
+    return builtin
+
+
+def _apply_set(tree: dict, assignment: str) -> None:
+    """Apply one ``--set a.b=value`` to the raw recipe ``tree``; list items by name or index."""
+    keys, value = parse_set(assignment)
+    node: object = tree
+    for depth, key in enumerate(keys):
+        last = depth == len(keys) - 1
+        if isinstance(node, list):
+            hits = [i for i, item in enumerate(node) if isinstance(item, dict)
+                    and key in (item.get("name"), item.get("id"))]
+            if not hits and key.isdigit() and int(key) < len(node):
+                hits = [int(key)]
+            if not hits:
+                raise UserError(f"--set {'.'.join(keys)}: no item named {key!r} in "
+                                f"{'.'.join(keys[:depth])}")
+            if last:
+                node[hits[0]] = value
+            else:
+                node = node[hits[0]]
+        elif isinstance(node, dict):
+            if last:
+                node[key] = value
+            else:
+                node = node.setdefault(key, {})
+        else:
+            raise UserError(f"--set {'.'.join(keys)}: {'.'.join(keys[:depth])} is not a mapping "
+                            "or a list")
+
+
+def load_recipe(name_or_file: str, sets: list[str] | tuple[str, ...] = ()) -> tuple[Recipe, Path]:
+    """The :class:`Recipe` of a built-in name or file, with ``sets`` applied; and its path."""
+    path = recipe_path(name_or_file)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise UserError(f"recipe {path}: cannot read it ({err})") from None
+    tree = load_yaml(text, f"recipe {path}") or {}
+    if not isinstance(tree, dict):
+        raise UserError(f"recipe {path}: expected a mapping at the top level")
+    tree = copy.deepcopy(tree)
+    for assignment in sets:
+        _apply_set(tree, assignment)
+    try:
+        recipe = build(Recipe, tree)
+    except UserError as err:
+        raise UserError(f"recipe {path}: {err}") from None
+    if not recipe.name:
+        recipe.name = path.stem
+    return recipe, path
+
+
+def resolve_file(value: str | None, recipe_file: Path) -> Path | None:
+    """A recipe's relative file path: beside the recipe first, else under the repository."""
+    if value is None:
+        return None
+    path = Path(value).expanduser()
+    if path.is_absolute():
+        candidates = [path]
+    else:
+        candidates = [recipe_file.parent / path, repo_root() / path]
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    raise UserError(f"recipe {recipe_file}: file {value!r} not found (looked in "
+                    f"{', '.join(str(c.parent) for c in candidates)})")

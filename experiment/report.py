@@ -1,0 +1,157 @@
+"""``X/results.json``, ``X/report.md`` and ``X/report.html`` of an experiment.
+
+The report is one :class:`clutterkit.evaluate.render.Report`, rendered by the evaluator's
+:func:`~clutterkit.evaluate.render.write_report`: first the claims (ours beside the seed's,
+reproduced or not), then each seed table with our row under the seed's, the size of this
+run (images per split, steps, seconds per stage), then the per-arm tables of
+:func:`clutterkit.evaluate.compare.compare_evaluations` (AP per IoU threshold, mask quality,
+grab lines, PQ) and the grasp grids.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from clutterkit import __version__
+from clutterkit.dataset import read_json, read_manifest, utc_now
+from clutterkit.evaluate.render import Report, Section, Table, write_report
+from clutterkit.experiment.claims import judge_claim, seed_table_rows
+from clutterkit.experiment.metrics import Target
+from clutterkit.experiment.stages import Context, train_config
+from clutterkit.outdir import atomic_write_json
+
+
+def load_targets(ctx: Context) -> dict[str, Target]:
+    """Every arm's evaluation and detection score and every grasps entry's grid, from ``X``."""
+    targets: dict[str, Target] = {}
+    for arm in ctx.recipe.arms:
+        if not arm.evaluate:
+            continue
+        score = read_json(ctx.score_file(arm.name))
+        targets[arm.name] = Target(evaluation=read_json(ctx.eval_dir(arm.name) / "metrics.json"),
+                                   detection=score.get("detection"))
+    for g in ctx.recipe.grasps:
+        targets[g.name] = Target(grasps=read_json(ctx.score_file(g.name)))
+    return targets
+
+
+def _cell(value, digits: int) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _claims_section(claims: list[dict]) -> Section:
+    section = Section("Claims of the source work", " ".join(c["sentence"] for c in claims))
+    rows = []
+    for c in claims:
+        rows.append([c["id"], c["statement"], c["source"], c["kind"],
+                     _cell(c["seed"], 4), _cell(c["ours"], 4), _cell(c["difference"], 4),
+                     {True: "yes", False: "no", None: "n/a"}[c["reproduced"]]])
+    section.tables.append(Table("table-claims", "Claims: the seed's value beside ours",
+                                ["Claim", "Statement", "Seed source", "Rule", "Seed", "Ours",
+                                 "Ours − seed", "Reproduced"], rows))
+    return section
+
+
+def _seed_table_section(table, rows: list[dict]) -> Section:
+    body = []
+    for row in rows:
+        body.append([f"{row['label']} (seed)"] + [_cell(v, table.digits) for v in row["seed"]])
+        if row["ours"] is not None:
+            body.append([f"{row['label']} (ours: {row['target']})"]
+                        + [_cell(v, table.digits) for v in row["ours"]])
+    section = Section(f"{table.caption} — seed beside ours",
+                      f"Seed values transcribed from {table.source}; our rows computed on "
+                      "this run's test data (same units).")
+    section.tables.append(Table(f"table-seed-{table.id}", table.caption,
+                                ["Row"] + list(table.header), body))
+    return section
+
+
+def _scale_section(ctx: Context, records: dict) -> tuple[Section, dict]:
+    recipe = ctx.recipe
+    data_rows, size = [], {"datasets": {}, "arms": {}}
+    for spec in recipe.datasets:
+        manifest = read_manifest(ctx.data_dir(spec.name))
+        splits = manifest["splits"]
+        size["datasets"][spec.name] = {"generator": spec.generator, "splits": splits}
+        data_rows.append([spec.name, spec.generator, str(sum(splits.values())),
+                          f"{splits.get('train', 0)}/{splits.get('val', 0)}/"
+                          f"{splits.get('test', 0)}",
+                          _cell(records.get(f"data/{spec.name}", {}).get("seconds"), 1)])
+    arm_rows = []
+    for arm in recipe.arms:
+        cfg = train_config(ctx, arm)
+        size["arms"][arm.name] = {"model": arm.model, "input": arm.input,
+                                  "steps": cfg.max_steps, "batch_size": cfg.batch_size,
+                                  "input_size": cfg.input_size}
+        seconds = sum(records.get(f"{k}/{arm.name}", {}).get("seconds") or 0.0
+                      for k in ("runs", "pred", "eval"))
+        arm_rows.append([arm.name, arm.model, arm.input, arm.data, arm.test or arm.data,
+                         str(cfg.max_steps), str(cfg.batch_size), str(cfg.input_size),
+                         f"{seconds:.1f}"])
+    note = recipe.scale_notes.get(ctx.scale, "")
+    section = Section(f"Size of this run (scale {ctx.scale})", note)
+    section.tables.append(Table("table-datasets", "Datasets made", ["Dataset", "Generator",
+                                "Images", "train/val/test", "Seconds"], data_rows))
+    section.tables.append(Table("table-arms", "Arms trained", [
+        "Arm", "Model", "Input", "Trained on", "Tested on", "Steps", "Batch", "Input size",
+        "Seconds (train+predict+evaluate)"], arm_rows))
+    return section, size
+
+
+def _grasp_section(ctx: Context, targets: dict[str, Target]) -> Section | None:
+    if not ctx.recipe.grasps:
+        return None
+    section = Section("Grasp rectangle metric (seed 002 Table 3)")
+    for g in ctx.recipe.grasps:
+        grid = targets[g.name].grasps["grid"]
+        timing = targets[g.name].grasps["timing"]
+        rows = [[f"{t:.2f}"] + ["-" if v is None else f"{100 * v:.0f}" for v in row]
+                for t, row in zip(grid["iou_thresholds"], grid["accuracy"], strict=True)]
+        ms = timing.get("ms_per_image")
+        section.tables.append(Table(
+            f"table-grasps-{g.name}", f"{g.name}: CIP on {g.masks} masks, rectangle metric [%] "
+            f"({grid['num_instances']} instances, "
+            f"{'-' if ms is None else f'{ms:.1f}'} ms per image)",
+            ["IoU"] + [f"angle {a:g}°" for a in grid["angle_thresholds_deg"]], rows))
+    return section
+
+
+def write_results_and_report(ctx: Context, records: dict) -> dict:
+    """Judge the claims, write ``X/results.json`` and the report; return the results."""
+    from clutterkit.evaluate.compare import compare_evaluations
+
+    recipe = ctx.recipe
+    targets = load_targets(ctx)
+    claims = [judge_claim(c, targets) for c in recipe.claims]
+    tables = {t.id: {"caption": t.caption, "source": t.source, "header": list(t.header),
+                     "rows": seed_table_rows(t, targets)} for t in recipe.seed_tables}
+    size_section, size = _scale_section(ctx, records)
+    results = {
+        "experiment": recipe.name, "title": recipe.title, "seed_work": recipe.seed_work,
+        "scale": ctx.scale, "clutterkit_version": __version__, "created": utc_now(),
+        "claims": claims, "seed_tables": tables, "size": size,
+        "arms": {name: {"detection": t.detection,
+                        "mask_mean_050": (((t.evaluation or {}).get("ap") or {}).get("segm")
+                                          or {}).get("overall", {}).get("mean_050")}
+                 for name, t in targets.items() if t.evaluation is not None},
+        "stages": {k: {"seconds": v.get("seconds"), "reused": v.get("reused")}
+                   for k, v in records.items()},
+    }
+    atomic_write_json(ctx.out / "results.json", results)
+    sections = [Section("Experiment", f"{recipe.title} ({recipe.seed_work}). {recipe.summary}"),
+                _claims_section(claims)]
+    sections += [_seed_table_section(t, tables[t.id]["rows"]) for t in recipe.seed_tables]
+    sections.append(size_section)
+    evaluated = [a.name for a in recipe.arms if a.evaluate]
+    if evaluated:
+        compared = compare_evaluations([ctx.eval_dir(n) for n in evaluated], evaluated)
+        sections += compared.sections
+    grasp = _grasp_section(ctx, targets)
+    if grasp is not None:
+        sections.append(grasp)
+    report = Report(f"clutterkit experiment {recipe.name} (scale {ctx.scale})",
+                    {"kind": "experiment", "results": "results.json",
+                     "clutterkit_version": __version__}, sections)
+    write_report(report, Path(ctx.out))
+    return results

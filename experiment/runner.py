@@ -1,0 +1,122 @@
+"""``clutterkit experiment run``: claim ``X``, run every stage, judge the claims, report.
+
+Flow: load the recipe (:mod:`clutterkit.experiment.recipe`) → check ``X`` and, with
+``--resume``, that it was started with the same resolved recipe and scale → claim ``X``
+through :func:`clutterkit.outdir.claim_dir` (kind ``experiment``) → write
+``X/experiment.json`` (resolved recipe, scale, clutterkit version, ``git describe``) → run
+the stages of :mod:`clutterkit.experiment.stages` in order (a finished stage is reused) →
+``X/results.json`` (per claim: ours, the seed's, the difference, reproduced, a sentence;
+the seed tables with ours; per-arm summaries) → ``X/report.md`` + ``X/report.html``
+(:mod:`clutterkit.experiment.report`).
+
+Determinism: every dataset has its recipe seed, every run its config seed, and training on
+CPU is deterministic, so the same command on the same machine gives the same numbers (the
+timings, FPS and ms per image, excepted); a run resumed after a crash gives the numbers of
+an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from collections.abc import Callable
+from pathlib import Path
+
+from clutterkit import __version__
+from clutterkit.config import to_dict
+from clutterkit.dataset import read_json, utc_now
+from clutterkit.errors import UserError
+from clutterkit.experiment.recipe import SCALES, Recipe, load_recipe
+from clutterkit.experiment.stages import (
+    SCORES_DIR,
+    STAGES_DIR,
+    Context,
+    plan_stages,
+    run_stage,
+)
+from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
+
+KIND = "experiment"
+"""The outdir kind of an experiment folder."""
+OWNED = ("experiment.json", "results.json", "report.md", "report.html", "metrics.json",
+         "figures", "data", "runs", "pred", "eval", "grasps", SCORES_DIR, STAGES_DIR)
+"""Everything an experiment writes in ``X`` (``--overwrite`` deletes these only)."""
+
+
+def code_version() -> dict:
+    """``{"clutterkit": __version__, "git": "git describe --always --dirty" or None}``."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        done = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty",
+                               "--tags"], capture_output=True, text=True, timeout=10,
+                              check=False)
+        git = done.stdout.strip() if done.returncode == 0 and done.stdout.strip() else None
+    except (OSError, subprocess.SubprocessError):
+        git = None
+    return {"clutterkit": __version__, "git": git}
+
+
+def _check_resume(out: Path, resolved: dict, scale: str) -> None:
+    """``--resume`` needs ``X/experiment.json`` of the same recipe and scale."""
+    path = out / "experiment.json"
+    if not path.is_file():
+        raise UserError(f"--resume: {out} holds no experiment.json (nothing to resume; start "
+                        "without --resume or pass --overwrite)")
+    previous = read_json(path)
+    if not isinstance(previous, dict) or previous.get("scale") != scale:
+        raise UserError(f"--resume: {out} was started at scale "
+                        f"{previous.get('scale') if isinstance(previous, dict) else '?'}, "
+                        f"now {scale}; resume with the same --scale")
+    if previous.get("recipe") != resolved:
+        changed = sorted(k for k in set(resolved) | set(previous.get("recipe") or {})
+                         if resolved.get(k) != (previous.get("recipe") or {}).get(k))
+        raise UserError(f"--resume: {out} was started with another recipe (differs in "
+                        f"{', '.join(changed[:4])}); resume with the same recipe and --set, "
+                        "or pass --overwrite")
+
+
+def run_experiment(name_or_file: str, out: Path, *, scale: str = "smoke",
+                   sets: list[str] | tuple[str, ...] = (), resume: bool = False,
+                   overwrite: bool = False, device: str | None = None, quiet: bool = True,
+                   echo: Callable[[str], None] = print) -> dict:
+    """Run experiment ``name_or_file`` (a built-in name or a recipe YAML) into ``out``.
+
+    Returns the ``results.json`` content. Raises :class:`UserError` on bad input, before
+    ``out`` is touched.
+    """
+    if scale not in SCALES:
+        raise UserError(f"--scale {scale!r}: expected one of {', '.join(SCALES)}")
+    recipe, recipe_file = load_recipe(name_or_file, sets)
+    if device is not None:
+        recipe.device = device
+    out = Path(out)
+    resolved = to_dict(recipe)
+    check_dir(out, KIND, owned=OWNED, resume=resume, overwrite=overwrite,
+              legacy="experiment.json")
+    if resume:
+        _check_resume(out, resolved, scale)
+    claim = claim_dir(out, KIND, owned=OWNED, resume=resume, overwrite=overwrite,
+                      legacy="experiment.json")
+    try:
+        if not resume:
+            atomic_write_json(out / "experiment.json", {
+                "recipe": resolved, "recipe_file": str(recipe_file), "scale": scale,
+                "sets": list(sets), "code": code_version(), "created": utc_now()})
+        ctx = Context(recipe, recipe_file, out, scale, device=recipe.device, quiet=quiet)
+        stages = plan_stages(recipe)
+        echo(f"experiment {recipe.name} at scale {scale}: {len(stages)} stages → {out}")
+        records = {}
+        for k, stage in enumerate(stages, 1):
+            echo(f"[{k}/{len(stages)}] {stage.label}")
+            records[stage.id] = run_stage(ctx, stage, lambda line: echo(line))
+        from clutterkit.experiment.report import write_results_and_report
+
+        results = write_results_and_report(ctx, records)
+    finally:
+        claim.release()
+    return results
+
+
+def describe(recipe: Recipe) -> str:
+    """One line of ``experiment list``: name, seed work, claims."""
+    claims = "; ".join(c.statement for c in recipe.claims)
+    return f"{recipe.name:<10} {recipe.title} ({recipe.seed_work}). Claims: {claims}"
