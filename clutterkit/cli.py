@@ -95,11 +95,14 @@ def _plain_help(typer_app: typer.Typer) -> None:
 
 def _register_all() -> None:
     from clutterkit.evaluate.cli import register as register_evaluate
+    from clutterkit.experiment.cli import register as register_experiment
     from clutterkit.grasp.cli import register as register_grasp
+    from clutterkit.sim.cli import register as register_sim
     from clutterkit.synth.cli import register as register_synth
     from clutterkit.train.cli import register as register_train
 
-    for register in (register_synth, register_train, register_evaluate, register_grasp):
+    for register in (register_synth, register_train, register_evaluate, register_grasp,
+                     register_experiment, register_sim):
         register(app)
     _plain_help(app)
 
