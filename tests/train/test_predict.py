@@ -133,3 +133,31 @@ def test_num_and_max_images_limit_the_images(tiny_run, shapes_dataset, tmp_path)
         assert "predicted 1 images" in result.output
         timing = json.loads((tmp_path / flag.strip("-") / "timing.json").read_text())
         assert timing["images"] == 1
+
+
+def test_a_yolact_run_that_validates_with_detections_predicts_them_by_default(shapes_dataset,
+                                                                             tmp_path):
+    """Issue 20: a trained YOLACT++'s re-scored scores (class score × predicted mask IoU) can
+    all sit below a fixed threshold; predict's default is the run's own, so every detection
+    validation scored is one predict writes (this 2-step model's scores are 0.28–0.44, so it
+    checks the rule, not that low-score regime)."""
+    from clutterkit.train.engine import read_log
+
+    run = tmp_path / "run"
+    args = ["train", "yolact", "--data", str(shapes_dataset), "--out", str(run), "--device",
+            "cpu", "--workers", "0", "--quiet"]
+    for assignment in ("max_steps=2", "batch_size=2", "input_size=64", "val_every=2",
+                       "ckpt_every=2", "warmup_steps=0", "model.backbone=resnet18",
+                       "model.fpn_channels=32", "model.num_prototypes=4", "model.input_size=64",
+                       "model.anchor_sizes=[8,16,32,64,128]", "model.dcn=false"):
+        args += ["--set", assignment]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    logged = [r for r in read_log(run / "log.jsonl") if r["kind"] == "val"][-1]
+    assert logged["segm"]["num_results"] > 0
+    out = tmp_path / "pred"
+    result = CliRunner().invoke(app, ["predict", str(run), "--split", "val", "--checkpoint",
+                                      "last", "--out", str(out), "--device", "cpu", "--quiet"])
+    assert result.exit_code == 0, result.output
+    results = json.loads((out / "results.json").read_text())
+    assert len(results) == logged["segm"]["num_results"]
