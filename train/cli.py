@@ -17,7 +17,6 @@ import math
 from pathlib import Path
 
 import typer
-from click.core import ParameterSource
 
 from clutterkit.errors import UserError, handle_user_errors
 from clutterkit.options import (
@@ -43,8 +42,10 @@ MODEL_HELP = {
 
 
 def _given(ctx: typer.Context, name: str) -> bool:
-    """True when the user typed option ``name`` (not its default)."""
-    return ctx.get_parameter_source(name) not in (ParameterSource.DEFAULT, None)
+    """True when the user typed option ``name`` (not its default). By the source's name:
+    typer may bring its own copy of click's ``ParameterSource`` enum."""
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP")
 
 
 def train_config(model_name: str, *, out: Path, config: Path | None, sets: list[str],

@@ -220,3 +220,32 @@ def test_unknown_category_annotations_are_counted(shapes_dataset, tmp_path):
     assert summary["skipped_annotations"] == {"train": 2, "val": 0}
     assert json.loads((tmp_path / "r" / "run.json").read_text())["skipped_annotations"] == {
         "train": 2, "val": 0}
+
+
+def test_typed_flags_reach_the_config_only_when_given(tmp_path, monkeypatch):
+    """--seed/--device/--workers/--input override --config and --set when typed, as typed
+    values; their defaults never override the config file."""
+    import clutterkit.train.engine as engine
+
+    seen = []
+
+    def fake_run_training(model_name, data, out, cfg, **kwargs):
+        seen.append(cfg)
+        return {"best_mAP": None, "skipped_annotations": {"train": 0, "val": 0}, "step": 0,
+                "seconds": 0.0, "world_size": 1, "loss": 0.0}
+
+    monkeypatch.setattr(engine, "run_training", fake_run_training)
+    config = tmp_path / "c.yaml"
+    config.write_text("seed: 5\nworkers: 1\ndevice: cpu\n")
+    base = ["train", "maskrcnn", "--data", str(tmp_path), "--out", str(tmp_path / "r"),
+            "--config", str(config)]
+    for extra, expected in (([], (5, 1, "cpu", "rgb")),
+                            (["--seed", "3", "--workers", "0", "--input", "fused"],
+                             (3, 0, "cpu", "fused")),
+                            (["--set", "seed=7", "--seed", "0", "--device", "auto"],
+                             (0, 1, "auto", "rgb"))):
+        result = CliRunner().invoke(app, base + extra)
+        assert result.exit_code == 0, result.output
+        cfg = seen[-1]
+        assert (cfg.seed, cfg.workers, cfg.device, cfg.input) == expected
+        assert isinstance(cfg.seed, int) and isinstance(cfg.workers, int)
