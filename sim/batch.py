@@ -42,19 +42,27 @@ def plan(scenarios: Sequence[str], trials: int, seed: int) -> list[TrialJob]:
 _WORKER: dict = {}
 
 
-def _init(config: TrialConfig, objects_root: str | None) -> None:
+def init_worker(config: TrialConfig, objects_root: str | None) -> None:
+    """Load this process's object models, shape cache and renderer (once per worker)."""
     from clutterkit.synth.physics import ShapeCache
     from clutterkit.synth.ycb_meshes import load_models
 
     _WORKER["config"] = config
-    _WORKER["models"] = load_models(list(ALL_NAMES), objects_root)
+    if "models" not in _WORKER or _WORKER.get("root", "") != objects_root:
+        _WORKER["models"] = load_models(list(ALL_NAMES), objects_root)
+        _WORKER["root"] = objects_root
     _WORKER["shapes"] = ShapeCache()
     _WORKER["renderer"] = make_renderer(config.world)
 
 
-def _run(job: TrialJob) -> dict:
+def worker_world() -> tuple[GraspWorld, TrialConfig]:
+    """A fresh, empty world of this worker (see :func:`init_worker`) and its config."""
     cfg = _WORKER["config"]
-    world = GraspWorld(cfg.world, _WORKER["models"], _WORKER["shapes"], _WORKER["renderer"])
+    return GraspWorld(cfg.world, _WORKER["models"], _WORKER["shapes"], _WORKER["renderer"]), cfg
+
+
+def _run(job: TrialJob) -> dict:
+    world, cfg = worker_world()
     try:
         rng = np.random.default_rng([job.seed, SCENARIOS.index(job.scenario), job.index])
         return run_trial(world, job.scenario, job.index, job.target, cfg, rng).to_dict()
@@ -67,12 +75,12 @@ def run_jobs(jobs: Sequence[TrialJob], config: TrialConfig, objects_root: str | 
     """Run ``jobs`` (in this process when ``workers`` is 1), yielding each
     :class:`TrialResult` as a dict in job order."""
     if workers <= 1 or len(jobs) <= 1:
-        _init(config, objects_root)
+        init_worker(config, objects_root)
         for job in jobs:
             yield _run(job)
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(jobs)), initializer=_init,
+    with ctx.Pool(min(workers, len(jobs)), initializer=init_worker,
                   initargs=(config, objects_root)) as pool:
         yield from pool.imap(_run, jobs)
 
@@ -88,4 +96,4 @@ def run_all(jobs: Sequence[TrialJob], config: TrialConfig, objects_root: str | N
     return results
 
 
-__all__ = ["TrialJob", "TrialResult", "plan", "run_all", "run_jobs"]
+__all__ = ["TrialJob", "TrialResult", "init_worker", "plan", "run_all", "run_jobs", "worker_world"]

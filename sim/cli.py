@@ -42,7 +42,7 @@ def grasp_command(
                                help="Trials per scenario."),
     detector: str = typer.Option("gt", "--detector", help="Target detector: gt (oracle)."),
     grasper: str = typer.Option("gt", "--grasper", help="Grasp chooser: gt (the best "
-                                "simulated antipodal label)."),
+                                "simulated antipodal label) or a GR-ConvNet run folder."),
     objects: Path = typer.Option(None, "--objects", help="Folder of YCB object models "
                                  "(default: the built-in stand-ins)."),
     seed: int = options.SEED,
@@ -51,19 +51,13 @@ def grasp_command(
     quiet: bool = options.QUIET,
 ) -> None:
     """Run target-driven grasping trials and write their metrics and report."""
-    from clutterkit.sim.world import SCENARIOS
-
-    for s in scenario:
-        if s not in SCENARIOS:
-            raise UserError(f"--scenario {s}: not one of {', '.join(SCENARIOS)}")
-    for flag, mode in (("--detector", detector), ("--grasper", grasper)):
-        if mode not in MODES:
-            raise UserError(f"{flag} {mode}: only {', '.join(MODES)} is available so far")
-    if objects is not None:
-        from clutterkit.synth.ycb_meshes import describe_models
-        from clutterkit.synth.ycb_objects import OBJECTS
-
-        describe_models([o.name for o in OBJECTS], objects)  # one-line error when incomplete
+    _check_scenarios(scenario)
+    if detector not in MODES:
+        raise UserError(f"--detector {detector}: only {', '.join(MODES)} is available so far")
+    if grasper not in MODES and not (Path(grasper) / "model.pt").is_file():
+        raise UserError(f"--grasper {grasper}: neither gt nor a GR-ConvNet run folder (one "
+                        "holding model.pt, from clutterkit sim train-grasp)")
+    _check_objects(objects)
     run_grasp(out, list(dict.fromkeys(scenario)), trials, detector, grasper, objects, seed,
               workers, overwrite, quiet)
 
@@ -91,8 +85,8 @@ def run_grasp(out: Path, scenarios: list[str], trials: int, detector: str, grasp
                 typer.echo(f"{result['scenario']} {result['index']:4d} {result['target']:14s} "
                            f"{state}", err=True)
 
-        results = run_all(jobs, TrialConfig(), str(objects) if objects else None, workers,
-                          progress)
+        config = TrialConfig(grasper=grasper if grasper == "gt" else str(Path(grasper).resolve()))
+        results = run_all(jobs, config, str(objects) if objects else None, workers, progress)
         seconds = time.perf_counter() - start
         atomic_write_text(out / "trials.jsonl",
                           "".join(json.dumps(r, sort_keys=True) + "\n" for r in results))
@@ -107,6 +101,100 @@ def run_grasp(out: Path, scenarios: list[str], trials: int, detector: str, grasp
                       for s, m in metrics["scenarios"].items())
     typer.echo(f"success: {rates}; {metrics['trials_per_second']:.3f} trials/s -> {out}")
     return metrics
+
+
+@sim_app.command("labels")
+@handle_user_errors
+def labels_command(
+    out: Path = options.out_option("Folder to write (scenes, grasps.json, labels.json)."),
+    scenario: str = typer.Option("isolated", "--scenario", "-s", help="isolated, packed, "
+                                 "piled or cluttered."),
+    num: int = options.num_option(20, "Number of scenes."),
+    tests: int = typer.Option(6, "--tests", min=1, max=1000, help="Most candidates tested "
+                              "per object (best antipodal score first)."),
+    objects: Path = typer.Option(None, "--objects", help="Folder of YCB object models "
+                                 "(default: the built-in stand-ins)."),
+    seed: int = options.SEED,
+    workers: int = options.WORKERS,
+    overwrite: bool = options.OVERWRITE,
+) -> None:
+    """Grasp labels from simulation: every visible object's antipodal grasps, tested by
+    close, lift and shake, as grasp rectangles (see clutterkit.sim.dataset)."""
+    from clutterkit.outdir import claim_dir
+    from clutterkit.sim.dataset import KIND as LABELS_KIND
+    from clutterkit.sim.dataset import OWNED as LABELS_OWNED
+    from clutterkit.sim.dataset import write_labels
+
+    _check_scenarios([scenario])
+    _check_objects(objects)
+    claim = claim_dir(out, LABELS_KIND, owned=LABELS_OWNED, overwrite=overwrite)
+    try:
+        from dataclasses import replace
+
+        from clutterkit.sim.trial import TrialConfig
+
+        base = TrialConfig()
+        config = replace(base, labels=replace(base.labels, tests=tests))
+        summary = write_labels(out, scenario, num, seed, str(objects) if objects else None,
+                               workers, config)
+    finally:
+        claim.release()
+    typer.echo(f"{summary['rects']} grasp rectangles on {summary['objects_with_grasps']} of "
+               f"{summary['labelled_objects']} visible objects in {num} scenes -> {out}")
+
+
+@sim_app.command("train-grasp")
+@handle_user_errors
+def train_grasp_command(
+    data: list[Path] = typer.Option(..., "--data", "-d", help="A sim labels folder; "
+                                    "repeatable."),
+    out: Path = options.out_option("Run folder to write (model.pt, metrics.json)."),
+    input_kind: str = typer.Option("rgbd", "--input", help="rgb, depth or rgbd."),
+    channels: int = typer.Option(16, "--channels", min=4, max=256, help="GR-ConvNet width C "
+                                 "(16: CPU preset, 32: the paper's)."),
+    epochs: int = typer.Option(30, "--epochs", min=1, max=10_000, help="Most epochs."),
+    minutes: float = typer.Option(8.0, "--minutes", min=0.0, help="Stop after the epoch "
+                                  "that passes this many minutes."),
+    seed: int = options.SEED,
+    overwrite: bool = options.OVERWRITE,
+) -> None:
+    """Train GR-ConvNet on simulated grasp labels; report the rectangle metric on held-out
+    scenes (every 5th)."""
+    from clutterkit.outdir import claim_dir
+    from clutterkit.sim.grconv import INPUTS, train
+    from clutterkit.sim.grconv import KIND as RUN_KIND
+    from clutterkit.sim.grconv import OWNED as RUN_OWNED
+
+    if input_kind not in INPUTS:
+        raise UserError(f"--input {input_kind}: not one of {', '.join(INPUTS)}")
+    for root in data:
+        if not (root / "grasps.json").is_file():
+            raise UserError(f"--data {root}: not a sim labels folder (no grasps.json)")
+    claim = claim_dir(out, RUN_KIND, owned=RUN_OWNED, overwrite=overwrite, inputs=data,
+                      flag="--out")
+    try:
+        metrics = train(list(data), out, input_kind, channels, epochs, minutes, seed=seed,
+                        log=lambda line: typer.echo(line, err=True))
+    finally:
+        claim.release()
+    typer.echo(f"rectangle metric (IoU > 0.25, angle < 30°) on {metrics['test_scenes']} "
+               f"held-out scenes: {metrics['rectangle_accuracy']:.1%} -> {out}")
+
+
+def _check_scenarios(scenarios: list[str]) -> None:
+    from clutterkit.sim.world import SCENARIOS
+
+    for s in scenarios:
+        if s not in SCENARIOS:
+            raise UserError(f"--scenario {s}: not one of {', '.join(SCENARIOS)}")
+
+
+def _check_objects(objects: Path | None) -> None:
+    if objects is not None:
+        from clutterkit.synth.ycb_meshes import describe_models
+        from clutterkit.synth.ycb_objects import OBJECTS
+
+        describe_models([o.name for o in OBJECTS], objects)  # one-line error when incomplete
 
 
 def register(app: typer.Typer) -> None:

@@ -47,6 +47,7 @@ FAILURES = (
 )
 """The failure reasons of Table 4.2, verbatim."""
 
+_GRASPERS: dict = {}  # this worker's loaded GR-ConvNet, by run folder
 HOME = (0.0, 0.0, 0.68)  # tool point parked above the rays' start (0.6 m) and out of the way
 
 
@@ -73,6 +74,8 @@ class TrialConfig:
     """Safety cap on iterations (module doc)."""
     carry_height: float = field(default=0.3, metadata={"min": 0.05})
     """Tool height while carrying to a tray, metres."""
+    grasper: str = "gt"
+    """``gt`` (the best simulated label) or a GR-ConvNet run folder (``sim train-grasp``)."""
 
 
 @dataclass
@@ -102,12 +105,14 @@ class TrialResult:
 
 @dataclass
 class Seen:
-    """The gt detector's view: per object k, visible pixel count, visible and full masks."""
+    """The gt detector's view: per object k, visible pixel count, visible and full masks;
+    the camera's colour (H, W, 3 uint8) and depth (H, W float32 m) images."""
 
     pixels: np.ndarray
     visible: list[np.ndarray]
     amodal: list[np.ndarray]
     depth: np.ndarray
+    color: np.ndarray
 
 
 def detect(world: GraspWorld, config: TrialConfig) -> Seen:
@@ -117,7 +122,7 @@ def detect(world: GraspWorld, config: TrialConfig) -> Seen:
     visible = [result.instance_ids == k + 1 for k in range(n)]
     pixels = np.array([int(m.sum()) if world.in_area(k) else 0 for k, m in enumerate(visible)])
     pixels[pixels < config.min_pixels] = 0
-    return Seen(pixels, visible, result.amodal, result.depth)
+    return Seen(pixels, visible, result.amodal, result.depth, result.color)
 
 
 def visibility(seen: Seen, k: int) -> float:
@@ -154,9 +159,11 @@ class Trial:
 
     # ------------------------------------------------------------------ modules
     def grasps_for(self, k: int, seen: Seen) -> tuple[list[GraspCandidate], bool]:
-        """The gt grasper: tested grasps on object ``k`` (best first) and whether any
-        candidate collided with another object."""
+        """Grasps on object ``k`` (best first) and whether any candidate collided with
+        another object: the gt grasper's tested labels, or GR-ConvNet's peaks."""
         w, cfg = self.world, self.config
+        if cfg.grasper != "gt":
+            return self._network_grasps(k, seen), False
         pts = mask_points(w, seen, k, cfg.labels.samples, self.rng)
         handle = w.handles[k]
         candidates = grasp_candidates(w.client, handle, pts, w.com(k), cfg.gripper,
@@ -165,6 +172,17 @@ class Trial:
         labels = label_grasps(body, w.physics.pose(handle), candidates, w.physics.shapes,
                               cfg.gripper, cfg.labels)
         return labels, any(c.collides for c in candidates)
+
+    def _network_grasps(self, k: int, seen: Seen) -> list[GraspCandidate]:
+        from clutterkit.sim.grconv import GRConvGrasper
+        from clutterkit.sim.rects import rect_grasp
+
+        if _GRASPERS.get("run") != self.config.grasper:
+            _GRASPERS.update(run=self.config.grasper, model=GRConvGrasper(self.config.grasper))
+        w, cfg = self.world, self.config
+        found = _GRASPERS["model"].rects(seen.color, seen.depth, seen.visible[k], w.K[0, 0])
+        return [rect_grasp(rect, seen.depth, w.K, w.cam_to_world, cfg.labels.grasp_depth,
+                           cfg.gripper.tip_offset + 0.002) for rect, _q in found]
 
     def segmentation_step(self, mask: np.ndarray) -> None:
         """§3.3: the closed gripper round the padded box of ``mask`` (H, W bool)."""
