@@ -10,7 +10,8 @@ target's silhouette (the largest seen one when none does), placed in the non-tar
 
 Active segmentation (§3.3): the closed gripper goes round the object's bounding box padded
 by 17 px (at 640 px width; scaled to the camera), from its bottom-right corner, just above
-the table. It runs when no grasp is found for the aimed object, when the next grasp of a
+the table; each side is swept with the palm's long axis along it (the gripper lifted and
+turned at the corners), so only the palm's narrow side meets what is in the way. It runs when no grasp is found for the aimed object, when the next grasp of a
 failed one collides with another object (Algorithm 4), and, for the target, when less than
 ``push_visibility`` of it is visible (at most ``visibility_pushes`` times per trial).
 
@@ -194,11 +195,15 @@ class Trial:
         corners = w.pixel_to_world(np.array([u1, u0, u0, u1, u1]), np.array([v1, v1, v0, v0, v1]),
                                    z=z)
         g.close(steps=30)
-        g.move(corners[0] + [0.0, 0.0, 0.15], yaw=0.0)
-        g.move(corners[0], speed=0.15)
-        for corner in corners[1:]:
-            g.move(corner, speed=0.1)
-        g.move(corners[-1] + [0.0, 0.0, 0.15])
+        up = np.array([0.0, 0.0, self.config.carry_height - z])
+        for a, b in zip(corners[:-1], corners[1:], strict=True):
+            # the palm's long axis along the side, turned above everything: the sweep is
+            # the palm's narrow side, never its length
+            yaw = float(np.arctan2(-(b - a)[0], (b - a)[1]))
+            g.move(a + up, yaw=yaw)
+            g.move(a, speed=0.15)
+            g.move(b, speed=0.1)
+            g.move(b + up)
         g.teleport(HOME)
         w.settle(400)
         self.seg_steps += 1

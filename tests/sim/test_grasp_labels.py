@@ -70,7 +70,7 @@ def test_grconvnet_shapes_and_loss_decrease():
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
-    assert float(loss) < first
+    assert float(loss.detach()) < first
     with pytest.raises(ValueError, match="unknown"):
         build(4, {"chanels": 4})
 
