@@ -36,7 +36,7 @@ arms:
     data: plants
     preset: configs/train/adaptis_tiny.yaml
     evaluate: false
-    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=2]}
+    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
     cpu: {steps: 400, overrides: [workers=1, val_every=0]}
     paper: {steps: 150000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
   - name: AdaptIS
@@ -46,7 +46,7 @@ arms:
     preset: configs/train/adaptis_tiny.yaml
     weights_from: AdaptIS-stage1
     overrides: [model.stage=proposals]
-    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=2]}
+    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
     cpu: {steps: 60, overrides: [workers=1, val_every=0, warmup_steps=10]}
     paper: {steps: 10000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
 grasps:

@@ -51,7 +51,7 @@ arms:
     data: standard
     test: heldout_test
     preset: configs/train/tiny.yaml
-    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03]}
+    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
     cpu: {steps: 300, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=448, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4, augment=thesis]}
   - name: DomainRandomized
@@ -59,7 +59,7 @@ arms:
     data: randomized
     test: heldout_test
     preset: configs/train/tiny.yaml
-    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03]}
+    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
     cpu: {steps: 300, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=448, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4, augment=thesis]}
 claims:

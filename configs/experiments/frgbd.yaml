@@ -32,7 +32,7 @@ arms:
     data: cucumbers
     input: fused
     preset: configs/train/yolact_tiny.yaml
-    smoke: {steps: 2, overrides: [input_size=64, model.input_size=64, "model.anchor_sizes=[4,8,16,32,64]", workers=0, val_every=0, warmup_steps=1, batch_size=2]}
+    smoke: {steps: 2, overrides: [input_size=64, model.input_size=64, "model.anchor_sizes=[4,8,16,32,64]", workers=0, val_every=0, warmup_steps=1, batch_size=1]}
     cpu: {steps: 300, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=550, model.input_size=550, model.fpn_channels=256, model.num_prototypes=32, "model.anchor_sizes=[24,48,96,192,384]", model.dcn=true, lr=0.001, batch_size=8]}
   - name: YRGB
@@ -40,7 +40,7 @@ arms:
     data: cucumbers
     input: rgb
     preset: configs/train/yolact_tiny.yaml
-    smoke: {steps: 2, overrides: [input_size=64, model.input_size=64, "model.anchor_sizes=[4,8,16,32,64]", workers=0, val_every=0, warmup_steps=1, batch_size=2]}
+    smoke: {steps: 2, overrides: [input_size=64, model.input_size=64, "model.anchor_sizes=[4,8,16,32,64]", workers=0, val_every=0, warmup_steps=1, batch_size=1]}
     cpu: {steps: 300, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=550, model.input_size=550, model.fpn_channels=256, model.num_prototypes=32, "model.anchor_sizes=[24,48,96,192,384]", model.dcn=true, lr=0.001, batch_size=8]}
   - name: MRGBD
@@ -48,7 +48,7 @@ arms:
     data: cucumbers
     input: fused
     preset: configs/train/tiny.yaml
-    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03]}
+    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
     cpu: {steps: 300, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, "model.anchor_sizes=[48,96,192,384,768]", "model.aspect_ratios=[0.333,0.5,1.0,2.0,3.0]", model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
   - name: MRGB
@@ -56,7 +56,7 @@ arms:
     data: cucumbers
     input: rgb
     preset: configs/train/tiny.yaml
-    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03]}
+    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
     cpu: {steps: 300, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, "model.anchor_sizes=[48,96,192,384,768]", "model.aspect_ratios=[0.333,0.5,1.0,2.0,3.0]", model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
 claims:

@@ -34,7 +34,7 @@ arms:
     data: plants
     preset: configs/train/adaptis_tiny.yaml
     evaluate: false
-    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=2]}
+    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
     cpu: {steps: 400, overrides: [workers=1, val_every=0]}
     paper: {steps: 150000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
   - name: AdaptIS
@@ -44,7 +44,7 @@ arms:
     preset: configs/train/adaptis_tiny.yaml
     weights_from: AdaptIS-stage1
     overrides: [model.stage=proposals]
-    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=2]}
+    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
     cpu: {steps: 60, overrides: [workers=1, val_every=0, warmup_steps=10]}
     paper: {steps: 10000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
   - name: MaskRCNN
@@ -52,7 +52,7 @@ arms:
     data: plants
     test: plants_test
     preset: configs/train/tiny.yaml
-    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03]}
+    smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
     cpu: {steps: 300, overrides: [workers=1, val_every=0]}
     paper: {steps: 40000, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
 claims:

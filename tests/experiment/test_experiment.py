@@ -1,0 +1,193 @@
+"""`clutterkit experiment`: the four built-in recipes at smoke scale, resume after a crash,
+bad recipes as one line."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from clutterkit.cli import app
+from clutterkit.experiment.recipe import builtin_names, load_recipe
+from clutterkit.experiment.runner import run_experiment
+
+EXPERIMENTS = ("frgbd", "dr", "occlusion", "cip")
+
+
+def _run_cli(*args: str):
+    return CliRunner().invoke(app, ["experiment", *args], catch_exceptions=False)
+
+
+def _comparable(results: dict) -> dict:
+    """The numbers of results.json that do not come from a clock."""
+    claims = [{k: c[k] for k in ("id", "ours", "seed", "reproduced")} for c in results["claims"]
+              if not c["timing"]]
+    tables = {tid: [r["ours"] for r in t["rows"]] for tid, t in results["seed_tables"].items()
+              if "table2" != tid or results["experiment"] != "frgbd"}  # frgbd Table 2 has FPS
+    return {"claims": claims, "tables": tables, "arms": results["arms"]}
+
+
+@pytest.fixture(scope="module")
+def smoke_runs(tmp_path_factory):
+    """Each built-in experiment run once at smoke scale through the CLI."""
+    root = tmp_path_factory.mktemp("experiments")
+    outs = {}
+    for name in EXPERIMENTS:
+        out = root / name
+        result = _run_cli("run", name, "--out", str(out), "--scale", "smoke", "--quiet")
+        assert result.exit_code == 0, result.output
+        outs[name] = out
+    return outs
+
+
+def test_list_names_the_four_experiments():
+    result = _run_cli("list")
+    assert result.exit_code == 0, result.output
+    assert set(EXPERIMENTS) <= set(builtin_names())
+    for name in EXPERIMENTS:
+        assert name in result.output
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_smoke_run_writes_results_and_a_report_with_the_seed_tables(smoke_runs, name):
+    out = smoke_runs[name]
+    results = json.loads((out / "results.json").read_text())
+    recipe, _ = load_recipe(name)
+    assert [c["id"] for c in results["claims"]] == [c.id for c in recipe.claims]
+    for claim in results["claims"]:
+        assert claim["seed"] is not None and claim["sentence"]
+        assert claim["reproduced"] in (True, False, None)
+        if claim["ours"] is not None:
+            assert claim["difference"] == pytest.approx(claim["ours"] - claim["seed"])
+    experiment = json.loads((out / "experiment.json").read_text())
+    assert experiment["scale"] == "smoke" and experiment["code"]["clutterkit"]
+    assert experiment["recipe"]["name"] == name
+    report = (out / "report.md").read_text()
+    html = (out / "report.html").read_text()
+    for table in recipe.seed_tables:
+        seeded = next(r for r in table.rows if any(v is not None for v in r.values))
+        first = next(v for v in seeded.values if v is not None)
+        assert f"{seeded.label} (seed)" in report
+        assert f"{first:.{table.digits}f}" in report
+        ours = [r for r in table.rows if r.target is not None]
+        assert ours and f"(ours: {ours[0].target})" in report
+    assert "Claims: the seed" in report and "Claims: the seed" in html
+    for arm in recipe.arms:
+        assert (out / "runs" / arm.name / "checkpoints" / "last.pt").is_file()
+        if arm.evaluate:
+            assert (out / "eval" / arm.name / "metrics.json").is_file()
+    for d in recipe.datasets:
+        assert (out / "data" / d.name / "dataset.json").is_file()
+
+
+TINY_RECIPE = """
+name: tiny
+title: "A user's recipe: one plant set, one Mask R-CNN"
+seed_work: 002_5fee67a01e17e683.txt
+datasets:
+  - name: plants
+    generator: plants
+    smoke: {num: 4, overrides: ["size=[96,96]", "instances=[2,3]", "splits=[2,1,1]"]}
+arms:
+  - name: M
+    model: maskrcnn
+    data: plants
+    preset: configs/train/tiny.yaml
+    smoke:
+      steps: 4
+      overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]",
+                  model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32,
+                  model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1,
+                  schedule=constant, lr=0.03, batch_size=1, ckpt_every=2]
+claims:
+  - id: some_ap
+    statement: "mask AP at IoU 0.5 of at least 0.5"
+    source: "a test"
+    kind: at_least
+    a: {target: M, metric: "mask_ap:0.50"}
+    seed_a: 0.5
+seed_tables:
+  - id: t
+    caption: "mask AP"
+    source: "a test"
+    header: ["0.50", "0.75", "Mean@0.50"]
+    metrics: ["mask_ap:0.50", "mask_ap:0.75", mask_mean_050]
+    rows:
+      - {label: M, target: M, values: [0.9, 0.8, 0.7]}
+"""
+
+
+def test_a_run_killed_mid_training_resumes_to_the_same_numbers(tmp_path, monkeypatch):
+    from clutterkit.train import engine
+
+    recipe = tmp_path / "tiny.yaml"
+    recipe.write_text(TINY_RECIPE)
+    quiet = {"scale": "smoke", "echo": lambda line: None}
+    reference = run_experiment(str(recipe), tmp_path / "uninterrupted", **quiet)
+
+    fit = engine.fit
+
+    def killed_after_two_steps(*args, **kwargs):
+        fit(*args, **{**kwargs, "stop_after": 2})  # checkpoint of step 2 written, then dies
+        raise KeyboardInterrupt("simulated kill")
+
+    out = tmp_path / "crashed"
+    monkeypatch.setattr(engine, "fit", killed_after_two_steps)
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(str(recipe), out, **quiet)
+    monkeypatch.setattr(engine, "fit", fit)
+    assert not (out / "results.json").exists()
+    assert engine.load_checkpoint(out / "runs" / "M" / "checkpoints" / "last.pt")["step"] == 2
+    data_stamp = (out / "data" / "plants" / "dataset.json").stat().st_mtime_ns
+    with pytest.raises(Exception, match="not empty"):
+        run_experiment(str(recipe), out, **quiet)
+    results = run_experiment(str(recipe), out, resume=True, **quiet)
+    assert results["stages"]["data/plants"]["reused"]
+    assert not results["stages"]["runs/M"]["reused"]
+    assert (out / "data" / "plants" / "dataset.json").stat().st_mtime_ns == data_stamp
+    log = [json.loads(line) for line in (out / "runs" / "M" / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in log if r["kind"] == "train"][-1] == 4
+    assert _comparable(results) == _comparable(reference)
+    again = run_experiment(str(recipe), out, resume=True, **quiet)  # all done: all reused
+    assert all(v["reused"] for v in again["stages"].values())
+    assert _comparable(again) == _comparable(reference)
+
+
+def test_resume_with_another_recipe_is_refused(smoke_runs):
+    result = CliRunner().invoke(app, ["experiment", "run", "occlusion", "--out",
+                                      str(smoke_runs["occlusion"]), "--resume", "--set",
+                                      "arms.MaskRCNN.smoke.steps=3"])
+    assert result.exit_code == 2
+    assert "another recipe" in result.output
+
+
+@pytest.mark.parametrize("text, message", [
+    ("name: bad\ndatasetz: []\n", "unknown config key 'datasetz'"),
+    ("name: bad\narms:\n  - {name: A, model: mask, data: d}\n", "is not one of"),
+    ("name: bad\ndatasets: [{name: d, generator: plants}]\narms:\n"
+     "  - {name: A, model: maskrcnn, data: nope}\n", "dataset 'nope' is not in datasets"),
+    ("name: bad\ndatasets: [{name: d}]\narms: [{name: A, data: d}]\nclaims:\n"
+     "  - {id: c, kind: at_least, a: {target: A, metric: mask_mean_05}, seed_a: 1}\n",
+     "did you mean mask_mean_050"),
+])
+def test_a_bad_recipe_is_one_line(tmp_path, text, message):
+    recipe = tmp_path / "bad.yaml"
+    recipe.write_text(text)
+    result = CliRunner().invoke(app, ["experiment", "run", str(recipe), "--out",
+                                      str(tmp_path / "X")])
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0]
+    assert not (tmp_path / "X").exists()
+
+
+def test_unknown_experiment_and_bad_set_are_one_line(tmp_path):
+    for args, message in ((["nosuch"], "not a built-in experiment"),
+                          (["occlusion", "--set", "arms.Nope.smoke.steps=2"],
+                           "no item named 'Nope'"),
+                          (["occlusion", "--scale", "huge"], "--scale 'huge'")):
+        result = CliRunner().invoke(app, ["experiment", "run", *args, "--out",
+                                          str(tmp_path / "X")])
+        assert result.exit_code == 2, result.output
+        assert message in result.output
