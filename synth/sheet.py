@@ -117,15 +117,15 @@ def contact_sheet(root: str | Path, *, split: str = "train", num: int = 16,
     """
     if not 1 <= num <= MAX_TILES:
         raise UserError(f"--num {num}: need 1 to {MAX_TILES} tiles")
+    out = claim_file(out, overwrite=overwrite, inputs=[root])
+    if out.exists() and not is_sheet(out):
+        raise UserError(f"--out {out}: exists and is not a contact sheet clutterkit wrote; "
+                        "refusing to replace it (choose another file)")
     ds = Dataset(root)
     coco = ds.coco(split)
     images = sorted(coco.dataset["images"], key=lambda i: i["id"])[:num]
     if not images:
         raise UserError(f"{root}: split {split!r} has no images")
-    out = claim_file(out, overwrite=overwrite, inputs=[root])
-    if out.exists() and not is_sheet(out):
-        raise UserError(f"--out {out}: exists and is not a contact sheet clutterkit wrote; "
-                        "refusing to replace it (choose another file)")
     cols = int(np.ceil(np.sqrt(len(images))))
     rows = int(np.ceil(len(images) / cols))
     things = [c for c in ds.categories if c.get("isthing", 1)]
