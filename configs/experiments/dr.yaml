@@ -17,7 +17,7 @@ summary: >-
   index), so the held-out background is a flat colour outside the plain set's.
 detection_confidence: 0.8
 scale_notes:
-  smoke: "Smoke scale: 96x72 px, 4 training images per set, 4 test images, 2 steps; the numbers only prove the pipeline runs."
+  smoke: "Smoke scale: 96x72 px, 3 training images per set, 2 test images, 2 steps; the numbers only prove the pipeline runs."
   cpu: "CPU scale: 160 training images per set (10 per object) at 320x240, 48 test images (3 per object), Mask R-CNN tiny (ResNet-18, 256 px) 300 steps each from random weights; about 25 min on 2 cores."
   paper: "Paper scale: 1600 training images per set (100 per object, the thesis's), the 208-image test (16 objects x 13 instances), Mask R-CNN ResNet-50 at 448 px with the thesis's Appendix A.1 settings, 20000 steps each; expected about 3 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
 datasets:
@@ -42,7 +42,7 @@ datasets:
     seed: 7
     config: configs/synth/ycb.yaml
     overrides: [background=plain, "plain_color=[70,110,60]", "lights.intensity=[3.5,5.0]", "lights.elevation_deg=[15.0,34.0]", lights.color_jitter=0.4, "lights.ambient=[0.4,0.55]", per_object=null, "splits=[0,0,1]"]
-    smoke: {num: 4, overrides: [camera.width=96, camera.height=72, camera.fx=92.25, camera.fy=92.25, physics.max_settle_steps=400, physics.steps_per_wave=30]}
+    smoke: {num: 2, overrides: [camera.width=96, camera.height=72, camera.fx=92.25, camera.fy=92.25, physics.max_settle_steps=400, physics.steps_per_wave=30]}
     cpu: {num: 48, overrides: [camera.width=320, camera.height=240, camera.fx=307.5, camera.fy=307.5, per_object=3]}
     paper: {num: 208, overrides: [per_object=13]}
 arms:

@@ -11,8 +11,8 @@ summary: >-
   R-CNN; both are tested on a separate test set of half normal, half complex occlusion images
   (the seed's 50/50 test split) and scored with PQ/SQ/RQ per class and occlusion level.
 scale_notes:
-  smoke: "Smoke scale: 96x96 px composites, 4 training and 4 test images, 2 steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: 160 training composites at 256x256 (the seed's 640 px halved twice) and 40 test images (20 normal, 20 complex); AdaptIS tiny (U-Net width 16, 128 px) 400 + 60 steps, Mask R-CNN tiny (ResNet-18, 256 px) 300 steps, from random weights; about 25 min on 2 cores."
+  smoke: "Smoke scale: 96x96 px composites, 3 training and 2 test images, 2 steps; the numbers only prove the pipeline runs."
+  cpu: "CPU scale: 160 training composites at 256x256 (the seed's 640 px halved twice) and 30 test images (15 normal, 15 complex); AdaptIS tiny (U-Net width 16, 128 px, batch 4) 300 + 50 steps, Mask R-CNN tiny (ResNet-18, 256 px, batch 2) 250 steps, from random weights; about 20 min on 2 otherwise idle cores."
   paper: "Paper scale: 5500 training composites at 640x640 and a 100-image test set (50 normal, 50 complex, as the seed), AdaptIS ResNet-50 150000 + 10000 steps at batch 8 (the seed's 230 + 15 epochs), Mask R-CNN ResNet-50 40000 steps; expected about 1-2 GPU days for AdaptIS and 6 GPU hours for Mask R-CNN on one A100/H100-class GPU (an estimate, not measured)."
 datasets:
   - name: plants
@@ -25,8 +25,8 @@ datasets:
     generator: plants
     seed: 1
     overrides: [complex_fraction=0.5, "splits=[0,0,1]"]
-    smoke: {num: 4, overrides: ["size=[96,96]", "instances=[2,3]"]}
-    cpu: {num: 40, overrides: ["size=[256,256]"]}
+    smoke: {num: 2, overrides: ["size=[96,96]", "instances=[2,3]"]}
+    cpu: {num: 30, overrides: ["size=[256,256]"]}
     paper: {num: 100}
 arms:
   - name: AdaptIS-stage1
@@ -35,7 +35,7 @@ arms:
     preset: configs/train/adaptis_tiny.yaml
     evaluate: false
     smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
-    cpu: {steps: 400, overrides: [workers=1, val_every=0]}
+    cpu: {steps: 300, overrides: [workers=1, val_every=0]}
     paper: {steps: 150000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
   - name: AdaptIS
     model: adaptis
@@ -45,7 +45,7 @@ arms:
     weights_from: AdaptIS-stage1
     overrides: [model.stage=proposals]
     smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
-    cpu: {steps: 60, overrides: [workers=1, val_every=0, warmup_steps=10]}
+    cpu: {steps: 50, overrides: [workers=1, val_every=0, warmup_steps=10]}
     paper: {steps: 10000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
   - name: MaskRCNN
     model: maskrcnn
@@ -53,7 +53,7 @@ arms:
     test: plants_test
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
-    cpu: {steps: 300, overrides: [workers=1, val_every=0]}
+    cpu: {steps: 250, overrides: [workers=1, val_every=0]}
     paper: {steps: 40000, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
 claims:
   - id: pq_complex_close_to_normal

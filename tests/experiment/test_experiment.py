@@ -191,3 +191,23 @@ def test_unknown_experiment_and_bad_set_are_one_line(tmp_path):
                                           str(tmp_path / "X")])
         assert result.exit_code == 2, result.output
         assert message in result.output
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_every_scale_of_a_builtin_recipe_resolves(name, tmp_path):
+    """cpu and paper settings are not run in tests, so check that each one builds: every
+    arm's TrainConfig and every dataset's generator config and plan."""
+    from clutterkit.experiment.recipe import resolve_file
+    from clutterkit.experiment.stages import Context, train_config
+    from clutterkit.synth.cli import GENERATORS
+
+    recipe, path = load_recipe(name)
+    for scale in ("smoke", "cpu", "paper"):
+        ctx = Context(recipe, path, tmp_path, scale)
+        for arm in recipe.arms:
+            assert train_config(ctx, arm).max_steps == getattr(arm, scale).steps
+        for spec in recipe.datasets:
+            size = getattr(spec, scale)
+            generator = GENERATORS[spec.generator](resolve_file(spec.config, path),
+                                                   [*spec.overrides, *size.overrides])
+            assert len(generator.plan(size.num, spec.seed)) == size.num
