@@ -96,3 +96,25 @@ def test_thesis_augmentation_is_aligned_and_reproducible(shapes_dataset):
             assert float(depth[mask].max()) == 0.0
         assert first["target"]["boxes"].shape[0] == masks.shape[0]
     assert changed >= 2  # applied with probability 2/3
+
+
+def test_input_specs_travel_from_dataset_to_checkpoint_meta(shapes_dataset):
+    from clutterkit.train.data import (
+        INPUT_SPECS,
+        InputSpec,
+        as_input_spec,
+        checkpoint_input_spec,
+    )
+
+    ds = SegmentationDataset(shapes_dataset, "train", input_kind="fused")
+    spec = ds.input_spec
+    assert spec is INPUT_SPECS["fused"] and spec.num_channels == ds[0]["image"].shape[0] == 3
+    assert spec.mean != INPUT_SPECS["rgb"].mean  # F-RGBD is not normalised with ImageNet's
+    assert InputSpec.from_dict(spec.to_dict()) == spec
+    assert checkpoint_input_spec({"input_spec": spec.to_dict(), "input": "rgb"}) == spec
+    assert checkpoint_input_spec({"input": "rgbd"}) is INPUT_SPECS["rgbd"]  # older checkpoints
+    assert as_input_spec("depth") is INPUT_SPECS["depth"] and as_input_spec(4).kind == "rgbd"
+    with pytest.raises(ValueError, match="channel count"):
+        as_input_spec(6)
+    with pytest.raises(UserError, match="one entry per channel"):
+        InputSpec.from_dict({**spec.to_dict(), "std": [0.2]})

@@ -72,10 +72,11 @@ def shapes(num_images: int, seed: int) -> tuple[list[torch.Tensor], list[dict]]:
 
 
 def best_match_iou(outputs: list[dict], targets: list[dict], min_score: float) -> float:
-    """Mean over GT instances of the best mask IoU among detections scoring ≥ min_score."""
+    """Mean over GT instances of the best mask IoU among detections whose class score is
+    ≥ min_score (the class confidence alone: re-scoring multiplies in a predicted IoU)."""
     ious = []
     for out, target in zip(outputs, targets, strict=True):
-        pred = out["masks"][:, 0][out["scores"] >= min_score] > 0.5
+        pred = out["masks"][:, 0][out["class_scores"] >= min_score] > 0.5
         for gt in target["masks"].bool():
             if len(pred) == 0:
                 ious.append(0.0)
@@ -206,7 +207,9 @@ def test_empty_images_train_and_predict():
     model.train()
     losses = model([empty_image], [empty_target])  # no positives anywhere
     assert all(torch.isfinite(v) and float(v.detach()) == 0.0 for k, v in losses.items()
-               if k != "loss_semantic")
+               if k not in ("loss_semantic", "loss_mask_iou"))
+    # the re-scoring head still learns from the best-scoring anchors: their masks' IoU is 0
+    assert float(losses["loss_mask_iou"].detach()) > 0.0
     sum(losses.values()).backward()
     losses = model(images + [empty_image], targets + [empty_target])
     assert all(torch.isfinite(v) for v in losses.values())
@@ -445,3 +448,52 @@ def test_cli_trains_and_predicts_through_the_shared_engine(tmp_path, shapes_data
     bad = CliRunner().invoke(clutterkit.cli.app, args[:-2] + ["--set", "model.fpn_chanels=8",
                                                               "--overwrite"])
     assert bad.exit_code == 2 and "fpn_channels" in bad.output
+
+
+# ----------------------------------------------------------------------------- mask re-scoring
+
+
+def detection_ious(model, images, targets) -> tuple[np.ndarray, np.ndarray]:
+    """(predicted IoU, true IoU) of every detection of ``model`` on ``images``: the re-scoring
+    head's IoU of its class (score ÷ class score) and the IoU of the returned mask (> 0.5) with
+    the GT mask it overlaps most (0 when none)."""
+    predicted, true = [], []
+    with torch.no_grad():
+        outputs = model(images)
+    for out, target in zip(outputs, targets, strict=True):
+        gt = target["masks"].bool()
+        for mask, score, class_score in zip(out["masks"][:, 0] > 0.5, out["scores"],
+                                            out["class_scores"], strict=True):
+            inter = (mask & gt).sum((1, 2)).float()
+            union = (mask | gt).sum((1, 2)).float().clamp(min=1)
+            true.append(float((inter / union).max()))
+            predicted.append(float(score / class_score))
+    return np.array(predicted), np.array(true)
+
+
+def test_mask_iou_head_learns_the_iou_of_the_masks_it_scores(trained):
+    """Issue 20: the re-scoring head's loss falls and its IoU follows the true IoU.
+
+    Whole-model training (the fixture) moves the masks under the head; here the masks stay
+    fixed and only the head trains, so its target is stationary. YOLACT's ReLU output stuck
+    at 0 in training (loss_mask_iou grew with the true IoUs); the sigmoid head must not."""
+    import copy
+
+    model, images, targets, history = trained
+    ious = [h["loss_mask_iou"] for h in history]
+    assert np.isfinite(ious).all() and np.mean(ious[-5:]) < 25 * 0.5 * 0.5 ** 2
+    model = copy.deepcopy(model)
+    optimizer = torch.optim.Adam(model.mask_iou.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(40):
+        model.train()
+        loss = model(images, targets)["loss_mask_iou"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss.detach()))
+    model.eval()
+    assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5]), losses
+    predicted, true = detection_ious(model, images, targets)
+    assert len(predicted) >= 10 and predicted.std() > 0.01  # not one constant (a dead head)
+    assert np.corrcoef(predicted, true)[0, 1] > 0.5, (predicted, true)

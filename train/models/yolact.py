@@ -33,16 +33,18 @@ ResNet-FPN comes from :func:`clutterkit.train.models.backbone.build_backbone` (t
 stride-2 convs on P5). Layers: :mod:`.yolact_heads`; anchors, box coding, Fast NMS:
 :mod:`.yolact_boxes`.
 
-Mask re-scoring (issue 20): the IoU head sees the *detached* assembled mask of each positive,
-cropped by that anchor's own (detached) predicted box as at inference, and regresses the IoU of
-that mask (> 0.5) with its GT mask; it ends in a sigmoid (an IoU lies in [0, 1]) instead of
-YOLACT's ReLU, whose output died at 0 in training while the true IoUs rose (the loss then grew
-with them), and its smooth-L1 loss is a mean over the scored masks.
+Mask re-scoring (issue 20): the IoU head sees *detached* masks exactly as inference returns
+them (assembled, cropped by the anchor's own predicted box, upsampled to the input size) and
+regresses their IoU with the GT: each positive's with its GT mask, and the best-scoring
+non-positive anchors' (``iou_negatives``) best IoU with any GT mask, so it learns that junk
+detections are poor. It ends in a sigmoid (an IoU lies in [0, 1]) instead of YOLACT's ReLU,
+whose output died at 0 in training while the true IoUs rose (the loss then grew with them),
+and its smooth-L1 loss is a mean over the scored masks.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -133,6 +135,11 @@ class YolactConfig:
     """GT boxes narrower or lower than this (input pixels) are dropped in training."""
     discard_mask_area: int = 25
     """GT masks under this many prototype pixels are skipped by the mask-IoU loss."""
+    iou_negatives: int = field(default=16, metadata={"min": 0})
+    """Per image, this many of the highest-scoring anchors that are *not* positives also train
+    the mask-IoU head (target: their mask's best IoU with any GT mask), so it sees the poor
+    masks inference returns, not only the positives' good ones (ours; YOLACT uses positives
+    only)."""
     class_weight: float = 1.0
     """Weight of the softmax class loss (C)."""
     box_weight: float = 1.5
@@ -292,11 +299,14 @@ class Yolact(nn.Module):
                                         antialias=True)[0] > 0.5
             seg_masks = F.interpolate(m, size=seg_hw, mode="bilinear", align_corners=False,
                                       antialias=True)[0] > 0.5
+            input_masks = F.interpolate(m, size=(size, size), mode="bilinear",
+                                        align_corners=False)[0] > 0.5
         else:
             proto_masks = torch.zeros((0, *proto_hw), dtype=torch.bool, device=device)
             seg_masks = torch.zeros((0, *seg_hw), dtype=torch.bool, device=device)
+            input_masks = torch.zeros((0, size, size), dtype=torch.bool, device=device)
         return {"boxes": boxes[usable], "labels": labels[usable], "proto_masks": proto_masks,
-                "seg_masks": seg_masks, "crowd_boxes": boxes[crowd]}
+                "seg_masks": seg_masks, "input_masks": input_masks, "crowd_boxes": boxes[crowd]}
 
     def _match(self, anchors_xyxy: Tensor, gt: dict) -> tuple[Tensor, Tensor]:
         """Per anchor: class target (0 background, -1 neutral, 1..C) and matched GT index."""
@@ -329,10 +339,10 @@ class Yolact(nn.Module):
           prototype resolution, summed per mask ÷ GT-box area (prototype px), ≤
           ``masks_to_train`` random positives per image (rescaled), ÷ P;
         - S: 1×1 conv on P3 → K channels, sigmoid BCE vs per-class union masks, ÷ h·w ÷ batch;
-        - I (re-scoring on): smooth-L1 of the predicted IoU of the GT class vs IoU(mask > 0.5,
-          GT mask) of the detached assembled mask cropped by the anchor's own detached predicted
-          box (what inference scores), GT masks ≤ ``discard_mask_area`` px skipped, mean over
-          the scored masks.
+        - I (re-scoring on): smooth-L1 of the predicted IoU of the GT class vs the IoU with the
+          GT mask of what inference returns: the detached assembled mask cropped by the
+          anchor's own detached predicted box, upsampled to the input size, > 0.5; GT masks
+          ≤ ``discard_mask_area`` prototype px skipped; mean over the scored masks.
         """
         cfg = self.cfg
         batch = len(images)
@@ -387,15 +397,23 @@ class Yolact(nn.Module):
             if self.mask_iou is not None:
                 big = gt_mask.sum((1, 2)) > cfg.discard_mask_area
                 if big.any():
-                    with torch.no_grad():  # the head scores masks; it never shapes them
-                        own_box = decode_boxes(box_offsets[b, idx[big]], anchors[idx[big]])
-                        scored = crop_masks(assembled[big], own_box * to_proto)
-                        binary, truth = scored > 0.5, gt_mask[big] > 0.5
-                        inter = (binary & truth).sum((1, 2)).float()
-                        union = (binary | truth).sum((1, 2)).float()
+                    chosen = idx[big]
+                    scored, binary = self._masks_as_inferred(protos[b], coefs[b, chosen],
+                                                             box_offsets[b, chosen],
+                                                             anchors[chosen])
+                    truth = gt["input_masks"][gt_idx[big]]
+                    inter = (binary & truth).sum((1, 2)).float()
+                    union = (binary | truth).sum((1, 2)).float()
                     iou_targets.append(inter / union.clamp(min=1))
                     iou_inputs.append(scored[:, None])
                     iou_labels.append(gt["labels"][gt_idx[big]] - 1)
+        if self.mask_iou is not None and cfg.iou_negatives:
+            for b, gt in enumerate(gts):
+                inputs, targets_b, labels_b = self._iou_negatives(
+                    gt, pos[b], protos[b], coefs[b], box_offsets[b], logits[b], anchors)
+                iou_inputs.append(inputs)
+                iou_targets.append(targets_b)
+                iou_labels.append(labels_b)
 
         losses = {"loss_class": loss_class * cfg.class_weight / total_pos,
                   "loss_box": loss_box * cfg.box_weight / total_pos,
@@ -419,6 +437,41 @@ class Yolact(nn.Module):
                 loss_iou = sum(p.sum() for p in self.mask_iou.parameters()) * 0
             losses["loss_mask_iou"] = loss_iou * cfg.mask_iou_weight
         return losses
+
+    @torch.no_grad()
+    def _masks_as_inferred(self, proto: Tensor, coef: Tensor, offsets: Tensor,
+                           anchors: Tensor) -> tuple[Tensor, Tensor]:
+        """Detached masks of some anchors as inference returns them (the IoU head scores masks,
+        it never shapes them). ``proto`` k×hp×wp, ``coef`` n×k, ``offsets`` n×4, ``anchors`` n×4
+        cxcywh → (``sigmoid(P·cᵀ)`` cropped by each anchor's own decoded box, float n×hp×wp;
+        that mask upsampled to the input size > 0.5, bool n×S×S)."""
+        hp, wp = proto.shape[-2:]
+        size = self.cfg.input_size
+        to_proto = torch.tensor([wp, hp, wp, hp], device=proto.device) / size
+        masks = torch.sigmoid(coef @ proto.flatten(1)).view(-1, hp, wp)
+        scored = crop_masks(masks, decode_boxes(offsets, anchors) * to_proto)
+        binary = F.interpolate(scored[:, None], size=(size, size), mode="bilinear",
+                               align_corners=False)[:, 0] > 0.5
+        return scored, binary
+
+    @torch.no_grad()
+    def _iou_negatives(self, gt: dict, positive: Tensor, proto: Tensor, coefs: Tensor,
+                       offsets: Tensor, logits: Tensor, anchors: Tensor):
+        """Mask-IoU samples of one image's ``iou_negatives`` best-scoring non-positive anchors:
+        (masks n×1×hp×wp, target IoU n = best IoU with any GT mask (0 without GT), predicted
+        class n, 0-based)."""
+        fg_score, fg_class = logits.softmax(-1)[:, 1:].max(1)
+        fg_score = fg_score.masked_fill(positive, -1.0)
+        top = fg_score.topk(min(self.cfg.iou_negatives, fg_score.numel())).indices
+        scored, binary = self._masks_as_inferred(proto, coefs[top], offsets[top], anchors[top])
+        best = torch.zeros(len(top), device=proto.device)
+        truth = gt["input_masks"]
+        if len(truth):
+            for k, mask in enumerate(binary):
+                inter = (mask & truth).sum((1, 2)).float()
+                union = (mask | truth).sum((1, 2)).float().clamp(min=1)
+                best[k] = (inter / union).max()
+        return scored[:, None], best, fg_class[top]
 
     # ---- inference
 
