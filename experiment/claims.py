@@ -7,7 +7,9 @@ true/false (None when a number is missing) and one plain sentence. The rule per 
 - ``difference``: value = a − b; reproduced when it has the sign of the seed's a − b;
 - ``ratio``: value = a / b; reproduced when it is on the same side of 1 as the seed's;
 - ``close``: value = a − b; reproduced when ``|value| ≤ tolerance``;
-- ``at_least``: value = a; reproduced when ``value ≥ seed_a − tolerance``.
+- ``at_least``: value = a; reproduced when ``value ≥ seed_a − tolerance``;
+
+and, when the claim has a ``floor``, only if a (and b) reach it.
 """
 
 from __future__ import annotations
@@ -51,6 +53,10 @@ def judge_claim(claim: ClaimSpec, targets: dict[str, Target]) -> dict:
         reproduced = abs(ours) <= claim.tolerance
     else:
         reproduced = ours >= claim.seed_a - claim.tolerance
+    below_floor = reproduced is not None and claim.floor is not None and any(
+        v < claim.floor for v in (a, b) if v is not None)
+    if below_floor:
+        reproduced = False
     a_name = f"{claim.a.target} {claim.a.metric}"
     b_name = "" if claim.b is None else f"{claim.b.target} {claim.b.metric}"
     return {
@@ -64,11 +70,13 @@ def judge_claim(claim: ClaimSpec, targets: dict[str, Target]) -> dict:
         "tolerance": claim.tolerance, "reproduced": reproduced,
         "timing": _is_timing(claim.a.metric) or (claim.b is not None
                                                   and _is_timing(claim.b.metric)),
-        "sentence": _sentence(claim, ours, seed, reproduced, a_name, b_name),
+        "floor": claim.floor, "below_floor": below_floor,
+        "sentence": _sentence(claim, ours, seed, reproduced, a_name, b_name, below_floor),
     }
 
 
-def _sentence(claim: ClaimSpec, ours, seed, reproduced, a_name: str, b_name: str) -> str:
+def _sentence(claim: ClaimSpec, ours, seed, reproduced, a_name: str, b_name: str,
+              below_floor: bool = False) -> str:
     """One plain sentence: the claim, reproduced in direction or not, with both numbers."""
     what = {"difference": f"{a_name} − {b_name}", "ratio": f"{a_name} / {b_name}",
             "close": f"{a_name} − {b_name}", "at_least": a_name}[claim.kind]
@@ -80,8 +88,10 @@ def _sentence(claim: ClaimSpec, ours, seed, reproduced, a_name: str, b_name: str
             "ratio": "same side of 1 as the seed's",
             "close": f"within ±{claim.tolerance:g}",
             "at_least": f"at least the seed's {_num(claim.seed_a)} − {claim.tolerance:g}"}
+    floor = (f"; but {a_name}{' or ' + b_name if b_name else ''} is below the floor "
+             f"{claim.floor:g} the claim needs to mean anything") if below_floor else ""
     return (f"{verdict}: {claim.statement} — ours {what} = {_num(ours)}, seed "
-            f"({claim.source}) {_num(seed)}; rule: {rule[claim.kind]}.")
+            f"({claim.source}) {_num(seed)}; rule: {rule[claim.kind]}{floor}.")
 
 
 def seed_table_rows(table: SeedTable, targets: dict[str, Target]) -> list[dict]:

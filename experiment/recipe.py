@@ -175,7 +175,8 @@ class ClaimSpec:
     """A claim of the source work and the rule that decides whether ours reproduces it.
 
     ``kind``: ``difference`` (a − b has the seed's sign), ``ratio`` (a / b is on the seed's
-    side of 1), ``close`` (|a − b| ≤ ``tolerance``), ``at_least`` (a ≥ seed_a − ``tolerance``).
+    side of 1), ``close`` (|a − b| ≤ ``tolerance``), ``at_least`` (a ≥ seed_a − ``tolerance``);
+    with ``floor``, a (and b) must also reach it.
     """
 
     id: str = ""
@@ -192,6 +193,9 @@ class ClaimSpec:
     seed_b: float | None = None
     """The seed's value of ``b``."""
     tolerance: float = field(default=0.0, metadata={"min": 0.0})
+    floor: float | None = None
+    """Reproduced only when a (and b) are at least this: two PQs of a model that segments
+    nothing are "close" too."""
 
 
 @dataclass

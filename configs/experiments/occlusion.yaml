@@ -65,6 +65,7 @@ claims:
     seed_a: 83.5
     seed_b: 82.9
     tolerance: 5.0
+    floor: 50.0   # two PQs near 0 are close too: both must reach 50 for the claim to mean anything
 seed_tables:
   - id: table2
     caption: "Panoptic segmentation (things, x100) on normal and complex occlusion"

@@ -211,3 +211,45 @@ def test_every_scale_of_a_builtin_recipe_resolves(name, tmp_path):
             generator = GENERATORS[spec.generator](resolve_file(spec.config, path),
                                                    [*spec.overrides, *size.overrides])
             assert len(generator.plan(size.num, spec.seed)) == size.num
+
+
+def _target(mean_050=None, pq_normal=None, pq_complex=None):
+    from clutterkit.experiment.metrics import Target
+
+    levels = {k: {"things": {"pq": v}} for k, v in (("normal", pq_normal),
+                                                    ("complex", pq_complex)) if v is not None}
+    return Target(evaluation={"ap": {"segm": {"overall": {"mean_050": mean_050}}},
+                              "panoptic": {"applicable": True, "by_occlusion": levels}})
+
+
+@pytest.mark.parametrize("claim, targets, ours, reproduced", [
+    ({"kind": "difference", "a": {"target": "A", "metric": "mask_mean_050"},
+      "b": {"target": "B", "metric": "mask_mean_050"}, "seed_a": 0.61, "seed_b": 0.57},
+     {"A": _target(0.5), "B": _target(0.4)}, 0.1, True),
+    ({"kind": "difference", "a": {"target": "A", "metric": "mask_mean_050"},
+      "b": {"target": "B", "metric": "mask_mean_050"}, "seed_a": 0.61, "seed_b": 0.57},
+     {"A": _target(0.3), "B": _target(0.4)}, -0.1, False),
+    ({"kind": "ratio", "a": {"target": "A", "metric": "mask_mean_050"},
+      "b": {"target": "B", "metric": "mask_mean_050"}, "seed_a": 11.6, "seed_b": 3.1},
+     {"A": _target(0.5), "B": _target(0.25)}, 2.0, True),
+    ({"kind": "close", "a": {"target": "A", "metric": "pq:complex*100"},
+      "b": {"target": "A", "metric": "pq:normal*100"}, "seed_a": 83.5, "seed_b": 82.9,
+      "tolerance": 5, "floor": 50}, {"A": _target(pq_normal=0.8, pq_complex=0.78)}, -2.0, True),
+    ({"kind": "close", "a": {"target": "A", "metric": "pq:complex*100"},
+      "b": {"target": "A", "metric": "pq:normal*100"}, "seed_a": 83.5, "seed_b": 82.9,
+      "tolerance": 5, "floor": 50}, {"A": _target(pq_normal=0.01, pq_complex=0.0)}, -1.0, False),
+    ({"kind": "at_least", "a": {"target": "A", "metric": "mask_mean_050*100"}, "seed_a": 94,
+      "tolerance": 5}, {"A": _target(0.9)}, 90.0, True),
+    ({"kind": "at_least", "a": {"target": "A", "metric": "pq:complex"}, "seed_a": 0.9},
+     {"A": _target(0.9)}, None, None),
+])
+def test_claim_rules(claim, targets, ours, reproduced):
+    from clutterkit.config import build
+    from clutterkit.experiment.claims import judge_claim
+    from clutterkit.experiment.recipe import ClaimSpec
+
+    record = judge_claim(build(ClaimSpec, {"id": "c", "statement": "s", **claim}), targets)
+    assert record["reproduced"] is reproduced
+    assert (record["ours"] is None) if ours is None else record["ours"] == pytest.approx(ours)
+    assert record["sentence"].startswith({True: "Reproduced", False: "Not reproduced",
+                                          None: "Not decided"}[reproduced])
