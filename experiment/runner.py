@@ -56,7 +56,8 @@ def code_version() -> dict:
 
 
 def _check_resume(out: Path, resolved: dict, scale: str) -> None:
-    """``--resume`` needs ``X/experiment.json`` of the same recipe and scale."""
+    """``--resume`` needs ``X/experiment.json`` of the same recipe (the device aside) and
+    scale."""
     path = out / "experiment.json"
     if not path.is_file():
         raise UserError(f"--resume: {out} holds no experiment.json (nothing to resume; start "
@@ -66,9 +67,10 @@ def _check_resume(out: Path, resolved: dict, scale: str) -> None:
         raise UserError(f"--resume: {out} was started at scale "
                         f"{previous.get('scale') if isinstance(previous, dict) else '?'}, "
                         f"now {scale}; resume with the same --scale")
-    if previous.get("recipe") != resolved:
-        changed = sorted(k for k in set(resolved) | set(previous.get("recipe") or {})
-                         if resolved.get(k) != (previous.get("recipe") or {}).get(k))
+    before = {k: v for k, v in (previous.get("recipe") or {}).items() if k != "device"}
+    now = {k: v for k, v in resolved.items() if k != "device"}  # may change between tries
+    if before != now:
+        changed = sorted(k for k in set(now) | set(before) if now.get(k) != before.get(k))
         raise UserError(f"--resume: {out} was started with another recipe (differs in "
                         f"{', '.join(changed[:4])}); resume with the same recipe and --set, "
                         "or pass --overwrite")
