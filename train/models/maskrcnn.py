@@ -75,11 +75,11 @@ class Config:
     """FrozenBatchNorm2d in the backbone (the thesis's ``TRAIN_BN False``). None = frozen
     exactly when pretrained weights are loaded (torchvision's rule); from random weights
     BatchNorm must train."""
-    fpn_channels: int = 256
+    fpn_channels: int = field(default=256, metadata={"min": 1})
     """Channels of the FPN outputs, RPN head and RoI features (torchvision: 256)."""
     head_norm: bool = False
     """BatchNorm in the FPN and mask head (v2 always has it); steadier from random weights."""
-    trainable_layers: int = 5
+    trainable_layers: int = field(default=5, metadata={"min": 0, "max": 5})
     """Backbone stages that train (0–5; 5 = all, the only sensible choice from scratch)."""
     anchor_sizes: list[int] = field(default_factory=lambda: [32, 64, 128, 256, 512])
     """Anchor side in input pixels, one per FPN level P2..P6 (torchvision; thesis A.1)."""
@@ -93,27 +93,27 @@ class Config:
     """Proposals kept after RPN NMS, training (thesis POST_NMS_ROIS_TRAINING 2000)."""
     rpn_post_nms_top_n_test: int = 1000
     """Proposals kept after RPN NMS, inference (thesis POST_NMS_ROIS_INFERENCE 1000)."""
-    rpn_nms_thresh: float = 0.7
+    rpn_nms_thresh: float = field(default=0.7, metadata={"min": 0, "max": 1})
     """RPN NMS IoU (thesis RPN_NMS_THRESHOLD 0.7)."""
-    rpn_batch_size_per_image: int = 256
+    rpn_batch_size_per_image: int = field(default=256, metadata={"min": 1})
     """Anchors sampled per image for the RPN loss (thesis RPN_TRAIN_ANCHORS_PER_IMAGE 256)."""
-    rpn_positive_fraction: float = 0.5
+    rpn_positive_fraction: float = field(default=0.5, metadata={"min": 0, "max": 1})
     """Positive share of the sampled anchors."""
-    box_representation_size: int = 1024
+    box_representation_size: int = field(default=1024, metadata={"min": 1})
     """Width of the two FC layers of the v1 box head (thesis FPN_CLASSIF_FC_LAYERS_SIZE 1024)."""
-    mask_head_convs: int = 4
+    mask_head_convs: int = field(default=4, metadata={"min": 1})
     """3×3 convolutions of the v1 mask head (torchvision: 4)."""
-    mask_head_channels: int = 256
+    mask_head_channels: int = field(default=256, metadata={"min": 1})
     """Width of the v1 mask head's convolutions and deconvolution (torchvision: 256)."""
-    box_batch_size_per_image: int = 512
+    box_batch_size_per_image: int = field(default=512, metadata={"min": 1})
     """RoIs sampled per image for the box/mask heads (thesis TRAIN_ROIS_PER_IMAGE 200)."""
-    box_positive_fraction: float = 0.25
+    box_positive_fraction: float = field(default=0.25, metadata={"min": 0, "max": 1})
     """Positive share of the sampled RoIs (thesis ROI_POSITIVE_RATIO 0.33)."""
-    box_score_thresh: float = 0.05
+    box_score_thresh: float = field(default=0.05, metadata={"min": 0, "max": 1})
     """Minimum class score of a returned detection (thesis DETECTION_MIN_CONFIDENCE 0.9)."""
-    box_nms_thresh: float = 0.5
+    box_nms_thresh: float = field(default=0.5, metadata={"min": 0, "max": 1})
     """Per-class NMS IoU of detections (thesis DETECTION_NMS_THRESHOLD 0.3)."""
-    box_detections_per_img: int = 100
+    box_detections_per_img: int = field(default=100, metadata={"min": 1})
     """Detections returned per image (thesis DETECTION_MAX_INSTANCES 100)."""
 
 

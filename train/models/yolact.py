@@ -101,11 +101,11 @@ class YolactConfig:
     """Replace the backbone's BatchNorm by FrozenBatchNorm2d (YOLACT freezes BN when the
     per-GPU batch is < 6). null = freeze exactly when ``backbone_weights`` are loaded (frozen
     BN on a random backbone is an identity and trains badly)."""
-    fpn_channels: int = 256
+    fpn_channels: int = field(default=256, metadata={"min": 1})
     """Width of the FPN levels, the protonet and the shared head (256 in YOLACT)."""
-    num_prototypes: int = 32
+    num_prototypes: int = field(default=32, metadata={"min": 1})
     """k, the number of prototype masks (32 in YOLACT; more add duplicates)."""
-    input_size: int = 550
+    input_size: int = field(default=550, metadata={"min": 64})
     """Side of the square network input in pixels (550 in YOLACT; aspect ratio not kept)."""
     anchor_sizes: tuple[float, ...] = (24.0, 48.0, 96.0, 192.0, 384.0)
     """Base anchor side in input pixels per pyramid level P3, P4, …; 3 to 5 entries, one per
@@ -117,52 +117,52 @@ class YolactConfig:
     ++ anchors: w = s·√r, h = s/√r (no square-anchor quirk)."""
     dcn: bool = True
     """Modulated deformable 3×3 convolutions (DCNv2, zero-initialised offsets) in C3–C5."""
-    dcn_interval: int = 1
+    dcn_interval: int = field(default=1, metadata={"min": 1})
     """Every n-th block of C3–C5 gets a DCN (R50: 1 = all blocks; YOLACT++ R101 uses 3)."""
     rescoring: bool = True
     """The fast mask re-scoring branch (predicts mask IoU; score = class score × IoU)."""
-    pos_iou: float = 0.5
+    pos_iou: float = field(default=0.5, metadata={"min": 0, "max": 1})
     """Anchors with IoU ≥ this to a GT box are positives."""
-    neg_iou: float = 0.4
+    neg_iou: float = field(default=0.4, metadata={"min": 0, "max": 1})
     """Anchors with best IoU < this are negatives (in between: neutral, ignored)."""
-    crowd_iou: float = 0.7
+    crowd_iou: float = field(default=0.7, metadata={"min": 0, "max": 1})
     """Anchors with IoU > this to a crowd box are neutral."""
-    ohem_negpos_ratio: int = 3
+    ohem_negpos_ratio: int = field(default=3, metadata={"min": 0})
     """OHEM: hard negatives kept per positive in the class loss."""
-    masks_to_train: int = 100
+    masks_to_train: int = field(default=100, metadata={"min": 1})
     """At most this many random positives per image enter the mask loss (rescaled)."""
-    min_box_size: float = 4.0
+    min_box_size: float = field(default=4.0, metadata={"min": 0})
     """GT boxes narrower or lower than this (input pixels) are dropped in training."""
-    discard_mask_area: int = 25
+    discard_mask_area: int = field(default=25, metadata={"min": 0})
     """GT masks under this many prototype pixels are skipped by the mask-IoU loss."""
     iou_negatives: int = field(default=16, metadata={"min": 0})
     """Per image, this many of the highest-scoring anchors that are *not* positives also train
     the mask-IoU head (target: their mask's best IoU with any GT mask), so it sees the poor
     masks inference returns, not only the positives' good ones (ours; YOLACT uses positives
     only)."""
-    class_weight: float = 1.0
+    class_weight: float = field(default=1.0, metadata={"min": 0})
     """Weight of the softmax class loss (C)."""
-    box_weight: float = 1.5
+    box_weight: float = field(default=1.5, metadata={"min": 0})
     """Weight of the smooth-L1 box loss (B)."""
-    mask_weight: float = 6.125
+    mask_weight: float = field(default=6.125, metadata={"min": 0})
     """Weight of the mask BCE (M)."""
-    semantic_weight: float = 1.0
+    semantic_weight: float = field(default=1.0, metadata={"min": 0})
     """Weight of the auxiliary semantic-segmentation loss (S)."""
-    mask_iou_weight: float = 25.0
+    mask_iou_weight: float = field(default=25.0, metadata={"min": 0})
     """Weight of the mask-IoU regression of the re-scoring branch (I; a mean over the scored
     masks, see the module docstring)."""
-    score_threshold: float = 0.05
+    score_threshold: float = field(default=0.05, metadata={"min": 0, "max": 1})
     """Inference: anchors whose best foreground score is ≤ this are dropped."""
     nms: Literal["fast", "greedy"] = "fast"
     """Inference suppression: YOLACT's Fast NMS, or greedy per-class NMS (for comparison)."""
-    nms_iou: float = 0.5
+    nms_iou: float = field(default=0.5, metadata={"min": 0, "max": 1})
     """IoU above which a lower-scored box of the same class is suppressed."""
-    top_k: int = 200
+    top_k: int = field(default=200, metadata={"min": 1})
     """Candidates per class entering NMS."""
     second_threshold: bool = False
     """Also drop NMS survivors scoring ≤ ``score_threshold`` in their class (YOLACT leaves it
     out: +0.2 mAP)."""
-    max_detections: int = 100
+    max_detections: int = field(default=100, metadata={"min": 1})
     """Detections kept per image after NMS."""
 
     def check(self) -> None:
