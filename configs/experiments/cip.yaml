@@ -14,21 +14,21 @@ summary: >-
   its masks are those of the occlusion experiment.
 scale_notes:
   smoke: "Smoke scale: 96x96 px, 3 training and 2 test images, 2 steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: as the occlusion experiment's AdaptIS (160 training composites at 256x256, 30 test images, 300 + 50 steps); CIP itself takes milliseconds per image."
+  cpu: "CPU scale: as the occlusion experiment's AdaptIS (120 composites at 256x256, 20 test images, 200 + 40 steps); CIP itself takes milliseconds per image."
   paper: "Paper scale: as the occlusion experiment's paper scale (about 1-2 GPU days for AdaptIS, an estimate); CIP runs on the CPU (the seed: 15 ms per image on a Xeon Silver 4216)."
 datasets:
   - name: plants
     generator: plants
     seed: 0
     smoke: {num: 4, overrides: ["size=[96,96]", "instances=[2,3]", "splits=[3,1,0]"]}
-    cpu: {num: 160, overrides: ["size=[256,256]", "splits=[9,1,0]"]}
+    cpu: {num: 120, overrides: ["size=[256,256]", "splits=[9,1,0]"]}
     paper: {num: 5500, overrides: ["splits=[10,1,0]"]}
   - name: plants_test
     generator: plants
     seed: 1
     overrides: [complex_fraction=0.5, "splits=[0,0,1]"]
     smoke: {num: 2, overrides: ["size=[96,96]", "instances=[2,3]"]}
-    cpu: {num: 30, overrides: ["size=[256,256]"]}
+    cpu: {num: 20, overrides: ["size=[256,256]"]}
     paper: {num: 100}
 arms:
   - name: AdaptIS-stage1
@@ -37,7 +37,7 @@ arms:
     preset: configs/train/adaptis_tiny.yaml
     evaluate: false
     smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
-    cpu: {steps: 300, overrides: [workers=1, val_every=0]}
+    cpu: {steps: 200, overrides: [workers=1, val_every=0]}
     paper: {steps: 150000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
   - name: AdaptIS
     model: adaptis
@@ -47,7 +47,7 @@ arms:
     weights_from: AdaptIS-stage1
     overrides: [model.stage=proposals]
     smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
-    cpu: {steps: 50, overrides: [workers=1, val_every=0, warmup_steps=10]}
+    cpu: {steps: 40, overrides: [workers=1, val_every=0, warmup_steps=10]}
     paper: {steps: 10000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
 grasps:
   - {name: gt_masks, data: plants_test, masks: gt}

@@ -11,7 +11,7 @@ summary: >-
   predicted masks (Table 3, Figs 11-12).
 scale_notes:
   smoke: "Smoke scale: 96x72 px, 4 images, 2-3 training steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: 160 images at 320x240 (128/16/16), YOLACT++ tiny (ResNet-18, 320 px) and Mask R-CNN tiny (ResNet-18, 256 px), 300 steps each at batch 4/2, from random weights; about 25 min on 2 cores."
+  cpu: "CPU scale: 160 images at 320x240 (128/16/16), YOLACT++ tiny (ResNet-18, 320 px) and Mask R-CNN tiny (ResNet-18, 256 px), 300 steps each at batch 4/2, from random weights; sized for about 25 min on 2 idle cores (not measured)."
   paper: "Paper scale: 600 images at 640x480 (8:1:1, as the seed), YOLACT++ ResNet-50 at 550 px and Mask R-CNN ResNet-50 at 640 px with the seed's anchors, 20000 steps each; expected about 3-4 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
 datasets:
   - name: cucumbers
