@@ -146,7 +146,9 @@ def write_results_and_report(ctx: Context, records: dict) -> dict:
     evaluated = [a.name for a in recipe.arms if a.evaluate]
     if evaluated:
         compared = compare_evaluations([ctx.eval_dir(n) for n in evaluated], evaluated)
-        sections += compared.sections
+        grasp_title = "Grasp rectangle metric"  # ours below holds the grids of the grasps
+        sections += [s for s in compared.sections
+                     if not (recipe.grasps and s.title.startswith(grasp_title))]
     grasp = _grasp_section(ctx, targets)
     if grasp is not None:
         sections.append(grasp)
