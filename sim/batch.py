@@ -47,6 +47,10 @@ def init_worker(config: TrialConfig, objects_root: str | None) -> None:
     from clutterkit.synth.physics import ShapeCache
     from clutterkit.synth.ycb_meshes import load_models
 
+    if config.grasper != "gt":  # torch first: importing it after EGL starts crashes
+        from clutterkit.sim.trial import load_grasper
+
+        load_grasper(config.grasper)
     _WORKER["config"] = config
     if "models" not in _WORKER or _WORKER.get("root", "") != objects_root:
         _WORKER["models"] = load_models(list(ALL_NAMES), objects_root)

@@ -155,6 +155,8 @@ def train_grasp_command(
     epochs: int = typer.Option(30, "--epochs", min=1, max=10_000, help="Most epochs."),
     minutes: float = typer.Option(8.0, "--minutes", min=0.0, help="Stop after the epoch "
                                   "that passes this many minutes."),
+    crop: int = typer.Option(96, "--crop", min=0, max=4096, help="Training crop side in px "
+                             "around a labelled object (a multiple of 4; 0: whole images)."),
     seed: int = options.SEED,
     overwrite: bool = options.OVERWRITE,
 ) -> None:
@@ -165,6 +167,8 @@ def train_grasp_command(
     from clutterkit.sim.grconv import KIND as RUN_KIND
     from clutterkit.sim.grconv import OWNED as RUN_OWNED
 
+    if crop % 4:
+        raise UserError(f"--crop {crop}: must be a multiple of 4 (GR-ConvNet halves twice)")
     if input_kind not in INPUTS:
         raise UserError(f"--input {input_kind}: not one of {', '.join(INPUTS)}")
     for root in data:
@@ -174,7 +178,7 @@ def train_grasp_command(
                       flag="--out")
     try:
         metrics = train(list(data), out, input_kind, channels, epochs, minutes, seed=seed,
-                        log=lambda line: typer.echo(line, err=True))
+                        crop=crop, log=lambda line: typer.echo(line, err=True))
     finally:
         claim.release()
     typer.echo(f"rectangle metric (IoU > 0.25, angle < 30°) on {metrics['test_scenes']} "

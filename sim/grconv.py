@@ -9,8 +9,9 @@ of scalar losses, summed).
 Inputs (``--input``): ``rgb`` (3 ch, /255 − 0.5), ``depth`` (1 ch, depth minus the image's
 median hit depth, ×10, clipped to [−1, 1]) or ``rgbd`` (depth then RGB, as the paper).
 Whole 320×240 camera images (multiples of 4; GR-ConvNet is fully convolutional).
-Augmentation: a random horizontal flip (rectangles mirrored). Held-out scenes: those with
-``image_id % 5 == 4``.
+Training samples: per labelled object, a ``crop``-px square (96: cheap on a CPU) around
+one of its rectangles, shifted at random, mirrored at random (the angle maps mirrored too);
+prediction runs on the whole image. Held-out scenes: those with ``image_id % 5 == 4``.
 
 Prediction for object k (the thesis's gating): the quality map, Gaussian-smoothed (σ 2 px),
 kept only inside k's visible mask; its highest peaks (at least 6 px apart) give rectangles:
@@ -49,11 +50,6 @@ def input_tensor(rgb: np.ndarray, depth: np.ndarray, kind: str) -> np.ndarray:
     return {"rgb": c, "depth": d, "rgbd": np.concatenate([d, c])}[kind]
 
 
-def flip_rects(rects: list[list[float]], width: int) -> list[list[float]]:
-    """Rectangles of a horizontally mirrored image ``width`` px wide."""
-    return [[width - 1 - r[0], r[1], r[2], r[3], (180.0 - r[4]) % 180.0] for r in rects]
-
-
 def load_samples(roots: list[Path], kind: str) -> list[dict]:
     """Per scene: input (C, H, W), ids (H, W), depth, K, cam_to_world, its labelled
     entries, and whether it is held out."""
@@ -77,13 +73,31 @@ def load_samples(roots: list[Path], kind: str) -> list[dict]:
     return samples
 
 
-def _targets(sample: dict, flip: bool) -> np.ndarray:
-    h, w = sample["ids"].shape
+MAPS = ("quality", "cos", "sin", "width")
+
+
+def _targets(sample: dict) -> np.ndarray:
+    """The (4, H, W) target maps of a scene (:data:`MAPS` order)."""
     rects = [r for e in sample["entries"] for r in e["rects"]]
+    maps = grasp_maps(rects, sample["ids"].shape)
+    return np.stack([maps[k] for k in MAPS])
+
+
+def _crop(sample: dict, rect: list[float], size: int, flip: bool,
+          rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A ``size``-px square (the whole image when smaller) of input and targets around
+    ``rect``'s centre, shifted by up to a quarter of ``size``; mirrored when ``flip`` (the
+    angle maps follow: θ → 180° − θ flips the sign of sin 2θ)."""
+    x, y = sample["x"], sample["y"]
+    h, w = x.shape[1:]
+    if size and size < min(h, w):
+        jitter = rng.integers(-size // 4, size // 4 + 1, 2)
+        u0 = int(np.clip(round(rect[0]) - size // 2 + jitter[0], 0, w - size))
+        v0 = int(np.clip(round(rect[1]) - size // 2 + jitter[1], 0, h - size))
+        x, y = x[:, v0:v0 + size, u0:u0 + size], y[:, v0:v0 + size, u0:u0 + size]
     if flip:
-        rects = flip_rects(rects, w)
-    maps = grasp_maps(rects, (h, w))
-    return np.stack([maps[k] for k in ("quality", "cos", "sin", "width")])
+        x, y = x[:, :, ::-1], y[:, :, ::-1] * np.array([1, 1, -1, 1], np.float32)[:, None, None]
+    return np.ascontiguousarray(x), np.ascontiguousarray(y)
 
 
 def predict_rects(outputs: dict[str, np.ndarray], mask: np.ndarray, depth: np.ndarray,
@@ -136,8 +150,8 @@ def evaluate(model, samples: list[dict], jaw_size: float) -> dict:
 
 
 def train(roots: list[Path], out: Path, kind: str = "rgbd", channels: int = 16,
-          epochs: int = 30, minutes: float = 8.0, lr: float = 1e-3, batch: int = 4,
-          seed: int = 0, jaw_size: float = 0.02, log=print) -> dict:
+          epochs: int = 30, minutes: float = 8.0, lr: float = 1e-3, batch: int = 16,
+          seed: int = 0, jaw_size: float = 0.02, crop: int = 96, log=print) -> dict:
     """Train on the ``sim labels`` folders ``roots`` for ``epochs`` or ``minutes`` (what
     ends first), write ``out/model.pt`` and ``out/metrics.json`` (claimed already) and
     return the metrics."""
@@ -156,30 +170,30 @@ def train(roots: list[Path], out: Path, kind: str = "rgbd", channels: int = 16,
 
         raise UserError(f"--data: {len(train_set)} training and {len(test_set)} held-out scenes "
                         "with grasp labels; label at least 5 scenes (every 5th is held out)")
+    for s in train_set:
+        s["y"] = _targets(s)
+    objects = [(s, e) for s in train_set for e in s["entries"] if e["rects"]]
     config = Config(channels=channels)
     model = build(samples[0]["x"].shape[0], config)
     optimiser = torch.optim.Adam(model.parameters(), lr=lr)
     start, history = time.perf_counter(), []
     for epoch in range(epochs):
         model.train()
-        order = rng.permutation(len(train_set))
+        order = rng.permutation(len(objects))
         total = 0.0
         for b in range(0, len(order), batch):
-            chosen = [train_set[int(i)] for i in order[b:b + batch]]
-            flips = rng.random(len(chosen)) < 0.5
-            x = np.stack([s["x"][:, :, ::-1] if f else s["x"] for s, f in zip(chosen, flips,
-                                                                               strict=True)])
-            y = np.stack([_targets(s, bool(f)) for s, f in zip(chosen, flips, strict=True)])
-            y = torch.from_numpy(y)
-            outputs = model(torch.from_numpy(np.ascontiguousarray(x)))
-            losses = grasp_loss(outputs, {k: y[:, j:j + 1] for j, k in
-                                          enumerate(("quality", "cos", "sin", "width"))})
+            pairs = [objects[int(i)] for i in order[b:b + batch]]
+            crops = [_crop(smp, e["rects"][int(rng.integers(len(e["rects"])))], crop,
+                           bool(rng.random() < 0.5), rng) for smp, e in pairs]
+            x = torch.from_numpy(np.stack([c[0] for c in crops]))
+            y = torch.from_numpy(np.stack([c[1] for c in crops]))
+            losses = grasp_loss(model(x), {k: y[:, j:j + 1] for j, k in enumerate(MAPS)})
             loss = sum(losses.values())
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            total += float(loss.detach()) * len(chosen)
-        history.append(round(total / len(train_set), 5))
+            total += float(loss.detach()) * len(pairs)
+        history.append(round(total / len(objects), 5))
         log(f"epoch {epoch + 1}: loss {history[-1]:.4f} ({time.perf_counter() - start:.0f} s)")
         if time.perf_counter() - start > minutes * 60:
             break
@@ -187,7 +201,8 @@ def train(roots: list[Path], out: Path, kind: str = "rgbd", channels: int = 16,
     i, j = grid["iou_thresholds"].index(0.25), grid["angle_thresholds_deg"].index(30.0)
     metrics = {"input": kind, "channels": channels, "epochs": len(history),
                "train_seconds": round(time.perf_counter() - start, 1),
-               "train_scenes": len(train_set), "test_scenes": len(test_set),
+               "train_scenes": len(train_set), "train_objects": len(objects),
+               "test_scenes": len(test_set), "crop": crop,
                "loss": history, "rectangle_accuracy": grid["accuracy"][i][j],
                "grid": {k: v for k, v in grid.items() if k != "instances"},
                "data": [str(r) for r in roots]}

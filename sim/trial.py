@@ -146,6 +146,16 @@ def mask_points(world: GraspWorld, seen: Seen, k: int, count: int,
     return (cam @ pose[:3, :3].T + pose[:3, 3])[:, :2]
 
 
+def load_grasper(run: str):
+    """This worker's GR-ConvNet grasper of run folder ``run`` (loaded once). Load it before
+    the first render: importing torch after the EGL context exists crashes the process."""
+    from clutterkit.sim.grconv import GRConvGrasper
+
+    if _GRASPERS.get("run") != run:
+        _GRASPERS.update(run=run, model=GRConvGrasper(run))
+    return _GRASPERS["model"]
+
+
 class Trial:
     """The state machine of one trial in ``world`` (built already; target = object 0)."""
 
@@ -175,13 +185,11 @@ class Trial:
         return labels, any(c.collides for c in candidates)
 
     def _network_grasps(self, k: int, seen: Seen) -> list[GraspCandidate]:
-        from clutterkit.sim.grconv import GRConvGrasper
         from clutterkit.sim.rects import rect_grasp
 
-        if _GRASPERS.get("run") != self.config.grasper:
-            _GRASPERS.update(run=self.config.grasper, model=GRConvGrasper(self.config.grasper))
         w, cfg = self.world, self.config
-        found = _GRASPERS["model"].rects(seen.color, seen.depth, seen.visible[k], w.K[0, 0])
+        found = load_grasper(cfg.grasper).rects(seen.color, seen.depth, seen.visible[k],
+                                                w.K[0, 0])
         return [rect_grasp(rect, seen.depth, w.K, w.cam_to_world, cfg.labels.grasp_depth,
                            cfg.gripper.tip_offset + 0.002) for rect, _q in found]
 

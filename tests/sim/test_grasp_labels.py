@@ -56,15 +56,15 @@ def test_maps_fill_the_middle_third_with_angle_and_width():
 def test_grconvnet_shapes_and_loss_decrease():
     torch.manual_seed(0)
     model = build(4, {"channels": 4, "dropout": 0.0})
-    x = torch.randn(2, 4, 32, 40)
+    x = torch.randn(2, 4, 16, 20)
     out = model(x)
     assert set(out) == {"quality", "cos", "sin", "width"}
-    assert all(v.shape == (2, 1, 32, 40) for v in out.values())
-    targets = {k: torch.zeros(2, 1, 32, 40) for k in out}
-    targets["quality"][:, :, 10:20, 10:20] = 1.0
+    assert all(v.shape == (2, 1, 16, 20) for v in out.values())
+    targets = {k: torch.zeros(2, 1, 16, 20) for k in out}
+    targets["quality"][:, :, 4:10, 5:12] = 1.0
     optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
     first = None
-    for _ in range(15):
+    for _ in range(10):
         loss = sum(grasp_loss(model(x), targets).values())
         first = float(loss.detach()) if first is None else first
         optimiser.zero_grad()
@@ -108,3 +108,26 @@ def test_training_writes_a_run_scored_by_the_rectangle_metric(tmp_path):
         mask = z["ids"] == 1
         found = grasper.rects(z["rgb"], z["depth"], mask, 300.0, count=2)
     assert len(found) == 2 and all(mask[int(r[1]), int(r[0])] for r, _q in found)
+
+
+def test_a_trained_run_drives_a_trial(tmp_path):
+    from clutterkit.sim.grconv import train
+    from clutterkit.sim.trial import FAILURES, TrialConfig, run_trial
+    from clutterkit.sim.world import GraspWorld, make_renderer
+    from clutterkit.synth.physics import ShapeCache
+    from clutterkit.synth.ycb_meshes import load_models
+
+    data, run = tmp_path / "L", tmp_path / "R"
+    _fake_labels(data)
+    run.mkdir()
+    train([data], run, "rgbd", channels=4, epochs=1, minutes=1.0, log=lambda _: None)
+    config = TrialConfig(grasper=str(run), max_iterations=3)
+    world = GraspWorld(config.world, load_models(["FoamBrick", "TennisBall", "Pear", "Banana"],
+                                                 None), ShapeCache(), make_renderer(config.world))
+    try:
+        result = run_trial(world, "isolated", 0, "FoamBrick", config, np.random.default_rng(0))
+    finally:
+        world.close()
+    assert result.success or result.failure in FAILURES
+    # the network's grasps are executed (or, with none in the mask, the target is pushed)
+    assert result.grasp_attempts + result.segmentation_moves >= 1
