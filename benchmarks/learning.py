@@ -149,7 +149,9 @@ def main() -> None:
                         help="restrict the inputs (default: each domain's)")
     parser.add_argument("--steps", type=int, default=600, help="optimizer steps per row")
     parser.add_argument("--seed", type=int, default=0, help="run seed")
-    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads per row")
+    parser.add_argument("--threads", type=int, default=2,
+                        help="torch CPU threads per row (1 on a shared, busy machine: threads "
+                        "waiting for each other made a step 3-4x slower there)")
     parser.add_argument("--synth-workers", type=int, default=2, help="synth worker processes")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = parser.parse_args()
@@ -160,26 +162,25 @@ def main() -> None:
         parser.error("no rows: the --inputs given are not inputs of the --domains given")
     datasets = {d: dataset(args.work, d, args.synth_workers) for d in {p[1] for p in plan}}
     spawn = multiprocessing.get_context("spawn")
-    rows = []
-    header = (f"{'model':<9} {'domain':<10} {'input':<6} {'mask AP50':>9} {'mask mAP':>8} "
-              f"{'box AP50':>8} {'PQ thing':>8} {'train s':>8} {'ms/img':>7} {'RSS MiB':>8}")
     print(f"learning benchmark: {args.steps} steps per row from random weights, seed "
-          f"{args.seed}, {args.threads} torch threads, test split of each dataset", flush=True)
-    for model, domain, kind in plan:
+          f"{args.seed}, {args.threads} torch threads, test split of each dataset\n", flush=True)
+    print(f"{'model':<9} {'domain':<10} {'input':<6} {'mask AP50':>9} {'mask mAP':>8} "
+          f"{'box AP50':>8} {'PQ thing':>8} {'train s':>8} {'ms/img':>7} {'RSS MiB':>8}",
+          flush=True)
+    rows = []
+    for model, domain, kind in plan:  # one line per finished row, the JSON rewritten each time
         with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
-            figures = pool.submit(row, model, domain, kind, str(datasets[domain]),
-                                  str(args.work), args.steps, args.seed, args.threads).result()
-        rows.append(figures)
-        print(f"  done {model} {domain} {kind}: mask AP50 {fmt(figures['mask_AP50'])} in "
-              f"{figures['train_s']:.0f} s", flush=True)
-    print("\n" + header)
-    for r in rows:
+            r = pool.submit(row, model, domain, kind, str(datasets[domain]), str(args.work),
+                            args.steps, args.seed, args.threads).result()
+        rows.append(r)
         print(f"{r['model']:<9} {r['domain']:<10} {r['input']:<6} {fmt(r['mask_AP50']):>9} "
               f"{fmt(r['mask_mAP']):>8} {fmt(r['box_AP50']):>8} {fmt(r['PQ_things']):>8} "
-              f"{r['train_s']:>8.0f} {fmt(r['infer_ms'], 0):>7} {r['peak_rss_mib']:>8.0f}")
-    if args.json:
-        args.json.write_text(json.dumps({"steps": args.steps, "seed": args.seed,
-                                         "threads": args.threads, "rows": rows}, indent=1) + "\n")
+              f"{r['train_s']:>8.0f} {fmt(r['infer_ms'], 0):>7} {r['peak_rss_mib']:>8.0f}",
+              flush=True)
+        if args.json:
+            args.json.write_text(json.dumps({"steps": args.steps, "seed": args.seed,
+                                             "threads": args.threads, "rows": rows},
+                                            indent=1) + "\n")
 
 
 if __name__ == "__main__":
