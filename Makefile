@@ -26,23 +26,22 @@ install: $(VENV)/.installed
 install-dev: $(VENV)/.installed-dev
 
 demo: $(VENV)/.installed
-	@echo "== 1/6 plant cuttings: 100 composites with OoS control (seed 002)"
-	$(CLI) synth plants --out $(DEMO)/plants --num 100 --workers 2 --overwrite
-	$(CLI) show $(DEMO)/plants --num 16 --out $(DEMO)/plants_sheet.png
-	@echo "== 2/6 cucumber piles: RGB-D + F-RGBD (seed 000)"
-	$(CLI) synth cucumbers --out $(DEMO)/cucumbers --num 12 --workers 2 --set pile.max=20 --overwrite
-	$(CLI) show $(DEMO)/cucumbers --num 9 --out $(DEMO)/cucumbers_sheet.png
-	@echo "== 3/6 YCB objects, piled, textured backgrounds (seed 001)"
-	$(CLI) synth ycb --out $(DEMO)/ycb --num 12 --workers 2 --set scenes=piled --set background=textured --overwrite
-	$(CLI) show $(DEMO)/ycb --num 9 --out $(DEMO)/ycb_sheet.png
-	@echo "== 4/6 train the tiny Mask R-CNN on the plant set (CPU, a few minutes)"
-	$(CLI) train maskrcnn --data $(DEMO)/plants --out $(DEMO)/run_maskrcnn --config configs/train/tiny.yaml --device cpu --overwrite --set max_steps=300
-	@echo "== 5/6 predict the test split and print the AP table"
-	@echo "   (300 CPU steps from random weights: box AP rises first; thin stems keep mask AP near 0 until longer training)"
+	@echo "== 1/6 plant cuttings: 48 composites with OoS control (seed 002)"
+	$(CLI) synth plants --out $(DEMO)/plants --num 48 --workers 2 --overwrite
+	$(CLI) show $(DEMO)/plants --num 16 --out $(DEMO)/plants_sheet.png --overwrite
+	@echo "== 2/6 YCB objects, piled, textured backgrounds (seed 001)"
+	$(CLI) synth ycb --out $(DEMO)/ycb --num 9 --workers 2 --set scenes=piled --set background=textured --overwrite
+	$(CLI) show $(DEMO)/ycb --num 9 --out $(DEMO)/ycb_sheet.png --overwrite
+	@echo "== 3/6 cucumber piles: 80 piles of up to 12, RGB-D + F-RGBD (seed 000)"
+	$(CLI) synth cucumbers --out $(DEMO)/cucumbers --num 80 --workers 2 --set pile.max=12 --overwrite
+	$(CLI) show $(DEMO)/cucumbers --num 9 --out $(DEMO)/cucumbers_sheet.png --overwrite
+	@echo "== 4/6 train the tiny Mask R-CNN on the cucumber piles (CPU, random weights, 500 steps: a few minutes)"
+	$(CLI) train maskrcnn --data $(DEMO)/cucumbers --out $(DEMO)/run_maskrcnn --config configs/train/tiny.yaml --device cpu --overwrite --set max_steps=500
+	@echo "== 5/6 predict the test split (8 piles) and print its AP table"
 	$(CLI) predict $(DEMO)/run_maskrcnn --split test --out $(DEMO)/pred_maskrcnn --device cpu --overwrite --ap
 	@echo "== 6/6 evaluate: metrics.json, report.md, report.html"
-	$(CLI) evaluate $(DEMO)/pred_maskrcnn --data $(DEMO)/plants --split test --out $(DEMO)/eval_maskrcnn --overwrite
-	@echo "demo: datasets in $(DEMO)/{plants,cucumbers,ycb} (cards inside), sheets $(DEMO)/*_sheet.png, report $(DEMO)/eval_maskrcnn/report.html"
+	$(CLI) evaluate $(DEMO)/pred_maskrcnn --data $(DEMO)/cucumbers --split test --out $(DEMO)/eval_maskrcnn --overwrite
+	@echo "demo: datasets in $(DEMO)/{plants,ycb,cucumbers} (cards inside), sheets $(DEMO)/*_sheet.png, report $(DEMO)/eval_maskrcnn/report.html"
 
 test: $(VENV)/.installed-dev
 	$(PY) -m pytest
