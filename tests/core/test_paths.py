@@ -1,24 +1,23 @@
 """The path convention of the format, as the README shows it to users: ``file_name`` is
 relative to ``D/images/``, ``depth_file``/``fused_file`` to ``D``. The README's example runs
-here exactly as written (README_EXAMPLE is the README's code block)."""
+here exactly as written (the block after the README's example marker)."""
 
 from __future__ import annotations
 
-import numpy as np
-
-README_EXAMPLE = '''
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
-from torchvision.datasets import CocoDetection
 
-D = Path("D")
-train = CocoDetection(root=D / "images", annFile=D / "annotations" / "instances_train.json")
-image, annotations = train[0]               # PIL RGB image, list of COCO annotation dicts
-record = train.coco.imgs[train.ids[0]]      # the image record: file_name, depth_file, ...
-depth = np.array(Image.open(D / record["depth_file"]))  # uint16 millimetres
-'''
+README = Path(__file__).resolve().parents[2] / "README.md"
+MARK = "<!-- example: cocodetection -->"
+
+
+def readme_example() -> str:
+    """The fenced Python block that follows ``MARK`` in the README."""
+    text = README.read_text(encoding="utf-8")
+    block = text[text.index(MARK):].split("```python\n", 1)[1]
+    return block.split("```", 1)[0]
+
 
 
 def test_the_readme_cocodetection_example_runs_as_written(tmp_path, monkeypatch,
@@ -26,7 +25,7 @@ def test_the_readme_cocodetection_example_runs_as_written(tmp_path, monkeypatch,
     make_toy_dataset(tmp_path / "D", n=4)
     monkeypatch.chdir(tmp_path)
     scope: dict = {}
-    exec(README_EXAMPLE, scope)  # noqa: S102 - the README's own example, fixed text
+    exec(readme_example(), scope)  # noqa: S102 - the README's own example, fixed text
     image, annotations, record, depth = (scope[k] for k in ("image", "annotations", "record",
                                                             "depth"))
     assert image.size == (record["width"], record["height"]) == (40, 32)
