@@ -151,12 +151,15 @@ def evaluate(model, samples: list[dict], jaw_size: float) -> dict:
 
 def train(roots: list[Path], out: Path, kind: str = "rgbd", channels: int = 16,
           epochs: int = 30, minutes: float = 8.0, lr: float = 1e-3, batch: int = 16,
-          seed: int = 0, jaw_size: float = 0.02, crop: int = 96, log=print) -> dict:
+          seed: int = 0, jaw_size: float = 0.02, crop: int = 96, threads: int = 1,
+          log=print) -> dict:
     """Train on the ``sim labels`` folders ``roots`` for ``epochs`` or ``minutes`` (what
     ends first), write ``out/model.pt`` and ``out/metrics.json`` (claimed already) and
-    return the metrics."""
+    return the metrics. ``threads``: torch CPU threads (1 by default: on a busy shared CPU
+    more threads made a step 10–50× slower, measured)."""
     import torch
 
+    torch.set_num_threads(threads)
     from clutterkit.outdir import atomic_write, atomic_write_json
     from clutterkit.train.models.grconvnet import Config, build, grasp_loss
 

@@ -15,6 +15,7 @@ from clutterkit.sim.rects import MAX_WIDTH_PX, grasp_maps, grasp_rect, rect_gras
 from clutterkit.synth.render import look_at
 from clutterkit.train.models.grconvnet import build, grasp_loss
 
+torch.set_num_threads(1)  # tiny tensors: threads cost more than they give on a shared CPU
 K = np.array([[300.0, 0.0, 159.5], [0.0, 300.0, 119.5], [0.0, 0.0, 1.0]])
 CAM = look_at((0.0, 0.0, 0.75), (0.0, 0.0, 0.0))
 
