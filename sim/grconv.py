@@ -225,6 +225,7 @@ class GRConvGrasper:
 
         from clutterkit.train.models.grconvnet import build
 
+        torch.set_num_threads(1)  # one image at a time on a shared CPU (see train)
         saved = torch.load(Path(run) / "model.pt", map_location="cpu", weights_only=True)
         self.kind, self.jaw_size = saved["input"], float(saved["jaw_size"])
         channels = {"rgb": 3, "depth": 1, "rgbd": 4}[self.kind]
