@@ -4,8 +4,9 @@
   ``y0:y1`` and columns ``x0:x1``.
 - ``write_dataset(root, samples, categories, splits="test", generator="toy", ...)``:
   writes :class:`~clutterkit.dataset.Sample` objects as a finished dataset (PNGs,
-  annotations, manifest) with :func:`~clutterkit.dataset.write_sample` and
-  :func:`~clutterkit.dataset.write_annotations`; returns ``root``.
+  annotations, manifest and, given ``card``, a ``card.md``) with
+  :func:`~clutterkit.dataset.write_sample` and :func:`~clutterkit.dataset.write_annotations`;
+  returns ``root``.
 - ``make_toy_dataset(root, n=3, channels=True)`` and ``toy_dataset`` (a fresh one under
   ``tmp_path``): ``n`` images of 40×32 px in train/val/test order, each with two
   rectangles (the second on top of the first, which it occludes), amodal masks,
@@ -41,7 +42,7 @@ def _box_mask(y0: int, y1: int, x0: int, x1: int,
 def _write_dataset(root: Path, samples: Sequence[Sample], categories: list[dict],
                    splits: str | Sequence[str] = "test", *, generator: str = "toy",
                    config: dict | None = None, seed: int | None = 0,
-                   created: str = "2026-01-01T00:00:00Z") -> Path:
+                   created: str = "2026-01-01T00:00:00Z", card: str | None = None) -> Path:
     root = Path(root)
     names = [splits] * len(samples) if isinstance(splits, str) else list(splits)
     if len(names) != len(samples):
@@ -51,6 +52,8 @@ def _write_dataset(root: Path, samples: Sequence[Sample], categories: list[dict]
     counts = {split: names.count(split) for split in SPLIT_CYCLE}
     write_annotations(root, make_manifest(generator, config, seed, categories, counts,
                                           created=created), parts)
+    if card is not None:
+        (root / "card.md").write_text(card)
     return root
 
 
@@ -83,20 +86,21 @@ def _snapshot_tree(root: Path) -> dict[str, bytes]:
             for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def box_mask() -> Callable[..., np.ndarray]:
     """``box_mask(y0, y1, x0, x1, shape=(32, 40))`` → bool (H, W)."""
     return _box_mask
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def write_dataset() -> Callable[..., Path]:
     """``write_dataset(root, samples, categories, splits="test", generator="toy", config=None,
-    seed=0, created=...)`` → ``root``, a finished dataset of ``samples``."""
+    seed=0, created=..., card=None)`` → ``root``, a finished dataset of ``samples`` (``card``:
+    the text of its ``card.md``, none when ``None``)."""
     return _write_dataset
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def make_toy_dataset() -> Callable[..., Path]:
     """``make_toy_dataset(root, n=3, channels=True)`` → ``root`` (see the module doc)."""
     return _make_toy_dataset
@@ -114,7 +118,7 @@ def toy_categories() -> list[dict]:
     return [dict(c) for c in TOY_CATEGORIES]
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def snapshot_tree() -> Callable[[Path], dict[str, bytes]]:
     """``snapshot_tree(root)`` → ``{relative path: bytes}`` of every file under ``root``."""
     return _snapshot_tree

@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from clutterkit.cli import app
-from clutterkit.dataset import Instance, Sample, make_manifest, write_annotations, write_sample
+from clutterkit.dataset import Instance, Sample
 
 CATS = [{"id": 1, "name": "cucumber", "supercategory": "x", "isthing": 1},
         {"id": 2, "name": "background", "supercategory": "x", "isthing": 0}]
@@ -33,18 +33,13 @@ def tree(root: Path) -> dict[str, str]:
 
 
 @pytest.fixture()
-def world(tmp_path):
+def world(tmp_path, write_dataset, box_mask):
     """D (dataset), P (predictions), E (an evaluation of P) and U (a user's folder)."""
-    parts = []
-    for i in range(3):
-        a = np.zeros((40, 40), bool)
-        a[4:16, 4:30] = True
-        b = np.zeros((40, 40), bool)
-        b[22:36, 6 + 2 * i:24] = True
-        parts.append(write_sample(tmp_path / "D", i, "test", Sample(
-            np.full((40, 40, 3), 60, np.uint8), [Instance(1, a), Instance(1, b)],
-            stuff_category_id=2)))
-    write_annotations(tmp_path / "D", make_manifest("toy", {}, 0, CATS, {"test": 3}), parts)
+    samples = [Sample(np.full((40, 40, 3), 60, np.uint8),
+                      [Instance(1, box_mask(4, 16, 4, 30, (40, 40))),
+                       Instance(1, box_mask(22, 36, 6 + 2 * i, 24, (40, 40)))],
+                      stuff_category_id=2) for i in range(3)]
+    write_dataset(tmp_path / "D", samples, CATS, config={})
     gt = json.loads((tmp_path / "D" / "annotations" / "instances_test.json").read_text())
     (tmp_path / "P").mkdir()
     results = [{"image_id": a["image_id"], "category_id": 1, "score": 0.9,

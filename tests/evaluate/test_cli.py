@@ -10,14 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from clutterkit.cli import app
-from clutterkit.dataset import (
-    Dataset,
-    Instance,
-    Sample,
-    make_manifest,
-    write_annotations,
-    write_sample,
-)
+from clutterkit.dataset import Dataset, Instance, Sample
 
 CATS = [{"id": 1, "name": "cucumber", "supercategory": "x", "isthing": 1},
         {"id": 2, "name": "background", "supercategory": "x", "isthing": 0}]
@@ -25,19 +18,13 @@ runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def inputs(tmp_path_factory):
+def inputs(tmp_path_factory, write_dataset, box_mask):
     root = tmp_path_factory.mktemp("cli")
-    parts = []
-    for i in range(2):
-        a = np.zeros((48, 48), bool)
-        a[4:20, 4:40] = True
-        b = np.zeros((48, 48), bool)
-        b[26:44, 10 + i:30] = True
-        parts.append(write_sample(root / "D", i, "test", Sample(
-            np.zeros((48, 48, 3), np.uint8), [Instance(1, a), Instance(1, b)],
-            stuff_category_id=2)))
-    manifest = make_manifest("toy", {}, 0, CATS, {"test": 2})
-    write_annotations(root / "D", manifest, parts)
+    samples = [Sample(np.zeros((48, 48, 3), np.uint8),
+                      [Instance(1, box_mask(4, 20, 4, 40, (48, 48))),
+                       Instance(1, box_mask(26, 44, 10 + i, 30, (48, 48)))],
+                      stuff_category_id=2) for i in range(2)]
+    write_dataset(root / "D", samples, CATS, config={})
     dataset = Dataset(root / "D")
     gt, pan = dataset.load("test"), dataset.load("test", "panoptic")
     pred = root / "P"

@@ -2,29 +2,25 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
-from clutterkit.dataset import (
-    Dataset,
-    Instance,
-    Sample,
-    make_manifest,
-    write_annotations,
-    write_sample,
-)
+from clutterkit.dataset import Dataset, Instance, Sample
 from clutterkit.evaluate.occlusion import SEED_TABLE1, occlusion_statistics
 
 CATS = [{"id": 1, "name": "cutting", "supercategory": "x", "isthing": 1}]
 
 
-def box(y0, y1, x0, x1):
-    mask = np.zeros((64, 64), bool)
-    mask[y0:y1, x0:x1] = True
-    return mask
+@pytest.fixture()
+def box(box_mask):
+    """``box(y0, y1, x0, x1)`` → a bool 64 x 64 mask of that rectangle."""
+    return functools.partial(box_mask, shape=(64, 64))
 
 
-def make_split(root):
+def make_split(write_dataset, box, root):
+    """Three 64 x 64 'test' images: two overlapping squares, one square, none; their split."""
     top = box(10, 30, 10, 30)  # 20 x 20, on top
     under = box(20, 40, 20, 40)  # 20 x 20 amodal, a 10 x 10 corner hidden by `top`
     scenes = [
@@ -32,17 +28,13 @@ def make_split(root):
         ([Instance(1, box(0, 10, 0, 10), box(0, 10, 0, 10))], "none"),
         ([], "none"),
     ]
-    parts = []
-    for i, (instances, level) in enumerate(scenes):
-        parts.append(write_sample(root, i, "test", Sample(
-            np.zeros((64, 64, 3), np.uint8), instances, fields={"occlusion": level})))
-    manifest = make_manifest("toy", {}, 0, CATS, {"test": len(scenes)})
-    write_annotations(root, manifest, parts)
-    return Dataset(root).load("test")
+    samples = [Sample(np.zeros((64, 64, 3), np.uint8), instances, fields={"occlusion": level})
+               for instances, level in scenes]
+    return Dataset(write_dataset(root, samples, CATS, config={})).load("test")
 
 
-def test_oos_by_hand(tmp_path):
-    stats = occlusion_statistics(make_split(tmp_path))
+def test_oos_by_hand(tmp_path, write_dataset, box):
+    stats = occlusion_statistics(make_split(write_dataset, box, tmp_path))
     first = stats["per_image"][0]
     # Both boxes are 20 x 20 (the L-shaped visible part of `under` spans its full box) and
     # overlap on 10 x 10: OoS = 1 - (400 + 400 - 100) / 800 = 0.125, the same for amodal.
@@ -64,12 +56,10 @@ def test_oos_by_hand(tmp_path):
     assert SEED_TABLE1[-1]["bbox"] == 0.28
 
 
-def test_without_amodal_masks_amodal_is_none(tmp_path):
-    parts = [write_sample(tmp_path, 0, "test", Sample(
+def test_without_amodal_masks_amodal_is_none(tmp_path, write_dataset, box):
+    write_dataset(tmp_path, [Sample(
         np.zeros((64, 64, 3), np.uint8),
-        [Instance(1, box(0, 10, 0, 10)), Instance(1, box(5, 20, 10, 20))]))]
-    manifest = make_manifest("toy", {}, 0, CATS, {"test": 1})
-    write_annotations(tmp_path, manifest, parts)
+        [Instance(1, box(0, 10, 0, 10)), Instance(1, box(5, 20, 10, 20))])], CATS, config={})
     stats = occlusion_statistics(Dataset(tmp_path).load("test"))
     assert stats["all_images"]["amodal"] is None
     assert stats["per_image"][0]["occlusion"] == "unspecified"

@@ -14,9 +14,6 @@ from clutterkit.dataset import (
     Sample,
     encode_png,
     ids_to_rgb,
-    make_manifest,
-    write_annotations,
-    write_sample,
 )
 from clutterkit.errors import UserError
 from clutterkit.evaluate.panoptic import panoptic_quality, pq_average, pq_image
@@ -104,20 +101,15 @@ def test_png_and_json_mismatch_is_a_user_error():
         pq_image(gt, gt_segments, pred, pred_segments + [{"id": 99, "category_id": 1}])
 
 
-def make_dataset(root):
-    parts = []
-    for i in range(3):
-        a = np.zeros((32, 32), bool)
-        a[2:12, 2:20] = True
-        b = np.zeros((32, 32), bool)
-        b[15:30, 5 + i:25] = True
-        sample = Sample(np.zeros((32, 32, 3), np.uint8), [Instance(1, a), Instance(1, b)],
-                        fields={"occlusion": ["normal", "complex", "normal"][i]},
-                        stuff_category_id=2)
-        parts.append(write_sample(root, i, "test", sample))
-    manifest = make_manifest("toy", {}, 0, CATS, {"test": 3})
-    write_annotations(root, manifest, parts)
-    return Dataset(root)
+@pytest.fixture()
+def dataset(tmp_path, write_dataset, box_mask):
+    """Three 32 x 32 'test' images at ``tmp_path / "D"``, two things each and stuff."""
+    samples = [Sample(np.zeros((32, 32, 3), np.uint8),
+                      [Instance(1, box_mask(2, 12, 2, 20, (32, 32))),
+                       Instance(1, box_mask(15, 30, 5 + i, 25, (32, 32)))],
+                      fields={"occlusion": ["normal", "complex", "normal"][i]},
+                      stuff_category_id=2) for i in range(3)]
+    return Dataset(write_dataset(tmp_path / "D", samples, CATS, config={}))
 
 
 def copy_gt_as_prediction(dataset, pred_dir, skip=()):
@@ -131,8 +123,7 @@ def copy_gt_as_prediction(dataset, pred_dir, skip=()):
     return entries
 
 
-def test_gt_equal_prediction_gives_pq_one_per_level(tmp_path):
-    dataset = make_dataset(tmp_path / "D")
+def test_gt_equal_prediction_gives_pq_one_per_level(tmp_path, dataset):
     copy_gt_as_prediction(dataset, tmp_path / "P")
     result = panoptic_quality(dataset, "test", tmp_path / "P")
     assert result["overall"]["things"] == {"pq": 1.0, "sq": 1.0, "rq": 1.0, "n": 1}
@@ -142,8 +133,7 @@ def test_gt_equal_prediction_gives_pq_one_per_level(tmp_path):
     assert result["by_occlusion"]["normal"]["per_class"][1]["tp"] == 4
 
 
-def test_missing_prediction_counts_as_empty_and_unknown_image_is_an_error(tmp_path):
-    dataset = make_dataset(tmp_path / "D")
+def test_missing_prediction_counts_as_empty_and_unknown_image_is_an_error(tmp_path, dataset):
     entries = copy_gt_as_prediction(dataset, tmp_path / "P", skip={2})
     result = panoptic_quality(dataset, "test", tmp_path / "P")
     assert result["images_without_prediction"] == 1
@@ -156,8 +146,7 @@ def test_missing_prediction_counts_as_empty_and_unknown_image_is_an_error(tmp_pa
         panoptic_quality(dataset, "test", tmp_path / "P")
 
 
-def test_empty_prediction_png_gives_zero_things(tmp_path):
-    dataset = make_dataset(tmp_path / "D")
+def test_empty_prediction_png_gives_zero_things(tmp_path, dataset):
     pan = dataset.load("test", "panoptic")
     (tmp_path / "P" / "panoptic").mkdir(parents=True)
     entries = []

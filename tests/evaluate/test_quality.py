@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import json
 
@@ -11,14 +12,7 @@ import pytest
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from clutterkit.dataset import (
-    Dataset,
-    Instance,
-    Sample,
-    make_manifest,
-    write_annotations,
-    write_sample,
-)
+from clutterkit.dataset import Dataset, Instance, Sample
 from clutterkit.errors import UserError
 from clutterkit.evaluate.coco import coco_eval
 from clutterkit.evaluate.quality import (
@@ -39,22 +33,21 @@ CATS = [{"id": 1, "name": "long", "supercategory": "x", "isthing": 1},
 SIZE = 64
 
 
-def box(y0, y1, x0, x1, shape=(SIZE, SIZE)):
-    mask = np.zeros(shape, bool)
-    mask[y0:y1, x0:x1] = True
-    return mask
+@pytest.fixture()
+def box(box_mask):
+    """``box(y0, y1, x0, x1)`` → a bool (SIZE, SIZE) mask of that rectangle."""
+    return functools.partial(box_mask, shape=(SIZE, SIZE))
 
 
-def make_dataset(root, scenes):
-    """``scenes``: per image a list of (category_id, visible mask); writes split 'test'."""
-    parts = []
-    for i, objects in enumerate(scenes):
-        sample = Sample(np.zeros((SIZE, SIZE, 3), np.uint8),
-                        [Instance(c, m) for c, m in objects])
-        parts.append(write_sample(root, i, "test", sample))
-    manifest = make_manifest("toy", {}, 0, CATS, {"test": len(scenes)})
-    write_annotations(root, manifest, parts)
-    return Dataset(root).load("test")
+@pytest.fixture()
+def make_dataset(write_dataset):
+    """``make_dataset(root, scenes)`` → the 'test' split's COCO dict; ``scenes``: per image a
+    list of (category_id, visible mask)."""
+    def make(root, scenes):
+        samples = [Sample(np.zeros((SIZE, SIZE, 3), np.uint8),
+                          [Instance(c, m) for c, m in objects]) for objects in scenes]
+        return Dataset(write_dataset(root, samples, CATS, config={})).load("test")
+    return make
 
 
 def det(image_id, category_id, mask, score):
@@ -67,20 +60,17 @@ def gt_results(gt, score=0.9):
              "bbox": a["bbox"], "segmentation": a["segmentation"]} for a in gt["annotations"]]
 
 
-SCENES = [
-    [(1, box(2, 10, 2, 40)), (2, box(20, 40, 20, 40)), (1, box(45, 52, 5, 60))],
-    [(2, box(5, 25, 5, 25)), (2, box(30, 50, 30, 50))],
-    [],  # an image with no GT
-    [(1, box(10, 14, 0, 64)), (2, box(30, 40, 10, 20))],
-]
-
-
 @pytest.fixture()
-def gt(tmp_path):
-    return make_dataset(tmp_path, SCENES)
+def gt(tmp_path, make_dataset, box):
+    return make_dataset(tmp_path, [
+        [(1, box(2, 10, 2, 40)), (2, box(20, 40, 20, 40)), (1, box(45, 52, 5, 60))],
+        [(2, box(5, 25, 5, 25)), (2, box(30, 50, 30, 50))],
+        [],  # an image with no GT
+        [(1, box(10, 14, 0, 64)), (2, box(30, 40, 10, 20))],
+    ])
 
 
-def noisy_results(gt):
+def noisy_results(gt, box):
     """Shifted masks, a duplicate, false positives (one on the empty image), a miss."""
     rng = np.random.default_rng(0)
     out = []
@@ -113,8 +103,8 @@ def pycocotools_stats(gt, results, iou_type, cat_ids=None):
 
 
 @pytest.mark.parametrize("iou_type", ["segm", "bbox"])
-def test_ap_equals_pycocotools(gt, iou_type):
-    results = noisy_results(gt)
+def test_ap_equals_pycocotools(gt, box, iou_type):
+    results = noisy_results(gt, box)
     ours = ap_tables(gt, results, APConfig(iou_types=[iou_type]))[iou_type]
     stats = pycocotools_stats(gt, results, iou_type)
     assert ours["overall"]["mean_050"] == pytest.approx(stats[0], abs=1e-12)
@@ -155,7 +145,7 @@ def test_empty_predictions_give_ap_zero(gt):
     assert quality["continuity"]["pred_ratio"] is None
 
 
-def test_shifted_square_iou_and_boundary_iou_by_hand(tmp_path):
+def test_shifted_square_iou_and_boundary_iou_by_hand(tmp_path, make_dataset, box):
     square = box(10, 30, 10, 30)  # 20 x 20
     gt = make_dataset(tmp_path, [[(2, square)]])
     shifted = box(10, 30, 15, 35)  # 5 px to the right
@@ -169,7 +159,7 @@ def test_shifted_square_iou_and_boundary_iou_by_hand(tmp_path):
     assert boundary_iou(square, square, 2) == 1.0
 
 
-def test_continuity_ratio_and_gt_ratio(tmp_path):
+def test_continuity_ratio_and_gt_ratio(tmp_path, make_dataset, box):
     a, b = box(5, 25, 5, 25), box(35, 55, 35, 55)
     gt = make_dataset(tmp_path, [[(1, a), (2, b)]])
     split = a.copy()
@@ -187,7 +177,7 @@ def test_continuity_ratio_and_gt_ratio(tmp_path):
     assert count_components(diagonal, 8) == 1 and count_components(diagonal, 4) == 2
 
 
-def test_score_threshold_and_wrong_class_do_not_match(tmp_path):
+def test_score_threshold_and_wrong_class_do_not_match(tmp_path, make_dataset, box):
     a = box(5, 25, 5, 25)
     gt = make_dataset(tmp_path, [[(1, a)]])
     quality = mask_quality(gt, [det(1, 1, a, 0.2), det(1, 2, a, 0.9)],

@@ -4,6 +4,7 @@ figure; the grasp grid and grab-line sections; compare and training-curve report
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import shutil
 from html.parser import HTMLParser
@@ -12,14 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clutterkit.dataset import (
-    Dataset,
-    Instance,
-    Sample,
-    make_manifest,
-    write_annotations,
-    write_sample,
-)
+from clutterkit.dataset import Dataset, Instance, Sample
 from clutterkit.errors import UserError
 from clutterkit.evaluate.compare import compare_evaluations
 from clutterkit.evaluate.render import write_report
@@ -33,16 +27,19 @@ CATS = [{"id": 1, "name": "Target Cutting", "supercategory": "c", "isthing": 1},
         {"id": 5, "name": "background", "supercategory": "b", "isthing": 0}]
 
 
-def box(y0, y1, x0, x1):
-    mask = np.zeros((64, 64), bool)
-    mask[y0:y1, x0:x1] = True
-    return mask
+@pytest.fixture()
+def make_dataset(write_dataset, box_mask):
+    """``make_dataset(root, generator="plants")`` → a :class:`Dataset` of four 64 x 64 'test'
+    images (a priority cutting on top of an occluded one, the last image 'complex') with a
+    card."""
+    return functools.partial(_make_dataset, write_dataset, box_mask)
 
 
-def make_dataset(root: Path, generator="plants") -> Dataset:
-    parts = []
+def _make_dataset(write_dataset, box_mask, root: Path, generator="plants") -> Dataset:
+    samples = []
     for i in range(4):
-        top, under = box(8, 28, 8, 40), box(20, 50, 30 + i, 44 + i)
+        top = box_mask(8, 28, 8, 40, (64, 64))
+        under = box_mask(20, 50, 30 + i, 44 + i, (64, 64))
         grasp = {"points": [[20.0, 10.0], [20.0, 26.0]], "rect": [20.0, 18.0, 16.0, 4.0, 90.0]}
         if generator == "cucumbers":  # the top mask's own grab line, moved by (+3, +4) px
             line = grab_line_from_mask(top).to_dict()
@@ -50,14 +47,13 @@ def make_dataset(root: Path, generator="plants") -> Dataset:
         instances = [Instance(1, top, top, {"grasp": grasp, "grasp_alternatives": [],
                                              "priority": True}),
                      Instance(2, under & ~top, under, {"grasp": None, "priority": False})]
-        parts.append(write_sample(root, i, "test", Sample(
+        samples.append(Sample(
             np.full((64, 64, 3), 40, np.uint8), instances,
-            fields={"occlusion": "complex" if i == 3 else "normal"}, stuff_category_id=5)))
-    manifest = make_manifest(generator, {"num": 4}, 7, CATS, {"test": 4})
-    write_annotations(root, manifest, parts)
-    (root / "card.md").write_text("# Toy plants\n\nA tiny set for tests.\n\n## Structure\n\n"
-                                  "images/ ...\n\n## Uses\n\nnone\n")
-    return Dataset(root)
+            fields={"occlusion": "complex" if i == 3 else "normal"}, stuff_category_id=5))
+    card = ("# Toy plants\n\nA tiny set for tests.\n\n## Structure\n\n"
+            "images/ ...\n\n## Uses\n\nnone\n")
+    return Dataset(write_dataset(root, samples, CATS, generator=generator, config={"num": 4},
+                                 seed=7, card=card))
 
 
 def make_predictions(dataset: Dataset, pred: Path, shift: int = 0) -> None:
@@ -123,7 +119,7 @@ def parse_html(path: Path) -> Collect:
 
 
 @pytest.fixture()
-def evaluated(tmp_path):
+def evaluated(tmp_path, make_dataset):
     dataset = make_dataset(tmp_path / "D")
     make_predictions(dataset, tmp_path / "P")
     make_run(tmp_path / "R")
@@ -174,7 +170,7 @@ def test_gt_equal_predictions_score_perfectly(evaluated):
     assert m["inputs"]["num_detections"] == 8
 
 
-def test_shifted_predictions_lower_the_numbers(tmp_path):
+def test_shifted_predictions_lower_the_numbers(tmp_path, make_dataset):
     dataset = make_dataset(tmp_path / "D")
     make_predictions(dataset, tmp_path / "P", shift=4)
     m = evaluate_predictions(tmp_path / "P", tmp_path / "D").metrics
@@ -186,7 +182,7 @@ def test_shifted_predictions_lower_the_numbers(tmp_path):
     assert m["ap"]["segm"]["overall"]["mean_050"] < 1.0
 
 
-def test_cucumber_set_gets_grab_line_table_and_figures(tmp_path):
+def test_cucumber_set_gets_grab_line_table_and_figures(tmp_path, make_dataset):
     dataset = make_dataset(tmp_path / "D", generator="cucumbers")
     make_predictions(dataset, tmp_path / "P")
     report = evaluate_predictions(tmp_path / "P", tmp_path / "D")
@@ -230,7 +226,7 @@ def test_compare_and_training_reports(evaluated, tmp_path):
     assert html.tables == ["table-val-ap", "table-losses"] and html.figures == ["fig-training"]
 
 
-def test_bad_inputs_are_user_errors(tmp_path):
+def test_bad_inputs_are_user_errors(tmp_path, make_dataset):
     dataset = make_dataset(tmp_path / "D")
     with pytest.raises(UserError, match="no such prediction folder"):
         evaluate_predictions(tmp_path / "nope", tmp_path / "D")
@@ -245,15 +241,12 @@ def test_bad_inputs_are_user_errors(tmp_path):
     assert m["quality"]["num_matched"] == 0
 
 
-def test_split_without_any_gt_is_a_clear_result(tmp_path):
-    parts = [write_sample(tmp_path / "D", i, "test", Sample(np.zeros((32, 32, 3), np.uint8), [],
-                                                           stuff_category_id=5))
-             for i in range(2)]
-    manifest = make_manifest("plants", {}, 0, CATS, {"test": 2})
-    write_annotations(tmp_path / "D", manifest, parts)
+def test_split_without_any_gt_is_a_clear_result(tmp_path, write_dataset, box_mask):
+    samples = [Sample(np.zeros((32, 32, 3), np.uint8), [], stuff_category_id=5)
+               for _ in range(2)]
+    write_dataset(tmp_path / "D", samples, CATS, generator="plants", config={})
     (tmp_path / "P").mkdir()
-    square = np.zeros((32, 32), bool)
-    square[2:9, 2:9] = True
+    square = box_mask(2, 9, 2, 9, (32, 32))
     (tmp_path / "P" / "results.json").write_text(json.dumps([  # one false positive
         {"image_id": 1, "category_id": 1, "score": 0.7, "segmentation": encode_rle(square)}]))
     report = evaluate_predictions(tmp_path / "P", tmp_path / "D")
@@ -266,7 +259,7 @@ def test_split_without_any_gt_is_a_clear_result(tmp_path):
     assert parse_html(tmp_path / "E" / "report.html").tables
 
 
-def test_panoptic_only_predictions(tmp_path):
+def test_panoptic_only_predictions(tmp_path, make_dataset):
     dataset = make_dataset(tmp_path / "D")
     make_predictions(dataset, tmp_path / "P")
     (tmp_path / "P" / "results.json").unlink()
@@ -283,7 +276,7 @@ def test_panoptic_only_predictions(tmp_path):
         evaluate_predictions(tmp_path / "P", tmp_path / "D")
 
 
-def test_progress_reports_every_stage_once(tmp_path):
+def test_progress_reports_every_stage_once(tmp_path, make_dataset):
     from clutterkit.evaluate.report import STAGES
 
     dataset = make_dataset(tmp_path / "D")
@@ -305,7 +298,7 @@ def test_progress_reports_every_stage_once(tmp_path):
     ([{"annotation_id": 1, "rect": [1, 2, 3, 4, float("nan")]}], "is not [cx, cy"),
     ([{"annotation_id": 1, "rect": None, "score": float("inf")}], "score inf is not"),
 ])
-def test_bad_grasps_files_are_named(tmp_path, grasps, message):
+def test_bad_grasps_files_are_named(tmp_path, grasps, message, make_dataset):
     dataset = make_dataset(tmp_path / "D")
     make_predictions(dataset, tmp_path / "P")
     (tmp_path / "grasps.json").write_text(json.dumps(grasps))

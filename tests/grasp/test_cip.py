@@ -251,14 +251,8 @@ def test_config_errors_name_the_key():
 # ----------------------------------------------------------------------------- CLI
 
 
-def _tiny_dataset(root):
-    from clutterkit.dataset import (
-        Instance,
-        Sample,
-        make_manifest,
-        write_annotations,
-        write_sample,
-    )
+def _tiny_dataset(write_dataset, root):
+    from clutterkit.dataset import Instance, Sample
 
     cutting = analytic_cutting()
     other = np.zeros_like(cutting)
@@ -273,18 +267,16 @@ def _tiny_dataset(root):
                   {"id": 2, "name": "Occluded Cutting", "supercategory": "plant", "isthing": 1},
                   {"id": 3, "name": "Singularized Cutting", "supercategory": "plant",
                    "isthing": 1}]
-    part = write_sample(root, 0, "test", sample)
-    manifest = make_manifest("plants", None, 0, categories, {"test": 1})
-    write_annotations(root, manifest, [part])
+    write_dataset(root, [sample], categories, generator="plants")
     return cutting, other
 
 
-def test_cli_runs_on_ground_truth_masks_and_refuses_to_overwrite(tmp_path):
+def test_cli_runs_on_ground_truth_masks_and_refuses_to_overwrite(tmp_path, write_dataset):
     from clutterkit.cli import app
     from clutterkit.evaluate.grasps import ground_truth_rects, rectangle_metric_grid
 
     data, out = tmp_path / "D", tmp_path / "G"
-    _tiny_dataset(data)
+    _tiny_dataset(write_dataset, data)
     runner = CliRunner()
     args = ["grasp", "plants", "--data", str(data), "--out", str(out), "-q",
             "--set", "reference_size_px=128"]                 # the 128-px image is "640 px"
@@ -307,12 +299,12 @@ def test_cli_runs_on_ground_truth_masks_and_refuses_to_overwrite(tmp_path):
     assert runner.invoke(app, args + ["--overwrite"]).exit_code == 0
 
 
-def test_cli_on_predicted_masks_matches_them_to_ground_truth(tmp_path):
+def test_cli_on_predicted_masks_matches_them_to_ground_truth(tmp_path, write_dataset):
     from clutterkit.cli import app
     from clutterkit.masks import encode_rle
 
     data, pred, out = tmp_path / "D", tmp_path / "P", tmp_path / "G"
-    cutting, other = _tiny_dataset(data)
+    cutting, other = _tiny_dataset(write_dataset, data)
     pred.mkdir()
     stray = np.zeros_like(cutting)
     stray[100:125, 5:30] = True
@@ -337,13 +329,13 @@ def test_cli_on_predicted_masks_matches_them_to_ground_truth(tmp_path):
     assert missing.exit_code == 2 and "results.json" in missing.output
 
 
-def test_cli_refuses_outputs_it_did_not_write(tmp_path):
+def test_cli_refuses_outputs_it_did_not_write(tmp_path, write_dataset):
     """--out equal to the dataset, or a user's folder, is refused with --overwrite too, and
     nothing in them changes (issue 14)."""
     from clutterkit.cli import app
 
     data = tmp_path / "D"
-    _tiny_dataset(data)
+    _tiny_dataset(write_dataset, data)
     user = tmp_path / "U"
     user.mkdir()
     (user / "notes.txt").write_text("mine")

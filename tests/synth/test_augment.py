@@ -12,10 +12,7 @@ from clutterkit.dataset import (
     Dataset,
     Instance,
     Sample,
-    make_manifest,
     validate,
-    write_annotations,
-    write_sample,
 )
 from clutterkit.masks import decode_rle, mask_bbox
 from clutterkit.synth.augment import AugmentConfig, augment_arrays
@@ -78,14 +75,14 @@ def test_same_seed_same_output_and_the_sequence_probability():
     assert np.array_equal(c.image, image) and np.array_equal(c.channels["depth"], depth)
 
 
-def make_dataset(root):
+def make_dataset(write_dataset, root):
     """A three-image dataset with depth, amodal masks and occluded_by, like synth ycb writes."""
     image, visible, amodal, depth = scene()
     cats = [{"id": 1, "name": "red", "supercategory": "x", "isthing": 1},
             {"id": 2, "name": "green", "supercategory": "x", "isthing": 1},
             {"id": 3, "name": "background", "supercategory": "x", "isthing": 0}]
-    parts = []
-    for index, split in enumerate(["train", "train", "val"]):
+    samples = []
+    for index in range(3):
         instances = [Instance(1, visible[0], amodal[0], {"occluded_by": []}),
                      Instance(2, visible[1], amodal[1], {"occluded_by": [0], "pose": np.eye(4).tolist()})]
         sample = Sample(np.roll(image, index, axis=1), [
@@ -93,15 +90,14 @@ def make_dataset(root):
                      np.roll(i.amodal, index, axis=1), i.fields) for i in instances],
             channels={"depth": np.roll(depth, index, axis=1)}, fields={"scenario": "test"},
             stuff_category_id=3)
-        parts.append(write_sample(root, index, split, sample))
-    manifest = make_manifest("ycb", {"k": 1}, 0, cats, {"train": 2, "val": 1, "test": 0})
-    write_annotations(root, manifest, parts)
-    validate(root)
+        samples.append(sample)
+    validate(write_dataset(root, samples, cats, ["train", "train", "val"], generator="ycb",
+                           config={"k": 1}))
 
 
-def test_augment_command_writes_a_valid_dataset_with_a_card(tmp_path):
+def test_augment_command_writes_a_valid_dataset_with_a_card(tmp_path, write_dataset):
     source, out = tmp_path / "D", tmp_path / "D2"
-    make_dataset(source)
+    make_dataset(write_dataset, source)
     result = CliRunner().invoke(app, ["augment", str(source), "--out", str(out), "--copies", "2",
                                       "--seed", "3"])
     assert result.exit_code == 0, result.output
@@ -131,11 +127,11 @@ def test_augment_command_writes_a_valid_dataset_with_a_card(tmp_path):
         (out / "annotations" / "instances_train.json").read_bytes()
 
 
-def test_augment_command_refuses_bad_input(tmp_path):
+def test_augment_command_refuses_bad_input(tmp_path, write_dataset):
     runner = CliRunner()
     result = runner.invoke(app, ["augment", str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2 and "not a clutterkit dataset" in result.output
-    make_dataset(tmp_path / "D")
+    make_dataset(write_dataset, tmp_path / "D")
     result = runner.invoke(app, ["augment", str(tmp_path / "D"), "--out", str(tmp_path / "o"),
                                  "--splits", "training"])
     assert result.exit_code == 2 and "--splits" in result.output

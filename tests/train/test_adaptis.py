@@ -19,9 +19,6 @@ from clutterkit.dataset import (
     Instance,
     Sample,
     check,
-    make_manifest,
-    write_annotations,
-    write_sample,
 )
 from clutterkit.train.models.adaptis import AdaptISConfig, build_adaptis
 from clutterkit.train.models.adaptis_greedy import GreedySelector
@@ -228,16 +225,16 @@ def test_greedy_selector_rules():
     assert result.points.tolist() == [[10.0, 10.0], [19.0, 10.0]]
 
 
-def test_eval_outputs_and_panoptic_pass_the_validator(stage2, data, tmp_path):
+def test_eval_outputs_and_panoptic_pass_the_validator(stage2, data, tmp_path, write_dataset):
     model = stage2[0]
     with torch.no_grad():
         outputs = model([image for image, _ in data[:3]])
     categories = [{"id": 1, "name": "red", "supercategory": "blob", "isthing": 1},
                   {"id": 2, "name": "blue", "supercategory": "blob", "isthing": 1},
                   {"id": 3, "name": "background", "supercategory": "stuff", "isthing": 0}]
-    parts = []
+    samples = []
     total = 0
-    for index, ((image, _), out) in enumerate(zip(data[:3], outputs, strict=True)):
+    for (image, _), out in zip(data[:3], outputs, strict=True):
         n = len(out["labels"])
         total += n
         assert out["masks"].shape == (n, 1, SIZE, SIZE) and out["boxes"].shape == (n, 4)
@@ -252,11 +249,9 @@ def test_eval_outputs_and_panoptic_pass_the_validator(stage2, data, tmp_path):
         rgb = (image.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
         instances = [Instance(category_id=int(label), visible=mask.numpy())
                      for mask, label in zip(masks, out["labels"], strict=True)]
-        sample = Sample(image=rgb, instances=instances, stuff_category_id=3)
-        parts.append(write_sample(tmp_path, index, "test", sample))
+        samples.append(Sample(image=rgb, instances=instances, stuff_category_id=3))
     assert total > 0, "the trained model found no instance at all"
-    manifest = make_manifest("adaptis-test", None, 0, categories, {"test": 3})
-    write_annotations(tmp_path, manifest, parts)
+    write_dataset(tmp_path, samples, categories, generator="adaptis-test")
     assert check(tmp_path) == []
 
 
