@@ -66,7 +66,7 @@ def test_class_rules_and_visible_partition_hold(tmp_path):
                 expected = OCCLUDED if a["occluded_by"] else TARGET if occludes else SINGULARIZED
                 assert a["category_id"] == expected
             else:
-                assert a["leaves"] is None or a["leaves"] <= 2 or a["leaves"] >= 0
+                assert a["leaves"] in (0, 1, 2)  # a bare stem piece, one leaf or 1-2 leaves
             seen.add(a["category_id"])
             assert all(i in by_id for i in a["occluded_by"])
     assert seen == {TARGET, OCCLUDED, SINGULARIZED, REMAINS}
@@ -205,9 +205,9 @@ def test_procedural_cuttings_paint_exactly_their_masks():
     for cut, piece in zip(cuts, remains, strict=True):
         assert cut.rgb.shape[:2] == cut.mask.shape
         assert np.array_equal(cut.rgb.any(axis=2), cut.mask)
-        assert cut.remains or not piece
+        assert cut.remains == piece  # a full cutting has 3-12 leaves, never a Remains
         if cut.stem is not None:
             assert not (cut.stem & ~cut.mask).any() and cut.stem.any()
             inside = (cut.stem_line >= 0).all() and (cut.stem_line[:, ::-1] < cut.mask.shape).all()
             assert inside and len(cut.stem_width) == len(cut.stem_line)
-        assert cut.leaves is not None and (cut.leaves <= 2 or not cut.remains or piece)
+        assert cut.leaves in ((0, 1, 2) if piece else range(3, 13))

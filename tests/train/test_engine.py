@@ -124,7 +124,7 @@ def test_engine_is_model_agnostic_and_validates(shapes_dataset, tmp_path):
     summary = fit(PixelModel(), ds, val, _cfg(max_steps=4, val_every=2), tmp_path / "r")
     records = read_log(tmp_path / "r" / "log.jsonl")
     assert [r["step"] for r in records if r["kind"] == "val"] == [2, 4]
-    assert summary["best_mAP"] is not None and 0.0 <= summary["best_mAP"] <= 1.0
+    assert summary["best_mAP"] == max(r["segm"]["mAP"] for r in records if r["kind"] == "val")
     assert json.loads(json.dumps(records))  # every record is plain JSON
 
 

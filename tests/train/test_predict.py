@@ -39,7 +39,10 @@ def test_predictions_load_with_loadres_and_panoptic_is_consistent(tiny_run, shap
         assert r["category_id"] in (1, 2) and isinstance(r["segmentation"]["counts"], str)
         assert r["segmentation"]["size"] == [80, 80] and len(r["bbox"]) == 4
     metrics = coco_eval(gt, results, "segm")
-    assert 0.0 <= metrics["mAP"] <= 1.0
+    # COCO mAP is the mean over the ten IoU thresholds, and --ap printed this very value
+    assert metrics["mAP"] == pytest.approx(np.mean(list(metrics["AP_by_iou"].values())))
+    assert any(line.startswith("AP ") and line.endswith(f" {metrics['mAP']:.4f}")
+               for line in result.output.splitlines())
     pan = json.loads((out / "panoptic.json").read_text())
     assert [a["image_id"] for a in pan["annotations"]] == [11, 12]
     for record in pan["annotations"]:
