@@ -40,7 +40,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from clutterkit.dataset import encode_panoptic_png, read_json
+from clutterkit.dataset import encode_panoptic_png
 from clutterkit.errors import UserError
 from clutterkit.masks import encode_rle, mask_bbox
 from clutterkit.outdir import atomic_write_bytes, atomic_write_json, claim_dir
@@ -332,10 +332,3 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
     if ap:
         summary["metrics"] = score_results(dataset.gt, results, [im["id"] for im in images])
     return summary
-
-
-def load_results_file(path: str | Path) -> list[dict]:
-    """Read a ``results.json`` (list of COCO result dicts); UserError naming the file when it
-    is missing or not JSON. To check it against a split, use
-    :func:`clutterkit.dataset.read_results`."""
-    return read_json(Path(path))
