@@ -31,6 +31,9 @@ MODES = ("gt",)
 
 sim_app = typer.Typer(no_args_is_help=True, help="Simulated grasping experiments (seed 001).")
 
+OBJECTS = typer.Option(None, "--objects", help="Folder of YCB object models (default: the "
+                       "built-in stand-ins).")
+
 
 @sim_app.command("grasp")
 @handle_user_errors
@@ -43,8 +46,7 @@ def grasp_command(
     detector: str = typer.Option("gt", "--detector", help="Target detector: gt (oracle)."),
     grasper: str = typer.Option("gt", "--grasper", help="Grasp chooser: gt (the best "
                                 "simulated antipodal label) or a GR-ConvNet run folder."),
-    objects: Path = typer.Option(None, "--objects", help="Folder of YCB object models "
-                                 "(default: the built-in stand-ins)."),
+    objects: Path = OBJECTS,
     seed: int = options.SEED,
     workers: int = options.WORKERS,
     overwrite: bool = options.OVERWRITE,
@@ -112,8 +114,7 @@ def labels_command(
     num: int = options.num_option(20, "Number of scenes."),
     tests: int = typer.Option(6, "--tests", min=1, max=1000, help="Most candidates tested "
                               "per object (best antipodal score first)."),
-    objects: Path = typer.Option(None, "--objects", help="Folder of YCB object models "
-                                 "(default: the built-in stand-ins)."),
+    objects: Path = OBJECTS,
     seed: int = options.SEED,
     workers: int = options.WORKERS,
     overwrite: bool = options.OVERWRITE,
