@@ -47,7 +47,7 @@ test: $(VENV)/.installed-dev
 	$(PY) -m pytest
 
 lint: $(VENV)/.installed-dev
-	$(VENV)/bin/ruff check clutterkit synth train evaluate grasp benchmarks tests
+	$(VENV)/bin/ruff check clutterkit synth train evaluate grasp experiment sim benchmarks tests
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/synth_plants.py
