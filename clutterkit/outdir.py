@@ -127,6 +127,7 @@ class Claim:
     kind: str
     state: str
     owned: tuple[str, ...]
+    made_folder: bool = False  # the claim created ``path`` (it did not exist before)
     _fd: int | None = field(default=None, repr=False)
 
     def release(self) -> None:
@@ -135,6 +136,26 @@ class Claim:
             with contextlib.suppress(OSError):
                 os.close(self._fd)
             self._fd = None
+
+    def discard(self) -> None:
+        """Undo a fresh claim after its command failed: delete what the command wrote there
+        (only the ``owned`` names and the marker), and the folder itself when the claim made
+        it and it is now empty. A claim that resumed or replaced something is left alone.
+
+        For commands that cannot resume (``synth merge``, ``augment``, ``fuse``): a bad input
+        found half-way through leaves no half output that would block the next try.
+        """
+        if self.state != "new":
+            return
+        for name in (*self.owned, MARKER):
+            path = self.path / name
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            elif path.exists() or path.is_symlink():
+                path.unlink(missing_ok=True)
+        if self.made_folder:
+            with contextlib.suppress(OSError):
+                self.path.rmdir()  # only when empty: anything else there stays
 
 
 def _resolved(path: Path) -> Path:
@@ -239,6 +260,7 @@ def claim_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool 
     out = Path(out)
     state = check_dir(out, kind, owned=owned, resume=resume, overwrite=overwrite,
                       inputs=inputs, legacy=legacy, flag=flag)
+    made_folder = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
         fd = os.open(out, os.O_RDONLY)
@@ -250,7 +272,7 @@ def claim_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool 
         os.close(fd)
         raise UserError(f"{flag} {out}: another clutterkit process is writing there; wait for "
                         "it to finish or choose another folder") from None
-    claim = Claim(out, kind, state, tuple(owned), fd)
+    claim = Claim(out, kind, state, tuple(owned), made_folder, fd)
     try:
         if state == "replaced":
             keep = {MARKER}

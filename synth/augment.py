@@ -323,7 +323,6 @@ def augment_to(dataset: Path, out: Path, *, copies: int = 2, seed: int = 0,
         DATASET_KIND,
         DATASET_OUTPUTS,
         dataset_legacy,
-        discard_new_output,
     )
 
     if copies < 1:
@@ -338,7 +337,6 @@ def augment_to(dataset: Path, out: Path, *, copies: int = 2, seed: int = 0,
     if total * (1 + copies) > MAX_IMAGES:
         raise UserError(f"--copies {copies}: {total} images with {copies} copies each exceed "
                         f"{MAX_IMAGES} images, the most one dataset holds")
-    existed = Path(out).exists()
     claim = claim_dir(out, DATASET_KIND, owned=DATASET_OUTPUTS, overwrite=overwrite,
                       inputs=[dataset], legacy=dataset_legacy(out))
     try:
@@ -348,7 +346,7 @@ def augment_to(dataset: Path, out: Path, *, copies: int = 2, seed: int = 0,
         write_card(out)
         validate(out)
     except BaseException:  # a bad source image half-way: leave no half dataset behind
-        discard_new_output(claim, existed)
+        claim.discard()
         raise
     finally:
         claim.release()

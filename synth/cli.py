@@ -169,7 +169,6 @@ def merge_command(
         DATASET_KIND,
         DATASET_OUTPUTS,
         dataset_legacy,
-        discard_new_output,
     )
     from clutterkit.validate import validate
 
@@ -180,7 +179,6 @@ def merge_command(
     check_dir(out, DATASET_KIND, **claim)  # --out vs the inputs, before reading anything
     total = sum(sum(read_manifest(dataset)["splits"].values())  # each input is a dataset:
                 for dataset in inputs)                            # one line naming it if not
-    existed = out.exists()
     folder = claim_dir(out, DATASET_KIND, **claim)
     try:
         with ProgressBar("merging", total, enabled=not quiet) as bar:
@@ -189,7 +187,7 @@ def merge_command(
         with ProgressBar("validating", 0, enabled=not quiet) as bar:
             validate(out, progress=bar.update)
     except BaseException:  # e.g. inputs of two generators: leave no half dataset behind
-        discard_new_output(folder, existed)
+        folder.discard()
         raise
     finally:
         folder.release()

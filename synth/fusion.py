@@ -241,7 +241,6 @@ def fuse_folders(rgb: Path, depth: Path, out: Path, *, alpha: str = str(SEED_ALP
     from clutterkit.outdir import atomic_write_bytes, claim_dir
     from clutterkit.progress import ProgressBar
     from clutterkit.synth.depth import fill_holes, temporal_filter, to_millimetres
-    from clutterkit.synth.runner import discard_new_output
 
     wanted = [f.strip() for f in filters.split(",") if f.strip()]
     unknown = [f for f in wanted if f not in ("temporal", "holes")]
@@ -258,7 +257,6 @@ def fuse_folders(rgb: Path, depth: Path, out: Path, *, alpha: str = str(SEED_ALP
                        near_dark=not near_bright)
     cfg.check()
     pairs = _pairs(rgb, depth)
-    existed = Path(out).exists()
     claim = claim_dir(out, FUSED_KIND, owned=FUSED_OUTPUTS, overwrite=overwrite,
                       inputs=[rgb, depth])
     history: list[np.ndarray] = []
@@ -284,7 +282,7 @@ def fuse_folders(rgb: Path, depth: Path, out: Path, *, alpha: str = str(SEED_ALP
                                        encode_png(to_millimetres(z)))
                 bar.advance()
     except BaseException:  # a bad pair half-way: leave no half output behind
-        discard_new_output(claim, existed)
+        claim.discard()
         raise
     finally:
         claim.release()

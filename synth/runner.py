@@ -18,7 +18,6 @@ Pool workers die with the runner: each asks Linux to kill it when its parent exi
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import json
 import math
@@ -49,7 +48,7 @@ from clutterkit.dataset import (
 )
 from clutterkit.errors import UserError
 from clutterkit.options import MAX_IMAGES, MAX_WORKERS
-from clutterkit.outdir import MARKER, Claim, atomic_write_json, check_dir, claim_dir
+from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
 from clutterkit.progress import ProgressBar
 from clutterkit.rng import assign_splits, image_rng
 
@@ -222,27 +221,6 @@ def remove_interrupted_writes(out: Path) -> None:
         for path in folder.iterdir():
             if path.name.startswith(".") and path.name.endswith(".tmp") and path.is_file():
                 path.unlink(missing_ok=True)
-
-
-def discard_new_output(claim: Claim, existed: bool) -> None:
-    """Undo a fresh claim after its command failed: delete what the command wrote there
-    (only ``claim.owned`` names and the marker) and the folder itself when ``existed`` is
-    False. A claim that resumed or replaced something is left alone.
-
-    For commands that cannot resume (``synth merge``, ``augment``, ``fuse``): a bad input
-    found half-way through leaves no half output that would block the next try.
-    """
-    if claim.state != "new":
-        return
-    for name in (*claim.owned, MARKER):
-        path = claim.path / name
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path, ignore_errors=True)
-        elif path.exists() or path.is_symlink():
-            path.unlink(missing_ok=True)
-    if not existed:
-        with contextlib.suppress(OSError):
-            claim.path.rmdir()  # only when empty: anything else there stays
 
 
 def keep_freed_memory() -> None:
