@@ -27,8 +27,7 @@ are compressed RLE with ``counts`` as str. ``occluded_by`` holds annotation ids.
 Generators hand the writer one :class:`Sample` per image; :func:`write_sample` writes its
 PNGs at once and returns a small JSON-able *part*; :func:`write_annotations` streams the
 parts into the COCO files, so memory does not grow with the number of images. The
-validator is :mod:`clutterkit.validate` and merging :mod:`clutterkit.merge`; both are
-importable from here too (``clutterkit.dataset.validate``, ``check``, ``merge``).
+validator is :mod:`clutterkit.validate` and merging :mod:`clutterkit.merge`.
 """
 
 from __future__ import annotations
@@ -496,21 +495,3 @@ def iter_parts(root: Path) -> Iterator[dict]:
         image = {k: v for k, v in image.items() if k not in ("id", "license")}
         yield {"index": image_id - 1, "split": split, "image": image,
                "annotations": out_anns, "segments_info": segs}
-
-
-# ----------------------------------------------------------------------------- moved names
-
-
-def __getattr__(name: str) -> Any:
-    """``check`` and ``validate`` (clutterkit/validate.py) and ``merge`` (clutterkit/merge.py)
-    stay importable from here, with one implementation each. They are loaded on first use
-    (PEP 562) because both modules import this one."""
-    if name in ("check", "validate"):
-        from clutterkit import validate as validator
-
-        return getattr(validator, name)
-    if name == "merge":
-        from clutterkit.merge import merge
-
-        return merge
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

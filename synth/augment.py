@@ -49,12 +49,12 @@ from clutterkit.dataset import (
     iter_parts,
     make_manifest,
     read_png,
-    validate,
     write_annotations,
     write_sample,
 )
 from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle, mask_bbox, oos_all
+from clutterkit.validate import validate
 
 # Annotation / image fields that describe the original camera geometry and stop being true
 # after an image-space transform; the augmented copy drops them.

@@ -42,7 +42,6 @@ from clutterkit.dataset import (
     image_stem,
     make_manifest,
     utc_now,
-    validate,
     write_annotations,
     write_sample,
 )
@@ -51,6 +50,7 @@ from clutterkit.options import MAX_IMAGES, MAX_WORKERS
 from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
 from clutterkit.progress import ProgressBar
 from clutterkit.rng import assign_splits, image_rng
+from clutterkit.validate import validate
 
 PARTS = ".parts"
 RUN_STATE = ".run.json"

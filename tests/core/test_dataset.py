@@ -7,15 +7,14 @@ from pycocotools.coco import COCO
 from clutterkit.dataset import (
     Dataset,
     DatasetError,
-    check,
     encode_panoptic_png,
     encode_png,
     ids_to_rgb,
     read_png,
     rgb_to_ids,
-    validate,
 )
 from clutterkit.masks import decode_rle, encode_rle
+from clutterkit.validate import check, validate
 
 
 def test_round_trip_through_pycocotools(toy_dataset):
@@ -118,7 +117,7 @@ def test_not_a_dataset_is_a_clear_error(tmp_path):
 
 
 def test_merge_renumbers_and_the_result_validates(tmp_path, make_toy_dataset):
-    from clutterkit.dataset import merge
+    from clutterkit.merge import merge
 
     first, second = make_toy_dataset(tmp_path / "a", n=3), make_toy_dataset(tmp_path / "b", n=2)
     counts = merge([first, second], tmp_path / "m")

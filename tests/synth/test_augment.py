@@ -7,15 +7,10 @@ import pytest
 from typer.testing import CliRunner
 
 from clutterkit.cli import app
-from clutterkit.dataset import (
-    MANIFEST,
-    Dataset,
-    Instance,
-    Sample,
-    validate,
-)
+from clutterkit.dataset import MANIFEST, Dataset, Instance, Sample
 from clutterkit.masks import decode_rle, mask_bbox
 from clutterkit.synth.augment import AugmentConfig, augment_arrays
+from clutterkit.validate import validate
 
 H, W = 72, 96
 COLOURS = [(255, 40, 40), (40, 255, 40)]

@@ -7,11 +7,12 @@ import pytest
 from typer.testing import CliRunner
 
 from clutterkit.cli import app
-from clutterkit.dataset import Dataset, validate
+from clutterkit.dataset import Dataset
 from clutterkit.errors import UserError
 from clutterkit.grasp.grabline import grab_line_from_mask
 from clutterkit.synth.cucumbers import ShapeConfig, build_generator, make_cucumber
 from clutterkit.synth.physics import RigidBody, SettleOptions, drop_and_settle, make_box_container
+from clutterkit.validate import validate
 
 
 def tiny_sets(width=96, n=(3, 5), extra=()):

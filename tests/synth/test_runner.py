@@ -1,9 +1,9 @@
 import pytest
 
-from clutterkit.dataset import check
 from clutterkit.errors import UserError
 from clutterkit.synth.plants import build_generator
 from clutterkit.synth.runner import RunOptions, run, shard_indices
+from clutterkit.validate import check
 
 from .conftest import tree_digest
 
@@ -27,7 +27,7 @@ def test_workers_do_not_change_bytes(tmp_path):
 
 
 def test_shards_merged_equal_one_run(tmp_path):
-    from clutterkit.dataset import merge
+    from clutterkit.merge import merge
     from clutterkit.synth.card import write_card
 
     generate(tmp_path / "full")

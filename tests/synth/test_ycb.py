@@ -12,10 +12,11 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from clutterkit.cli import app
-from clutterkit.dataset import Dataset, validate
+from clutterkit.dataset import Dataset
 from clutterkit.errors import UserError
 from clutterkit.masks import oos_from_regions
 from clutterkit.synth import ycb, ycb_meshes, ycb_objects
+from clutterkit.validate import validate
 
 SMALL = ["camera.width=96", "camera.height=72", "camera.fx=92.25", "camera.fy=92.25"]
 FAST = ["physics.max_settle_steps=400", "physics.steps_per_wave=30"]

@@ -15,11 +15,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from clutterkit.dataset import (
-    Instance,
-    Sample,
-    check,
-)
+from clutterkit.dataset import Instance, Sample
 from clutterkit.train.models.adaptis import AdaptISConfig, build_adaptis
 from clutterkit.train.models.adaptis_greedy import GreedySelector
 from clutterkit.train.models.adaptis_layers import (
@@ -28,6 +24,7 @@ from clutterkit.train.models.adaptis_layers import (
     proposal_labels,
     relative_coord_features,
 )
+from clutterkit.validate import check
 
 torch.set_num_threads(1)
 
