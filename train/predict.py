@@ -44,6 +44,7 @@ from clutterkit.dataset import encode_panoptic_png
 from clutterkit.errors import UserError
 from clutterkit.masks import encode_rle, mask_bbox
 from clutterkit.outdir import atomic_write_bytes, atomic_write_json, claim_dir
+from clutterkit.progress import ProgressBar
 
 PREDICTIONS_OWNED = ("results.json", "panoptic", "panoptic.json", "timing.json", "predict.json")
 """What ``clutterkit predict`` writes in its folder (``--overwrite`` deletes these only)."""
@@ -243,16 +244,6 @@ def default_score_threshold(ckpt: dict) -> float:
     return float((ckpt.get("config") or {}).get("score_threshold", 0.0))
 
 
-def _progress(items, total: int, enabled: bool):
-    """``items`` behind a rich progress bar on stderr (or as they are)."""
-    if not enabled:
-        return items
-    from rich.console import Console
-    from rich.progress import track
-
-    return track(items, total=total, description="predict", console=Console(stderr=True))
-
-
 def predict_run(run: str | Path, data: str | Path | None, split: str, out: str | Path, *,
                 checkpoint: str = "auto", score_threshold: float | None = None,
                 panoptic_threshold: float | None = None, device: str = "auto",
@@ -303,16 +294,18 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
         results, times, pan_records = [], [], []
         stream = iter_predictions(model, dataset, torch_device, score_threshold=score_threshold,
                                   max_images=max_images, amp=amp, warmup=2)
-        for record, dets, ms in _progress(stream, count, progress):
-            results.extend(coco_results(record["id"], dets))
-            times.append(ms)
-            ids, segments = panoptic_segments(dets, (record["height"], record["width"]),
-                                              threshold=panoptic_threshold,
-                                              stuff_category_id=stuff_id)
-            name = Path(record["file_name"]).with_suffix(".png").name
-            atomic_write_bytes(out / "panoptic" / name, encode_panoptic_png(ids))
-            pan_records.append({"image_id": record["id"], "file_name": name,
-                                "segments_info": segments})
+        with ProgressBar("predicting", count, enabled=progress) as bar:
+            for record, dets, ms in stream:
+                results.extend(coco_results(record["id"], dets))
+                times.append(ms)
+                ids, segments = panoptic_segments(dets, (record["height"], record["width"]),
+                                                  threshold=panoptic_threshold,
+                                                  stuff_category_id=stuff_id)
+                name = Path(record["file_name"]).with_suffix(".png").name
+                atomic_write_bytes(out / "panoptic" / name, encode_panoptic_png(ids))
+                pan_records.append({"image_id": record["id"], "file_name": name,
+                                    "segments_info": segments})
+                bar.advance()
         atomic_write_json(out / "results.json", results)
         images = dataset.images[: len(pan_records)]
         atomic_write_json(out / "panoptic.json", {
