@@ -9,7 +9,13 @@ default score threshold (``clutterkit predict``'s rule) and prints one table:
 - Datasets (``DOMAINS``): fixed seeds and sizes, generated once per ``--work`` folder with the
   ``clutterkit synth`` command (reused when the folder already holds the same generator, seed
   and image count): cucumber piles (seed 0, 80 images, ``pile.max=12``: RGB and F-RGBD),
-  YCB piled on textured backgrounds (seed 0, 60 images), plant cuttings (seed 0, 100 images).
+  YCB piled on textured backgrounds (seed 0, 60 images at the grasping simulation's camera,
+  320×240 px, f 307.5 px; real meshes from ``$CLUTTERKIT_YCB_ROOT`` or
+  ``../shared/data/pybullet-object-models-ycb`` when that folder exists, else the built-in
+  stand-ins: the header line says which), plant cuttings (seed 0, 100 images).
+- Presets (``PRESETS``): each model's CPU preset; a domain may name its own (plants: the
+  native-resolution presets). Steps (``STEPS``): per model, sized so that training fits
+  ≤ 10 min on 2 idle cores (15 min for plants); ``--steps`` overrides them all.
 - AP: COCO mask/box AP of the test split (:func:`clutterkit.train.predict.score_results`,
   the rule validation uses); PQ: things PQ of ``P/panoptic`` against the split's panoptic GT
   (:func:`clutterkit.evaluate.panoptic.panoptic_quality`).
@@ -45,10 +51,25 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
+SIM_CAMERA = ["--set", "camera.width=320", "--set", "camera.height=240", "--set",
+              "camera.fx=307.5", "--set", "camera.fy=307.5"]
+"""The grasping simulation's overhead camera (``clutterkit.sim.world.SimConfig``), so the YCB
+row's Mask R-CNN run can serve as ``sim grasp --detector``."""
+
+
+def ycb_root() -> Path | None:
+    """The real YCB meshes (PyBullet layout) for the YCB domain, or None for the stand-ins."""
+    import os
+    root = Path(os.environ.get("CLUTTERKIT_YCB_ROOT")
+                or REPO.parent / "shared" / "data" / "pybullet-object-models-ycb")
+    return root if root.is_dir() else None
+
+
 DOMAINS = {
     "cucumbers": {"command": ["synth", "cucumbers", "--set", "pile.max=12"], "num": 80,
                   "inputs": ["rgb", "fused"]},
-    "ycb": {"command": ["synth", "ycb", "--set", "scenes=piled", "--set", "background=textured"],
+    "ycb": {"command": ["synth", "ycb", "--set", "scenes=piled", "--set", "background=textured",
+                        *SIM_CAMERA],
             "num": 60, "inputs": ["rgb"]},
     "plants": {"command": ["synth", "plants"], "num": 100, "inputs": ["rgb"]},
 }
@@ -61,33 +82,72 @@ PRESETS = {
 }
 """Model → (CPU preset config file, extra ``--set`` strings)."""
 
+DOMAIN_PRESETS = {
+    ("maskrcnn", "plants"): ("configs/train/maskrcnn_plants.yaml", []),
+    ("adaptis", "plants"): ("configs/train/adaptis_plants.yaml", []),
+    ("yolact", "plants"): ("configs/train/yolact_plants.yaml", []),
+}
+"""(model, domain) → a domain's own preset, used when its file exists (else ``PRESETS``)."""
+
+STEPS = {"maskrcnn": 900, "yolact": 600, "adaptis": 300}
+"""Model → default optimizer steps per row (≤ 10 min of training on 2 idle cores); the
+domain's preset's own ``max_steps`` when it has one (plants)."""
+
 DATA_SEED = 0
 """Seed of every benchmark dataset."""
 
 
-def dataset(work: Path, domain: str, workers: int) -> Path:
-    """The benchmark dataset of ``domain`` in ``work/data/``, generated when absent."""
+def synth_arguments(domain: str) -> list[str]:
+    """The ``clutterkit`` arguments that make ``domain``'s dataset (without ``--out``)."""
     spec = DOMAINS[domain]
+    extra = []
+    if domain == "ycb" and ycb_root() is not None:
+        extra = ["--set", f"objects.root={ycb_root()}"]
+    return [*spec["command"], *extra, "--num", str(spec["num"]), "--seed", str(DATA_SEED)]
+
+
+def dataset(work: Path, domain: str, workers: int) -> Path:
+    """The benchmark dataset of ``domain`` in ``work/data/``, generated unless the folder holds
+    one made by the same arguments (recorded in ``work/data/<domain>.args.json``)."""
     root = work / "data" / domain
-    manifest = root / "dataset.json"
-    if manifest.is_file():
-        info = json.loads(manifest.read_text())
-        if info.get("seed") == DATA_SEED and info.get("num_images") == spec["num"]:
-            return root
-    command = [sys.executable, "-m", "clutterkit.cli", *spec["command"], "--out", str(root),
-               "--num", str(spec["num"]), "--seed", str(DATA_SEED), "--workers", str(workers),
-               "--quiet"] + (["--overwrite"] if root.exists() else [])
-    print(f"generating {domain}: {' '.join(command[3:])}", flush=True)
+    arguments = synth_arguments(domain)
+    record = work / "data" / f"{domain}.args.json"
+    if (root / "dataset.json").is_file() and record.is_file() \
+            and json.loads(record.read_text()) == arguments:
+        return root
+    command = [sys.executable, "-m", "clutterkit.cli", *arguments, "--out", str(root),
+               "--workers", str(workers), "--quiet"] + (["--overwrite"] if root.exists() else [])
+    print(f"generating {domain}: clutterkit {' '.join(command[3:])}", flush=True)
     subprocess.run(command, check=True, cwd=REPO)
+    record.write_text(json.dumps(arguments) + "\n")
     return root
 
 
-def _train(model: str, data: Path, out: Path, sets: list[str], weights: str | None = None):
-    """One run_training call with the model's preset and ``sets``; returns fit's summary."""
+def preset_of(model: str, domain: str) -> tuple[str, list[str]]:
+    """The (config file, extra ``--set`` strings) a row trains with."""
+    own = DOMAIN_PRESETS.get((model, domain))
+    return own if own is not None and (REPO / own[0]).is_file() else PRESETS[model]
+
+
+def default_steps(model: str, domain: str) -> int:
+    """A row's steps without ``--steps``: a domain preset's ``max_steps``, else ``STEPS``."""
+    import yaml
+
+    preset = preset_of(model, domain)[0]
+    if preset != PRESETS[model][0]:
+        steps = (yaml.safe_load((REPO / preset).read_text()) or {}).get("max_steps")
+        if steps:
+            return int(steps)
+    return STEPS[model]
+
+
+def _train(model: str, domain: str, data: Path, out: Path, sets: list[str],
+           weights: str | None = None):
+    """One run_training call with the row's preset and ``sets``; returns fit's summary."""
     from clutterkit.config import load_config
     from clutterkit.train.engine import run_training, train_config_class
 
-    preset, extra = PRESETS[model]
+    preset, extra = preset_of(model, domain)
     cfg = load_config(train_config_class(model), REPO / preset, extra + sets)
     if weights is not None:
         cfg.model.weights = weights
@@ -112,12 +172,13 @@ def row(model: str, domain: str, input_kind: str, data: str, work: str, steps: i
                 "val_every=0", f"ckpt_every={count}", f"log_every={max(count // 20, 1)}"]
 
     started = time.perf_counter()
-    summary = _train(model, data_path, runs / name, sets(steps))
+    summary = _train(model, domain, data_path, runs / name, sets(steps))
     run = runs / name
     if model == "adaptis":  # stage 2: the point-proposal head on stage 1's weights
         stage1 = run / "checkpoints" / "last.pt"
         run = runs / f"{name}_stage2"
-        _train(model, data_path, run, [*sets(max(steps // 5, 1)), "model.stage=proposals"],
+        _train(model, domain, data_path, run,
+               [*sets(max(steps // 5, 1)), "model.stage=proposals"],
                weights=str(stage1))
     train_seconds = time.perf_counter() - started
     pred = Path(work) / "predictions" / name
@@ -126,6 +187,7 @@ def row(model: str, domain: str, input_kind: str, data: str, work: str, steps: i
     pq = panoptic_quality(Dataset(data_path), "test", pred)["overall"]["things"]["pq"]
     metrics = result["metrics"]
     return {"model": model, "domain": domain, "input": input_kind, "steps": steps,
+            "preset": preset_of(model, domain)[0],
             "mask_AP50": metrics["segm"]["AP50"], "mask_mAP": metrics["segm"]["mAP"],
             "box_AP50": metrics["bbox"]["AP50"], "PQ_things": pq,
             "train_s": train_seconds, "final_loss": summary["loss"],
@@ -139,22 +201,66 @@ def fmt(value, digits: int = 3) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
+COLUMNS = [("model", "model", "<9", None), ("domain", "domain", "<10", None),
+           ("input", "input", "<6", None), ("steps", "steps", ">6", None),
+           ("mask AP50", "mask_AP50", ">9", 3), ("mask mAP", "mask_mAP", ">8", 3),
+           ("box AP50", "box_AP50", ">8", 3), ("PQ thing", "PQ_things", ">8", 3),
+           ("train s", "train_s", ">8", 0), ("ms/img", "infer_ms", ">7", 0),
+           ("RSS MiB", "peak_rss_mib", ">8", 0)]
+"""Table columns: (header, row key, format spec, digits or None for text)."""
+
+
+def table_line(cells: list[str], markdown: bool) -> str:
+    """One line of the printed (aligned) or Markdown table."""
+    if markdown:
+        return "| " + " | ".join(c.strip() for c in cells) + " |"
+    return " ".join(f"{c:{spec}}" for c, (_, _, spec, _) in zip(cells, COLUMNS, strict=True))
+
+
+def row_cells(r: dict) -> list[str]:
+    """A finished row's cells, in ``COLUMNS`` order."""
+    return [str(r[key]) if digits is None else fmt(r[key], digits)
+            for _, key, _, digits in COLUMNS]
+
+
+def merge_rows(path: Path, new: dict) -> list[dict]:
+    """The rows of ``path`` (a JSON written by this script) with ``new`` replacing the row of
+    the same model, domain and input; rows of earlier invocations stay."""
+    rows = json.loads(path.read_text())["rows"] if path.is_file() else []
+    key = (new["model"], new["domain"], new["input"])
+    rows = [r for r in rows if (r["model"], r["domain"], r["input"]) != key] + [new]
+    return sorted(rows, key=lambda r: (list(DOMAINS).index(r["domain"]),
+                                       list(PRESETS).index(r["model"]), r["input"]))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--work", type=Path, required=True,
-                        help="folder for the datasets, runs and predictions")
+    parser.add_argument("--work", type=Path, help="folder for the datasets, runs and predictions")
     parser.add_argument("--models", nargs="+", default=list(PRESETS), choices=list(PRESETS))
     parser.add_argument("--domains", nargs="+", default=list(DOMAINS), choices=list(DOMAINS))
     parser.add_argument("--inputs", nargs="+", default=None, choices=["rgb", "fused", "rgbd"],
                         help="restrict the inputs (default: each domain's)")
-    parser.add_argument("--steps", type=int, default=600, help="optimizer steps per row")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="optimizer steps of every row (default: per model, see STEPS)")
     parser.add_argument("--seed", type=int, default=0, help="run seed")
     parser.add_argument("--threads", type=int, default=2,
                         help="torch CPU threads per row (1 on a shared, busy machine: threads "
                         "waiting for each other made a step 3-4x slower there)")
     parser.add_argument("--synth-workers", type=int, default=2, help="synth worker processes")
-    parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    parser.add_argument("--json", type=Path, default=None,
+                        help="also keep the rows here; a row of the same model, domain and "
+                        "input replaces the one an earlier run left, other rows stay")
+    parser.add_argument("--markdown", type=Path, default=None, metavar="JSON",
+                        help="print the rows of JSON (from --json) as a Markdown table; no runs")
     args = parser.parse_args()
+    if args.markdown is not None:
+        print(table_line([h for h, *_ in COLUMNS], True))
+        print("|" + "---|" * len(COLUMNS))
+        for r in json.loads(args.markdown.read_text())["rows"]:
+            print(table_line(row_cells(r), True))
+        return
+    if args.work is None:
+        parser.error("--work is required (unless --markdown)")
 
     plan = [(model, domain, kind) for domain in args.domains for model in args.models
             for kind in DOMAINS[domain]["inputs"] if args.inputs is None or kind in args.inputs]
@@ -162,25 +268,22 @@ def main() -> None:
         parser.error("no rows: the --inputs given are not inputs of the --domains given")
     datasets = {d: dataset(args.work, d, args.synth_workers) for d in {p[1] for p in plan}}
     spawn = multiprocessing.get_context("spawn")
-    print(f"learning benchmark: {args.steps} steps per row from random weights, seed "
-          f"{args.seed}, {args.threads} torch threads, test split of each dataset\n", flush=True)
-    print(f"{'model':<9} {'domain':<10} {'input':<6} {'mask AP50':>9} {'mask mAP':>8} "
-          f"{'box AP50':>8} {'PQ thing':>8} {'train s':>8} {'ms/img':>7} {'RSS MiB':>8}",
-          flush=True)
-    rows = []
+    meshes = ycb_root() if "ycb" in datasets else None
+    print(f"learning benchmark: from random weights, seed {args.seed}, {args.threads} torch "
+          f"threads, test split of each dataset"
+          + (f"; YCB meshes: {meshes or 'built-in stand-ins'}" if "ycb" in datasets else "")
+          + "\n", flush=True)
+    print(table_line([h for h, *_ in COLUMNS], False), flush=True)
     for model, domain, kind in plan:  # one line per finished row, the JSON rewritten each time
+        steps = args.steps or default_steps(model, domain)
         with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
             r = pool.submit(row, model, domain, kind, str(datasets[domain]), str(args.work),
-                            args.steps, args.seed, args.threads).result()
-        rows.append(r)
-        print(f"{r['model']:<9} {r['domain']:<10} {r['input']:<6} {fmt(r['mask_AP50']):>9} "
-              f"{fmt(r['mask_mAP']):>8} {fmt(r['box_AP50']):>8} {fmt(r['PQ_things']):>8} "
-              f"{r['train_s']:>8.0f} {fmt(r['infer_ms'], 0):>7} {r['peak_rss_mib']:>8.0f}",
-              flush=True)
+                            steps, args.seed, args.threads).result()
+        r["threads"], r["seed"] = args.threads, args.seed
+        print(table_line(row_cells(r), False), flush=True)
         if args.json:
-            args.json.write_text(json.dumps({"steps": args.steps, "seed": args.seed,
-                                             "threads": args.threads, "rows": rows},
-                                            indent=1) + "\n")
+            rows = merge_rows(args.json, r)
+            args.json.write_text(json.dumps({"rows": rows}, indent=1) + "\n")
 
 
 if __name__ == "__main__":
