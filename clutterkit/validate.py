@@ -21,6 +21,10 @@ few and counts the rest. What is checked (``../shared/DESIGN.md``, "The dataset 
   sees them (a malformed string fails at once instead of hanging pycocotools); ``area`` and
   ``bbox`` are the visible mask's; visible masks of one image never overlap; visible ⊆
   amodal;
+- grasps (when an annotation has ``grasps``, the simulated grasp labels of ``synth ycb``):
+  a list of ``[cx, cy, w, h, theta_deg]`` rectangles, each 5 finite numbers with w, h > 0,
+  theta in [0, 180) and the centre inside the image (0 ≤ cx ≤ width − 1, 0 ≤ cy ≤
+  height − 1, OpenCV pixel centres); one problem per bad rectangle;
 - panoptic: one record per image; segment ids unique; the k-th annotation of an image
   (in id order) is segment k with its category and area; other segments are stuff; the
   PNG's ids and pixel counts equal the record's segments.
@@ -140,6 +144,37 @@ def _short(value: Any, limit: int = 40) -> str:
     """``repr(value)`` cut to ``limit`` characters, so no problem line grows unbounded."""
     text = repr(value)
     return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
+def grasp_rect_problem(rect: Any, width: int | None, height: int | None) -> str | None:
+    """What is wrong with one ``grasps`` rectangle ``[cx, cy, w, h, theta_deg]`` (pixels of a
+    ``width`` × ``height`` image; None: size unknown, the centre is not checked), or None
+    when it is valid (module doc, *grasps*)."""
+    if not (isinstance(rect, list) and len(rect) == 5 and all(map(_is_number, rect))):
+        return "is not a list of 5 finite numbers [cx, cy, w, h, theta_deg]"
+    cx, cy, w, h, theta = rect
+    if not (w > 0 and h > 0):
+        return f"w {w:g} and h {h:g} must be > 0"
+    if not 0 <= theta < 180:
+        return f"theta_deg {theta:g} is not in [0, 180)"
+    if width is not None and height is not None and not (0 <= cx <= width - 1
+                                                         and 0 <= cy <= height - 1):
+        return f"centre ({cx:g}, {cy:g}) is outside the {width}x{height} image"
+    return None
+
+
+def _check_grasps(where: str, aid: int, grasps: Any, image: dict, problems: list[str]) -> None:
+    """One problem per bad rectangle of annotation ``aid``'s ``grasps`` (module doc)."""
+    if not isinstance(grasps, list):
+        problems.append(f"{where}: annotation {aid} grasps {_short(grasps)} is not a list of "
+                        "rectangles")
+        return
+    w, h = image.get("width"), image.get("height")
+    size = (w, h) if _is_int(w) and _is_int(h) else (None, None)
+    for k, rect in enumerate(grasps):
+        problem = grasp_rect_problem(rect, *size)
+        if problem is not None:
+            problems.append(f"{where}: annotation {aid} grasps[{k}] {_short(rect)}: {problem}")
 
 
 def _check_manifest(manifest: dict, problems: list[str]) -> None:
@@ -267,6 +302,8 @@ def _check_split(root: Path, split: str, manifest: dict, categories: dict[int, d
             problems.append(f"{name}: annotation {aid} names image "
                             f"{_short(ann.get('image_id'))}, which {split} does not hold")
             continue
+        if "grasps" in ann:
+            _check_grasps(name, aid, ann["grasps"], split_images[ann["image_id"]], problems)
         by_image.setdefault(ann["image_id"], []).append(ann)
     for group in by_image.values():
         group.sort(key=lambda a: a["id"])

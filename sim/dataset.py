@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from clutterkit.sim.batch import init_worker, worker_world
-from clutterkit.sim.labels import grasp_candidates, label_grasps
-from clutterkit.sim.rects import grasp_rect
+from clutterkit.sim.labels import object_grasps
+from clutterkit.sim.rects import grasp_rect, rect_record
 from clutterkit.sim.trial import TrialConfig, detect, mask_points
 from clutterkit.sim.world import SCENARIOS, TARGETS, GraspWorld
 from clutterkit.synth.ycb_objects import BY_NAME
@@ -66,10 +66,9 @@ def label_scene(world: GraspWorld, config: TrialConfig, job: SceneJob) -> tuple[
             continue
         handle = world.handles[k]
         pts = mask_points(world, seen, k, config.labels.samples, rng)
-        candidates = grasp_candidates(world.client, handle, pts, world.com(k), config.gripper,
-                                      config.labels)
-        labels = label_grasps(world.body(name), world.physics.pose(handle), candidates,
-                              world.physics.shapes, config.gripper, config.labels)
+        _, labels = object_grasps(world.client, handle, world.body(name),
+                                  world.physics.pose(handle), pts, world.com(k),
+                                  world.physics.shapes, config.gripper, config.labels)
         v, u = np.nonzero(seen.visible[k])
         entries.append({
             "image_id": job.index, "annotation_id": 1000 * job.index + k + 1, "object": name,
@@ -77,9 +76,8 @@ def label_scene(world: GraspWorld, config: TrialConfig, job: SceneJob) -> tuple[
             "bbox": [int(u.min()), int(v.min()), int(u.max() - u.min() + 1),
                      int(v.max() - v.min() + 1)],
             "visible_pixels": int(seen.pixels[k]),
-            "rects": [[round(x, 3) for x in grasp_rect(g, world.K, world.cam_to_world,
-                                                       config.gripper.finger_width)]
-                      for g in labels]})
+            "rects": [rect_record(grasp_rect(g, world.K, world.cam_to_world,
+                                             config.gripper.finger_width)) for g in labels]})
     return arrays, entries
 
 

@@ -13,6 +13,12 @@ paths first meet *another* body is kept with ``collides`` set (seed Algorithm 4 
 Testing (Jacquard's idea, labels from simulated trials): the object alone on a table at its
 pose, the gripper comes down, closes, lifts ``lift`` m and shakes; the grasp is a label when
 both fingers still touch the object and it rose with them.
+
+Labelling a whole rendered scene (:func:`scene_grasps`, what ``synth ycb --set
+grasps.enabled=true`` and ``sim labels`` run): per object, sample points among its visible
+pixels (:func:`pixel_points`), cast the candidates in a world holding every object at its
+settled pose (so jaws that would hit a neighbour are found), then test the best
+non-colliding ones on the object alone (:func:`object_grasps`).
 """
 
 from __future__ import annotations
@@ -172,3 +178,58 @@ def label_grasps(body: RigidBody, pose: np.ndarray, candidates: list[GraspCandid
             if first_only:
                 break
     return labels
+
+
+def pixel_points(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray,
+                 count: int, rng: np.random.Generator) -> np.ndarray:
+    """World x, y (P, 2) metres of up to ``count`` pixels of ``mask`` (H, W bool), drawn
+    from ``rng`` without replacement (all of them when fewer), back-projected with ``depth``
+    (H, W float metres along the optical axis) through 3×3 intrinsics ``K`` and the 4×4
+    ``cam_to_world`` (OpenCV camera frame, OpenCV pixel centres). Pixels with no depth
+    reading are skipped."""
+    v, u = np.nonzero(mask & (depth > 0))
+    if len(u) > count:
+        pick = np.sort(rng.choice(len(u), count, replace=False))
+        u, v = u[pick], v[pick]
+    d = depth[v, u].astype(float)
+    cam = np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], 1)
+    return (cam @ cam_to_world[:3, :3].T + cam_to_world[:3, 3])[:, :2]
+
+
+def object_grasps(client: int, handle: int, body: RigidBody, pose: np.ndarray,
+                  points_xy: np.ndarray, com: np.ndarray, shapes: ShapeCache,
+                  gripper: GripperConfig, config: LabelConfig,
+                  ignore: tuple[int, ...] = ()) -> tuple[list[GraspCandidate],
+                                                          list[GraspCandidate]]:
+    """(candidates, labels) of one object: :func:`grasp_candidates` of pybullet body
+    ``handle`` in the scene of ``client`` at ``points_xy`` (P, 2) world metres, then
+    :func:`label_grasps` of ``body`` alone at its 4×4 mesh-to-world ``pose``. ``com`` (3,):
+    the object's centre of mass; ``ignore``: bodies that are not obstacles (a gripper)."""
+    candidates = grasp_candidates(client, handle, points_xy, com, gripper, config, ignore)
+    return candidates, label_grasps(body, pose, candidates, shapes, gripper, config)
+
+
+def scene_grasps(bodies: list[RigidBody], poses: list[np.ndarray], masks: list[np.ndarray],
+                 depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray,
+                 shapes: ShapeCache, gripper: GripperConfig, config: LabelConfig,
+                 rng: np.random.Generator) -> list[list[GraspCandidate]]:
+    """The successful grasps (best first) of every object of a rendered, settled scene.
+
+    ``bodies[k]`` rests at 4×4 mesh-to-world ``poses[k]`` (metres, table frame, table top
+    z = 0) and shows the visible pixels ``masks[k]`` (H, W bool) in the camera image whose
+    ``depth`` (H, W float metres), ``K`` and ``cam_to_world`` are given (see
+    :func:`pixel_points`). The candidates are cast in one world holding every body on a
+    table (:func:`grasp_candidates`), then tested one object at a time
+    (:func:`label_grasps`). An object with no visible pixel gets ``[]``. Draws from
+    ``rng``: each object's sample points, in object order.
+    """
+    points = [pixel_points(m, depth, K, cam_to_world, config.samples, rng) if m.any()
+              else np.zeros((0, 2)) for m in masks]
+    with World(shapes=shapes) as world:
+        world.add_container(make_box_container((1.6, 1.6), 0.0, floor_thickness=0.02))
+        handles = [world.place(b, p) for b, p in zip(bodies, poses, strict=True)]
+        candidates = [grasp_candidates(world.client, h, pts, world.centre_of_mass(h), gripper,
+                                       config) if len(pts) else []
+                      for h, pts in zip(handles, points, strict=True)]
+    return [label_grasps(b, p, c, shapes, gripper, config) if c else []
+            for b, p, c in zip(bodies, poses, candidates, strict=True)]

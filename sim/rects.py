@@ -44,6 +44,13 @@ def grasp_rect(grasp: GraspCandidate, K: np.ndarray, cam_to_world: np.ndarray,
     return [float(uv[2, 0]), float(uv[2, 1]), float(np.hypot(*d)), float(h), float(theta)]
 
 
+def rect_record(rect: Sequence[float], digits: int = 3) -> list[float]:
+    """``rect`` (module doc) as stored in JSON: each value rounded to ``digits`` decimals,
+    the angle wrapped into [0, 180) after rounding (179.9996° is stored as 0.0)."""
+    cx, cy, w, h, theta = (round(float(v), digits) for v in rect[:5])
+    return [cx, cy, w, h, round(theta % 180.0, digits) % 180.0]
+
+
 def rect_grasp(rect: Sequence[float], depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray,
                grasp_depth: float, min_height: float) -> GraspCandidate:
     """The top-down grasp of image ``rect`` on depth image ``depth`` (H, W metres along the

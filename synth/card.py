@@ -142,6 +142,9 @@ EXTRA_FIELDS = {
                  "(w across the stem, theta of the w axis from the x axis, y down), "
                  "`stem_width_px`, `clearance_px`; null when no place qualifies",
         "grasp_alternatives": "further valid grasp rects on the same cutting",
+        "grasps": "ycb with `grasps.enabled`: the successful simulated grasps, "
+                  "`[[cx, cy, w, h, theta_deg], ...]` in pixels (w the opening, h the jaw "
+                  "size, theta of the w axis from the x axis in [0, 180), y down), best first",
         "priority / pose": "priority-grasp flag (cucumbers) and the 4×4 object-to-camera "
                            "pose in metres (ycb)",
         "target": "ycb: whether this object is the scene's target",
@@ -171,6 +174,7 @@ class CardStats:
         self.n_flagged = 0
         self.grasps = 0
         self.grasp_candidates = 0
+        self.sim_grasped = {"annotations": 0, "with_grasp": 0, "rects": 0}
         self.blends: dict[str, int] = {}
         self.truncated = 0
         self.truncation_sum = 0.0
@@ -189,6 +193,10 @@ class CardStats:
             if "grasp" in ann:
                 self.grasp_candidates += 1
                 self.grasps += ann["grasp"] is not None
+            if isinstance(ann.get("grasps"), list):
+                self.sim_grasped["annotations"] += 1
+                self.sim_grasped["with_grasp"] += bool(ann["grasps"])
+                self.sim_grasped["rects"] += len(ann["grasps"])
             if "blend" in ann:
                 self.blends[ann["blend"]] = self.blends.get(ann["blend"], 0) + 1
             if "truncation" in ann:
@@ -331,6 +339,29 @@ def _realism(stats: CardStats) -> str:
     return f"- Blending: {blend}.\n- Truncation: {trunc}.\n- Distractors: {distract}."
 
 
+def _sim_grasps(manifest: dict, stats: CardStats) -> str:
+    """The card's paragraph on the ``grasps`` annotation field (simulated grasp labels)."""
+    counts = stats.sim_grasped
+    cfg = (manifest.get("config") or {}).get("grasps") or {}
+    gripper = cfg.get("gripper") or {}
+    how = (f"up to {cfg.get('samples', '?')} sample points among the object's visible pixels × "
+           f"{cfg.get('yaws', '?')} closing directions, antipodal within a "
+           f"{cfg.get('cone_deg', '?')}° friction cone, at most {cfg.get('tests', '?')} tested "
+           f"per object (best score first) with a {gripper.get('max_opening', '?')} m opening, "
+           f"{gripper.get('finger_width', '?')} m jaws, lift {cfg.get('lift', '?')} m, shake "
+           f"{cfg.get('shake', '?')} m")
+    return (f"Simulated grasp labels (`grasps`): {counts['rects']} rectangles on "
+            f"{counts['with_grasp']} of {counts['annotations']} instances "
+            f"({counts['rects'] / counts['annotations']:.2f} per instance). Each is a top-down "
+            "parallel-jaw grasp that held the object, alone on a table at its settled pose, "
+            "through close, lift and shake in pybullet (Jacquard's labels from simulated "
+            f"trials; `clutterkit.sim.labels`): {how}. Rectangles `[cx, cy, w, h, theta_deg]` "
+            "are in pixels of the image: centre, opening w (contact to contact) and jaw size "
+            "h projected at the grasp height, theta of the w axis from the image x axis in "
+            "[0, 180) with y down; only centres inside the image are kept. Grasps are not "
+            "tested against the other objects' reaction (the object is alone in the test).")
+
+
 def render_card(manifest: dict, stats: CardStats) -> str:
     """The card's Markdown text (see the module doc)."""
     generator = manifest["generator"]
@@ -409,6 +440,8 @@ def render_card(manifest: dict, stats: CardStats) -> str:
                if stats.n_flagged else "None: every image met its occlusion targets.")
     grasps = (f"{stats.grasps} of {stats.grasp_candidates} Target/Singularized instances carry a "
               "ground-truth grasp." if stats.grasp_candidates else "")
+    if stats.sim_grasped["annotations"]:
+        grasps = (grasps + "\n\n" if grasps else "") + _sim_grasps(manifest, stats)
     fields = ["| record | field | meaning |", "|---|---|---|"]
     for record, entries in EXTRA_FIELDS.items():
         fields += [f"| {record} | `{k}` | {v} |" for k, v in entries.items()]

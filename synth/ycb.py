@@ -21,6 +21,13 @@ The recipe, per image (:meth:`YcbGenerator.generate`)::
                        masks, depth (distractors are scenery: they occlude, unannotated)
     post-process     ← visible_fraction, occluded_by, depth_rank, 6-D pose, depth in mm
                        (table plane filled in)
+    grasps           ← with ``grasps.enabled``: each visible object's antipodal top-down
+                       candidates (sample points among its visible pixels, from a stream
+                       seeded by the image rng's next draw) tested in pybullet (close, lift,
+                       shake; :func:`clutterkit.sim.labels.scene_grasps`), the successful
+                       ones written in its annotation as ``grasps``: ``[[cx, cy, w, h,
+                       theta_deg], ...]`` in pixels of the image (:mod:`clutterkit.sim.rects`'
+                       convention), best first, centres inside the image
 
 Objects: :mod:`clutterkit.synth.ycb_objects` (Table 4.1, the built-in stand-ins) and, with
 ``objects.root``, the real meshes (:mod:`clutterkit.synth.ycb_meshes`: the PyBullet layout
@@ -112,6 +119,7 @@ class StageTimes:
     physics: float = 0.0
     render: float = 0.0
     masks: float = 0.0
+    grasps: float = 0.0
     images: int = 0
     physics_steps: int = 0
 
@@ -192,11 +200,37 @@ class YcbGenerator:
         t2 = time.perf_counter()
         sample = self.to_sample(scene, result)
         t3 = time.perf_counter()
+        if self.config.grasps.enabled:  # after every other draw: the scene is unchanged
+            self.add_grasps(scene, result, sample, np.random.default_rng(rng.integers(2**63)))
         self.times.physics += t1 - t0
         self.times.render += t2 - t1
         self.times.masks += t3 - t2
+        self.times.grasps += time.perf_counter() - t3
         self.times.images += 1
         return sample
+
+    def add_grasps(self, scene: YcbScene, result, sample: Sample,
+                   rng: np.random.Generator) -> None:
+        """Test grasps on the objects of a rendered scene and write each visible instance's
+        successful ones as ``fields["grasps"]`` (module doc, step *grasps*); ``rng`` draws
+        the sample points. Distractors (``scene.distractors``, none by default) are not in the
+        grasp world: they are no obstacles to the jaws."""
+        from clutterkit.sim.labels import scene_grasps
+        from clutterkit.sim.rects import grasp_rect, rect_record
+
+        cfg = self.config.grasps
+        K = self._renderer.K
+        height, width = result.depth.shape
+        masks = [inst.visible for inst in sample.instances]
+        found = scene_grasps(self._bodies(scene.names), scene.poses, masks, result.depth, K,
+                             scene.cam_to_world, self._shapes, cfg.gripper, cfg, rng)
+        for inst, grasps in zip(sample.instances, found, strict=True):
+            if not inst.visible.any():
+                continue
+            rects = [rect_record(grasp_rect(g, K, scene.cam_to_world, cfg.gripper.finger_width))
+                     for g in grasps]
+            inst.fields["grasps"] = [r for r in rects
+                                     if 0 <= r[0] <= width - 1 and 0 <= r[1] <= height - 1]
 
     def compose(self, rng: np.random.Generator, plan: dict) -> YcbScene:
         """Everything random about one image, in a fixed order of draws from ``rng``:

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from clutterkit.errors import UserError
+from clutterkit.sim.gripper import GripperConfig
+from clutterkit.sim.labels import LabelConfig
 from clutterkit.synth.render import PinholeCamera
 from clutterkit.synth.textures import THESIS_TEXTURE_COUNT
 from clutterkit.synth.ycb_objects import BY_NAME, OBJECT_NAMES
@@ -125,6 +127,20 @@ class PhysicsConfig:
 
 
 @dataclass
+class GraspsConfig(LabelConfig):
+    """Grasp labels from simulated trials (:func:`clutterkit.sim.labels.scene_grasps`), written
+    per annotation as ``grasps`` (``[[cx, cy, w, h, theta_deg], ...]``, pixels of the image,
+    :mod:`clutterkit.sim.rects`' convention). The candidate and test settings are
+    :class:`~clutterkit.sim.labels.LabelConfig`'s: ``samples`` points per object, ``yaws``
+    closing directions per point, at most ``tests`` candidates tested per object."""
+
+    enabled: bool = False
+    """Run the grasp tests (seconds per image) and write ``grasps`` in every annotation."""
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    """The simulated parallel-jaw gripper (``finger_width`` is the rectangles' ``h``)."""
+
+
+@dataclass
 class YcbConfig:
     """``clutterkit synth ycb``: YCB objects of seed 001 over plain or textured backgrounds."""
 
@@ -148,6 +164,8 @@ class YcbConfig:
     """Scenario layout."""
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     """Settling."""
+    grasps: GraspsConfig = field(default_factory=GraspsConfig)
+    """Grasp labels from simulated trials (off by default)."""
     splits: tuple[float, float, float] = (8.0, 1.0, 1.0)
     """train:val:test ratios."""
 
