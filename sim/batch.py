@@ -10,6 +10,7 @@ Workers are spawned (not forked: an EGL context must not cross a fork).
 from __future__ import annotations
 
 import multiprocessing
+import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -42,8 +43,13 @@ def plan(scenarios: Sequence[str], trials: int, seed: int) -> list[TrialJob]:
 _WORKER: dict = {}
 
 
-def init_worker(config: TrialConfig, objects_root: str | None) -> None:
-    """Load this process's object models, shape cache and renderer (once per worker)."""
+def init_worker(config: TrialConfig, objects_root: str | None, threads: int = 0) -> None:
+    """Load this process's object models, shape cache, renderer and networks (once per
+    worker); ``threads`` > 0 caps torch's CPU threads (a share of the cores per worker)."""
+    if threads > 0 and (config.grasper != "gt" or config.detector != "gt"):
+        import torch
+
+        torch.set_num_threads(threads)
     from clutterkit.synth.physics import ShapeCache
     from clutterkit.synth.ycb_meshes import load_models
 
@@ -51,6 +57,10 @@ def init_worker(config: TrialConfig, objects_root: str | None) -> None:
         from clutterkit.sim.trial import load_grasper
 
         load_grasper(config.grasper)
+    if config.detector != "gt":
+        from clutterkit.sim.detector import load_detector
+
+        load_detector(config.detector)
     _WORKER["config"] = config
     if "models" not in _WORKER or _WORKER.get("root", "") != objects_root:
         _WORKER["models"] = load_models(list(ALL_NAMES), objects_root)
@@ -84,8 +94,10 @@ def run_jobs(jobs: Sequence[TrialJob], config: TrialConfig, objects_root: str | 
             yield _run(job)
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(jobs)), initializer=init_worker,
-                  initargs=(config, objects_root)) as pool:
+    count = min(workers, len(jobs))
+    threads = max(1, (os.cpu_count() or 1) // count)
+    with ctx.Pool(count, initializer=init_worker,
+                  initargs=(config, objects_root, threads)) as pool:
         yield from pool.imap(_run, jobs)
 
 

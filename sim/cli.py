@@ -9,7 +9,12 @@ through :mod:`clutterkit.outdir`, kind ``sim``): ``trials.jsonl`` (one
 
 ``--objects``: a folder of YCB objects (PyBullet ``Ycb<Name>/model.urdf`` or official
 layout, as ``synth ycb``'s ``objects.root``); without it the built-in stand-ins are used.
-Only the oracle modes ``gt`` exist so far for ``--detector`` and ``--grasper``.
+``--detector``: ``gt`` (the oracle: every object with a few visible pixels, confidence 1) or
+a training run folder of ``clutterkit train maskrcnn`` on YCB images
+(:mod:`clutterkit.sim.detector`; its categories must be the sim's objects, else one line
+and exit 2 before any trial), starting at confidence ``--threshold`` (0.8) and lowering it
+as Algorithm 2 does. ``--grasper``: ``gt`` (the best simulated antipodal label) or a
+GR-ConvNet run folder (``sim train-grasp``).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ KIND = "sim"
 OWNED = ("trials.jsonl", "metrics.json", "report.md", "report.html", "figures")
 """What ``sim grasp`` writes in its folder."""
 MODES = ("gt",)
-"""The detector and grasper modes available."""
+"""The oracle mode of the detector and the grasper (besides run folders)."""
 
 sim_app = typer.Typer(no_args_is_help=True, help="Simulated grasping experiments (seed 001).")
 
@@ -43,7 +48,11 @@ def grasp_command(
                                        "packed, piled or cluttered; repeatable."),
     trials: int = typer.Option(20, "--trials", "-n", min=1, max=100_000,
                                help="Trials per scenario."),
-    detector: str = typer.Option("gt", "--detector", help="Target detector: gt (oracle)."),
+    detector: str = typer.Option("gt", "--detector", help="Target detector: gt (oracle) or "
+                                 "a Mask R-CNN run folder (clutterkit train maskrcnn)."),
+    threshold: float = typer.Option(0.8, "--threshold", min=0.0, max=1.0, help="Starting "
+                                    "detection confidence of a run detector (the thesis's "
+                                    "0.8; lowered by 0.1 down to 0.45, Algorithm 2)."),
     grasper: str = typer.Option("gt", "--grasper", help="Grasp chooser: gt (the best "
                                 "simulated antipodal label) or a GR-ConvNet run folder."),
     objects: Path = OBJECTS,
@@ -54,19 +63,20 @@ def grasp_command(
 ) -> None:
     """Run target-driven grasping trials and write their metrics and report."""
     _check_scenarios(scenario)
+    scenarios = list(dict.fromkeys(scenario))
     if detector not in MODES:
-        raise UserError(f"--detector {detector}: only {', '.join(MODES)} is available so far")
+        _check_detector(Path(detector), scenarios)
     if grasper not in MODES and not (Path(grasper) / "model.pt").is_file():
         raise UserError(f"--grasper {grasper}: neither gt nor a GR-ConvNet run folder (one "
                         "holding model.pt, from clutterkit sim train-grasp)")
     _check_objects(objects)
-    run_grasp(out, list(dict.fromkeys(scenario)), trials, detector, grasper, objects, seed,
-              workers, overwrite, quiet)
+    run_grasp(out, scenarios, trials, detector, grasper, objects, seed, workers, overwrite,
+              quiet, threshold)
 
 
 def run_grasp(out: Path, scenarios: list[str], trials: int, detector: str, grasper: str,
               objects: Path | None, seed: int, workers: int, overwrite: bool,
-              quiet: bool) -> dict:
+              quiet: bool, threshold: float = 0.8) -> dict:
     """Run the trials, write ``out`` (module doc) and return the metrics dict."""
     import json
 
@@ -87,12 +97,14 @@ def run_grasp(out: Path, scenarios: list[str], trials: int, detector: str, grasp
                 typer.echo(f"{result['scenario']} {result['index']:4d} {result['target']:14s} "
                            f"{state}", err=True)
 
-        config = TrialConfig(grasper=grasper if grasper == "gt" else str(Path(grasper).resolve()))
+        config = TrialConfig(grasper=_mode(grasper), detector=_mode(detector),
+                             threshold=threshold)
         results = run_all(jobs, config, str(objects) if objects else None, workers, progress)
         seconds = time.perf_counter() - start
         atomic_write_text(out / "trials.jsonl",
                           "".join(json.dumps(r, sort_keys=True) + "\n" for r in results))
         metrics = {"scenarios": summarise(results), "detector": detector, "grasper": grasper,
+                   "threshold": threshold,
                    "objects": str(objects) if objects else "stand-ins", "seed": seed,
                    "workers": workers, "seconds": round(seconds, 2),
                    "trials_per_second": len(results) / seconds if seconds > 0 else None}
@@ -184,6 +196,21 @@ def train_grasp_command(
         claim.release()
     typer.echo(f"rectangle metric (IoU > 0.25, angle < 30°) on {metrics['test_scenes']} "
                f"held-out scenes: {metrics['rectangle_accuracy']:.1%} -> {out}")
+
+
+def _mode(value: str) -> str:
+    """``gt``, or the absolute path of a run folder (workers may run elsewhere)."""
+    return value if value in MODES else str(Path(value).resolve())
+
+
+def _check_detector(run: Path, scenarios: list[str]) -> None:
+    """One-line UserError unless ``run`` is a training run whose categories cover the sim's
+    objects and the scenarios' targets (before anything is written or simulated)."""
+    from clutterkit.sim.detector import check_categories, read_run
+    from clutterkit.sim.world import TARGETS
+
+    _path, ckpt = read_run(run)
+    check_categories(run, ckpt, sorted({t for s in scenarios for t in TARGETS[s]}))
 
 
 def _check_scenarios(scenarios: list[str]) -> None:

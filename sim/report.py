@@ -6,11 +6,20 @@ object and failure reason (Figs 4.4–4.13), success against target visibility (
 into the metrics dict ``{"scenarios": {name: {"trials", "successes", "success_rate",
 "thesis_success_rate", "failures": {reason: n}, "per_object": {name: {"trials",
 "successes", "failures": {reason: n}}}, "visibility": [{"bin": "0-10", "trials",
-"successes"}, ...], "segmentation_moves", "moves_per_success", "grasp_attempts"}}, ...}``;
+"successes"}, ...], "segmentation_moves", "moves_per_success", "grasp_attempts", "perception": {"matched",
+"wrong", "missed"}, "detection_match_rate", "perception_failures", "grasping_failures",
+"failures_by_cause": {"perception": {reason: n}, "grasping": {reason: n}}}}, ...}``;
 :func:`build_report` wraps it in the evaluator's report model
 (:mod:`clutterkit.evaluate.render`), which writes ``metrics.json``, ``report.md`` and
-``report.html``. With oracle modes (``gt`` detector and grasper) every failure is a
-grasping or physics error, never a perception error; the report says which modes ran.
+``report.html``.
+
+Perception against grasping (:mod:`clutterkit.sim.trial`): a trial's ``perception`` is
+``matched`` when every target detection it acted on had mask IoU ≥ 0.5 with the target's
+true visible mask, ``wrong`` when one had less, ``missed`` when the target was never
+detected. A failed trial counts as a perception failure unless ``matched``, else as a
+grasping failure; ``detection_match_rate`` is the matched share of all trials. With the
+``gt`` detector every detection is the true mask, so a perception failure there only means
+the target was never visible enough to be seen.
 """
 
 from __future__ import annotations
@@ -28,6 +37,8 @@ THESIS_TRIALS = {"isolated": 160, "packed": 160, "piled": 150, "cluttered": 30}
 """Table 4.3: experiments per scenario."""
 THESIS_MOVES_PER_SUCCESS = {"packed": 0.3, "piled": 0.4, "cluttered": 2.5}
 """Table 4.5: average segmentation moves per successful experiment."""
+PERCEPTION = ("matched", "wrong", "missed")
+"""A trial's perception outcomes (module doc)."""
 
 
 def _visibility_bins(trials: list[dict]) -> list[dict]:
@@ -59,6 +70,12 @@ def summarise(results: list[dict]) -> dict:
             if t["failure"]:
                 entry["failures"][t["failure"]] += 1
         moves = sum(t["segmentation_moves"] for t in trials)
+        perception = Counter(t["perception"] for t in trials)
+        by_cause = {"perception": dict.fromkeys(FAILURES, 0), "grasping": dict.fromkeys(FAILURES, 0)}
+        for t in trials:
+            if t["failure"]:
+                cause = "grasping" if t["perception"] == "matched" else "perception"
+                by_cause[cause][t["failure"]] += 1
         out[scenario] = {
             "trials": n, "successes": successes, "success_rate": successes / n,
             "thesis_success_rate": THESIS_SUCCESS[scenario],
@@ -70,6 +87,11 @@ def summarise(results: list[dict]) -> dict:
             "moves_per_success": moves / successes if successes else None,
             "thesis_moves_per_success": THESIS_MOVES_PER_SUCCESS.get(scenario),
             "grasp_attempts": sum(t["grasp_attempts"] for t in trials),
+            "perception": {p: perception.get(p, 0) for p in PERCEPTION},
+            "detection_match_rate": perception.get("matched", 0) / n,
+            "perception_failures": sum(by_cause["perception"].values()),
+            "grasping_failures": sum(by_cause["grasping"].values()),
+            "failures_by_cause": by_cause,
         }
     return out
 
@@ -137,15 +159,36 @@ def build_report(metrics: dict, dpi: int = 90) -> Report:
                   [[s, m["trials"], m["successes"], m["segmentation_moves"],
                     fmt(m["moves_per_success"], 2), fmt(m["thesis_moves_per_success"], 2)]
                    for s, m in scen.items()])
-    oracle = [k for k in ("detector", "grasper") if metrics.get(k) == "gt"]
+    causes = Table("causes", "Perception against grasping: target detection per trial (mask "
+                   "IoU ≥ 0.5 with the true visible mask) and failures by cause",
+                   ["Scenario", "Trials", "Detection matched", "Wrong object", "Never detected",
+                    "Perception failures", "Grasping failures", "Success %"],
+                   [[s, m["trials"], m["perception"]["matched"], m["perception"]["wrong"],
+                     m["perception"]["missed"], m["perception_failures"],
+                     m["grasping_failures"], fmt(m["success_rate"], 1, percent=True)]
+                    for s, m in scen.items()])
+    split = Table("failures_by_cause", "Failure reasons (Table 4.2) split by cause",
+                  ["Scenario", "Cause", *FAILURES],
+                  [[s, cause, *(m["failures_by_cause"][cause][f] for f in FAILURES)]
+                   for s, m in scen.items() for cause in ("perception", "grasping")])
     text = (f"Detector: {metrics.get('detector')}; grasper: {metrics.get('grasper')}; "
             f"objects: {metrics.get('objects')}; seed {metrics.get('seed')}; "
             f"{metrics.get('trials_per_second', 0):.3f} trials/s with "
             f"{metrics.get('workers')} workers.")
-    if oracle:
-        text += ("\n\nOracle modes (" + ", ".join(oracle) + "): the detector sees every object "
-                 "with at least a few visible pixels and never loses confidence, so every "
-                 "failure here is a grasping, pushing or physics error, not a perception error.")
-    sections = [Section("Summary", text=text, tables=[summary, failures, moves])]
+    if metrics.get("detector") == "gt":
+        text += ("\n\nOracle detector: it sees every object with at least a few visible pixels "
+                 "and never loses confidence, so a perception failure here only means the "
+                 "target was never visible enough to be seen; every other failure is a "
+                 "grasping, pushing or physics error.")
+    else:
+        text += (f"\n\nDetector run: starting confidence {metrics.get('threshold')}, lowered "
+                 "by 0.1 after each empty look following a move to the recognition area "
+                 "(Algorithm 2). A failure is a perception failure when the target was never "
+                 "detected or an object other than the target (mask IoU < 0.5 with its true "
+                 "visible mask) was taken for it; otherwise a grasping failure.")
+    if metrics.get("grasper") == "gt":
+        text += ("\n\nOracle grasper: grasps are the best simulated antipodal labels inside the "
+                 "grasp region, each tested on the object alone before it is tried.")
+    sections = [Section("Summary", text=text, tables=[summary, failures, causes, split, moves])]
     sections += [_scenario_section(s, m, dpi) for s, m in scen.items()]
     return Report("Target-driven grasping in simulation (seed 001)", metrics, sections)

@@ -15,8 +15,29 @@ turned at the corners), so only the palm's narrow side meets what is in the way.
 failed one collides with another object (Algorithm 4), and, for the target, when less than
 ``push_visibility`` of it is visible (at most ``visibility_pushes`` times per trial).
 
+Recognition with a trained detector (``detector`` = a training run folder,
+:mod:`clutterkit.sim.detector`), Algorithm 2: the model runs on the camera frame; detections
+scoring below the current threshold (``threshold``, 0.8 as the thesis's §4.7 detection
+tests; Algorithm 1 writes 0.85) or whose mask centroid lies outside the detection area are
+dropped. TargetGrasp on the best detection of the target's category; else NonTargetGrasp on
+the best-scoring other detection; else NothingFound: a free grasp anywhere in the workspace
+carries one object to the recognition area (the table's centre, under the camera), and the
+state becomes MovedToRecogArea. Nothing found again in that state lowers the threshold by
+``threshold_step`` (0.1); below ``min_threshold`` (0.45) the trial fails with "Detection
+Confidence Too Low (< 0.45)". The *predicted* mask is the grasp region (the ``gt`` grasper
+samples its points there and tests the object most of the mask covers; GR-ConvNet keeps its
+peaks there) and its padded box is the push. The low-visibility push needs the target's full
+silhouette, which only the ``gt`` detector knows, so it runs with ``gt`` only.
+
+Perception against grasping: every TargetGrasp records the mask IoU of the acted-on target
+detection with the target's true visible mask; a trial's ``perception`` is ``matched``
+(every one ≥ ``match_iou``, 0.5), ``wrong`` (one below: another object taken for the
+target) or ``missed`` (the target was never detected). A failed trial is a perception
+failure unless ``matched``, else a grasping failure (:mod:`clutterkit.sim.report`).
+
 Failures, exactly Table 4.2 (:data:`FAILURES`). With the ``gt`` detector the confidence
-never drops, so "Detection Confidence Too Low" cannot occur. A trial that runs
+never drops, so "Detection Confidence Too Low" cannot occur, and seeing nothing at all means
+nothing is left in the area ("Target Out of Detection Area"). A trial that runs
 ``max_iterations`` iterations without ending (grasps that hold but drop on the way, over
 and over) ends as "Failed To Find Grasp Point (> 3)".
 """
@@ -77,6 +98,16 @@ class TrialConfig:
     """Tool height while carrying to a tray, metres."""
     grasper: str = "gt"
     """``gt`` (the best simulated label) or a GR-ConvNet run folder (``sim train-grasp``)."""
+    detector: str = "gt"
+    """``gt`` (what the renderer sees) or a training run folder (``clutterkit train``)."""
+    threshold: float = field(default=0.8, metadata={"min": 0.0, "max": 1.0})
+    """Starting detection confidence threshold (Algorithm 2)."""
+    threshold_step: float = field(default=0.1, metadata={"min": 0.0, "max": 1.0})
+    """Threshold decrease when nothing is found after a move to the recognition area."""
+    min_threshold: float = field(default=0.45, metadata={"min": 0.0, "max": 1.0})
+    """A threshold below this fails the trial (Table 4.2)."""
+    match_iou: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
+    """A target detection is right when its mask IoU with the true visible mask reaches this."""
 
 
 @dataclass
@@ -84,7 +115,10 @@ class TrialResult:
     """What a trial did: ``success`` (target in the target tray), ``failure`` (a
     :data:`FAILURES` entry or None), ``visibility`` (visible / full-silhouette pixels of the
     target after the scene was built), ``segmentation_moves``, ``grasp_attempts``,
-    ``states`` (per iteration), ``sim_steps`` and wall ``seconds``."""
+    ``states`` (per iteration), ``sim_steps``, wall ``seconds``, the detection
+    ``threshold`` at the end, ``target_ious`` (mask IoU of each acted-on target detection
+    with the true visible mask) and ``perception`` (``matched``, ``wrong`` or ``missed``,
+    module doc)."""
 
     scenario: str
     index: int
@@ -98,10 +132,24 @@ class TrialResult:
     states: list[str]
     sim_steps: int
     seconds: float
+    threshold: float
+    target_ious: list[float]
+    perception: str
 
     def to_dict(self) -> dict:
         """Plain JSON-ready dict."""
         return asdict(self)
+
+
+@dataclass
+class Aim:
+    """What recognition chose: ``state`` (TargetGrasp, NonTargetGrasp or NothingFound),
+    ``mask`` (H, W) bool, the grasp region (and the push's box), and ``obj``, the object
+    most of the region covers (None: none)."""
+
+    state: str
+    mask: np.ndarray
+    obj: int | None
 
 
 @dataclass
@@ -132,11 +180,11 @@ def visibility(seen: Seen, k: int) -> float:
     return float(seen.pixels[k] / full) if full else 0.0
 
 
-def mask_points(world: GraspWorld, seen: Seen, k: int, count: int,
+def mask_points(world: GraspWorld, seen: Seen, mask: np.ndarray, count: int,
                 rng: np.random.Generator) -> np.ndarray:
-    """World x, y (P, 2) of up to ``count`` visible pixels of object ``k`` (drawn from
+    """World x, y (P, 2) of up to ``count`` pixels of ``mask`` (H, W bool; drawn from
     ``rng``), back-projected with the depth image."""
-    v, u = np.nonzero(seen.visible[k])
+    v, u = np.nonzero(mask)
     if len(u) > count:
         pick = np.sort(rng.choice(len(u), count, replace=False))
         u, v = u[pick], v[pick]
@@ -167,15 +215,74 @@ class Trial:
         self.seg_steps = 0
         self.attempts = 0
         self.states: list[str] = []
+        self.threshold = config.threshold
+        self.target_ious: list[float] = []
+        self._workspace: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ recognition
+    def workspace(self) -> np.ndarray:
+        """(H, W) bool: the pixels whose ray meets the table inside the detection area."""
+        if self._workspace is None:
+            cam = self.world.config.camera
+            v, u = np.mgrid[0:cam.height, 0:cam.width]
+            xy = self.world.pixel_to_world(u.ravel(), v.ravel())[:, :2]
+            hx, hy = self.world.config.area_half
+            inside = (np.abs(xy[:, 0]) <= hx) & (np.abs(xy[:, 1]) <= hy)
+            self._workspace = inside.reshape(cam.height, cam.width)
+        return self._workspace
+
+    def _under(self, mask: np.ndarray, seen: Seen) -> int | None:
+        """The object most of ``mask`` (H, W bool) covers in the rendered view (None: none)."""
+        counts = [int((mask & v).sum()) for v in seen.visible]
+        return int(np.argmax(counts)) if counts and max(counts) > 0 else None
+
+    def recognise(self, seen: Seen) -> Aim | None:
+        """Algorithm 2 (module doc): the aim of this iteration; None when the ``gt``
+        detector sees nothing at all."""
+        cfg = self.config
+        if cfg.detector == "gt":
+            k = self._aim(seen)
+            if k is None:
+                return None
+            return Aim("TargetGrasp" if k == 0 else "NonTargetGrasp", seen.visible[k], k)
+        from clutterkit.sim.detector import load_detector
+
+        area = self.workspace()
+        kept = []
+        for d in load_detector(cfg.detector)(seen.color, seen.depth):
+            v, u = np.nonzero(d.mask)
+            if d.score >= self.threshold and len(u) and area[int(v.mean()), int(u.mean())]:
+                kept.append(d)
+        target = [d for d in kept if d.name == self.world.names[0]]
+        if target or kept:
+            best = (target or kept)[0]
+            state = "TargetGrasp" if target else "NonTargetGrasp"
+            return Aim(state, best.mask, self._under(best.mask, seen))
+        # NothingFound: a free grasp on the whole workspace; the gt grasper takes the most
+        # visible object there, GR-ConvNet its best peak anywhere in the area
+        obj = int(np.argmax(seen.pixels)) if seen.pixels.max(initial=0) > 0 else None
+        mask = seen.visible[obj] if cfg.grasper == "gt" and obj is not None else area
+        return Aim("NothingFound", mask, obj)
+
+    def _target_iou(self, aim: Aim, seen: Seen) -> float:
+        """Mask IoU of the aimed region with the target's true visible mask."""
+        from clutterkit.evaluate.quality import mask_iou_matrix
+        from clutterkit.masks import encode_rle
+
+        return float(mask_iou_matrix([encode_rle(aim.mask)], [encode_rle(seen.visible[0])])[0, 0])
 
     # ------------------------------------------------------------------ modules
-    def grasps_for(self, k: int, seen: Seen) -> tuple[list[GraspCandidate], bool]:
-        """Grasps on object ``k`` (best first) and whether any candidate collided with
-        another object: the gt grasper's tested labels, or GR-ConvNet's peaks."""
+    def grasps_for(self, aim: Aim, seen: Seen) -> tuple[list[GraspCandidate], bool]:
+        """Grasps in ``aim``'s region (best first) and whether any candidate collided with
+        another object: the gt grasper's tested labels on the object the region covers, or
+        GR-ConvNet's peaks in the region."""
         w, cfg = self.world, self.config
         if cfg.grasper != "gt":
-            return self._network_grasps(k, seen), False
-        pts = mask_points(w, seen, k, cfg.labels.samples, self.rng)
+            return self._network_grasps(aim.mask, seen), False
+        k = aim.obj
+        if k is None:
+            return [], False
+        pts = mask_points(w, seen, aim.mask, cfg.labels.samples, self.rng)
         handle = w.handles[k]
         candidates = grasp_candidates(w.client, handle, pts, w.com(k), cfg.gripper,
                                       cfg.labels, ignore=(self.gripper.body,))
@@ -184,12 +291,11 @@ class Trial:
                               cfg.gripper, cfg.labels)
         return labels, any(c.collides for c in candidates)
 
-    def _network_grasps(self, k: int, seen: Seen) -> list[GraspCandidate]:
+    def _network_grasps(self, mask: np.ndarray, seen: Seen) -> list[GraspCandidate]:
         from clutterkit.sim.rects import rect_grasp
 
         w, cfg = self.world, self.config
-        found = load_grasper(cfg.grasper).rects(seen.color, seen.depth, seen.visible[k],
-                                                w.K[0, 0])
+        found = load_grasper(cfg.grasper).rects(seen.color, seen.depth, mask, w.K[0, 0])
         return [rect_grasp(rect, seen.depth, w.K, w.cam_to_world, cfg.labels.grasp_depth,
                            cfg.gripper.tip_offset + 0.002) for rect, _q in found]
 
@@ -216,18 +322,19 @@ class Trial:
         w.settle(400)
         self.seg_steps += 1
 
-    def pick_and_place(self, grasp: GraspCandidate, k: int, tray: float) -> bool:
-        """Grasp object ``k`` with ``grasp``, lift, carry to the tray on side ``tray`` (±1)
-        and let go; True when the grasp held object ``k`` at carrying height."""
+    def pick_and_place(self, grasp: GraspCandidate, destination: tuple[float, float]) -> bool:
+        """Execute ``grasp``, lift, carry to ``destination`` (world x, y, metres: a tray's or
+        the recognition area's centre) and let go; True when the fingers held an object at
+        carrying height (whichever it was: the analysis checks where each object went)."""
         w, g, cfg = self.world, self.gripper, self.config
         self.attempts += 1
         execute_grasp(g, grasp)
         lift = grasp.centre.copy()
         lift[2] = cfg.carry_height
         g.move(lift, speed=0.2)
-        held = g.holds(w.handles[k])
+        held = bool(g.held(w.handles))
         if held:
-            over = np.array([tray * w.config.tray_x, 0.0, cfg.carry_height])
+            over = np.array([destination[0], destination[1], cfg.carry_height])
             g.move(over, speed=0.25)
             g.move(over - [0.0, 0.0, 0.12], speed=0.2)
         g.open(steps=60)
@@ -238,8 +345,9 @@ class Trial:
 
     # ------------------------------------------------------------------ the loop
     def _aim(self, seen: Seen) -> int | None:
-        """The object to grasp: the target when seen, else the seen non-target hiding
-        most of the target's silhouette, else the largest seen non-target; None: nothing."""
+        """The gt detector's object to grasp: the target when seen, else the seen non-target
+        hiding most of the target's silhouette, else the largest seen non-target; None:
+        nothing."""
         if seen.pixels[0] > 0:
             return 0
         target_full = seen.amodal[0]
@@ -252,11 +360,23 @@ class Trial:
             return int(np.argmax(seen.pixels[1:]) + 1)
         return None
 
+    def _destination(self, state: str) -> tuple[float, float]:
+        tray_x = self.world.config.tray_x
+        return {"TargetGrasp": (tray_x, 0.0), "NonTargetGrasp": (-tray_x, 0.0),
+                "NothingFound": (0.0, 0.0)}[state]
+
+    def perception(self) -> str:
+        """``matched``, ``wrong`` or ``missed`` (module doc)."""
+        if not self.target_ious:
+            return "missed"
+        return "matched" if min(self.target_ious) >= self.config.match_iou else "wrong"
+
     def run(self) -> tuple[bool, str | None, float]:
         """Run to success or a failure; (success, failure reason or None, visibility of the
         target in the first view)."""
         w, cfg = self.world, self.config
         gidx, find_failures, low_vis_pushes = 0, 0, 0
+        moved_to_recognition = False
         first_visibility = None
         for _ in range(cfg.max_iterations):
             if not w.in_area(0) and w.in_tray(0) == 0:
@@ -266,46 +386,59 @@ class Trial:
             seen = detect(w, cfg)
             if first_visibility is None:
                 first_visibility = visibility(seen, 0)
-            k = self._aim(seen)
-            if k is None:  # NothingFound: nothing left to see, and the target is not seen
+            aim = self.recognise(seen)
+            if aim is None:  # gt: nothing left to see, and the target is not seen
                 return False, FAILURES[5], first_visibility
-            state = "TargetGrasp" if k == 0 else "NonTargetGrasp"
-            self.states.append(state)
-            if (k == 0 and visibility(seen, 0) < cfg.push_visibility
+            if aim.state == "NothingFound" and moved_to_recognition:
+                # Algorithm 2: still nothing after a move to the recognition area
+                self.states.append("MovedToRecogArea")
+                self.threshold = round(self.threshold - cfg.threshold_step, 6)
+                if self.threshold < cfg.min_threshold:
+                    return False, FAILURES[3], first_visibility
+                continue
+            moved_to_recognition = False
+            self.states.append(aim.state)
+            if aim.state == "TargetGrasp":
+                self.target_ious.append(round(self._target_iou(aim, seen), 4))
+            if (cfg.detector == "gt" and aim.state == "TargetGrasp"
+                    and visibility(seen, 0) < cfg.push_visibility
                     and low_vis_pushes < cfg.visibility_pushes):
                 low_vis_pushes += 1
-                self.segmentation_step(seen.visible[0])
+                self.segmentation_step(aim.mask)
                 continue
-            grasps, collided = self.grasps_for(k, seen)
+            grasps, collided = self.grasps_for(aim, seen)
             if not grasps or gidx >= len(grasps):
                 find_failures += 1
                 gidx = 0
                 if find_failures > cfg.max_find_failures:
                     return False, FAILURES[2], first_visibility
-                self.segmentation_step(seen.visible[k])
+                if aim.state != "NothingFound":  # Algorithm 3: only an aimed grasp pushes
+                    self.segmentation_step(aim.mask)
                 continue
             find_failures = 0
-            tray = 1.0 if k == 0 else -1.0
-            held = self.pick_and_place(grasps[gidx], k, tray)
+            held = self.pick_and_place(grasps[gidx], self._destination(aim.state))
+            if aim.state == "NothingFound":
+                moved_to_recognition = True
             if held:
                 gidx = 0
-            elif collided:  # Algorithm 4: the next grasp collides: isolate the object
-                self.segmentation_step(seen.visible[k])
+            elif collided and aim.state != "NothingFound":
+                # Algorithm 4: the next grasp collides: isolate the object
+                self.segmentation_step(aim.mask)
                 gidx = 0
             else:
                 gidx += 1
-            outcome = self._analyse(k)
+            outcome = self._analyse()
             if outcome is not None:
                 return outcome[0], outcome[1], first_visibility
         return False, FAILURES[2], first_visibility or 0.0
 
-    def _analyse(self, k: int) -> tuple[bool, str | None] | None:
+    def _analyse(self) -> tuple[bool, str | None] | None:
         """Algorithm 4's destination checks: (success, reason) when the trial ends."""
         w = self.world
         trays = [w.in_tray(j) for j in range(len(w.names))]
         if trays[0] < 0:
             return False, FAILURES[0]
-        if k == 0 and any(t > 0 for t in trays[1:]):
+        if any(t > 0 for t in trays[1:]):
             return False, FAILURES[1]
         if trays[0] > 0:
             return True, None
@@ -322,4 +455,5 @@ def run_trial(world: GraspWorld, scenario: str, index: int, target: str,
     success, failure, vis = trial.run()
     return TrialResult(scenario, index, target, list(world.names), success, failure,
                        round(vis, 4), trial.seg_steps, trial.attempts, trial.states,
-                       world.physics.steps, round(time.perf_counter() - start, 3))
+                       world.physics.steps, round(time.perf_counter() - start, 3),
+                       trial.threshold, trial.target_ious, trial.perception())

@@ -77,6 +77,8 @@ def test_isolated_trial_places_the_target_and_is_deterministic(worker):
     first = _trial(worker, "isolated", "FoamBrick", 3)
     assert first.success and first.failure is None, first
     assert first.visibility == pytest.approx(1.0, abs=0.02) and first.states[0] == "TargetGrasp"
+    assert first.perception == "matched" and first.target_ious[0] == 1.0  # gt: the true mask
+    assert first.threshold == 0.8  # the gt detector never lowers it
     again = _trial(worker, "isolated", "FoamBrick", 3)
     a, b = first.to_dict(), again.to_dict()
     a.pop("seconds"), b.pop("seconds")
@@ -91,20 +93,31 @@ def test_piled_trial_runs_to_an_end_with_a_table_reason(worker):
 
 
 def test_summary_counts_and_bins():
-    def trial(target, success, failure=None, vis=1.0, moves=0):
+    def trial(target, success, failure=None, vis=1.0, moves=0, perception="matched"):
         return {"scenario": "piled", "target": target, "success": success, "failure": failure,
-                "visibility": vis, "segmentation_moves": moves, "grasp_attempts": 1}
+                "visibility": vis, "segmentation_moves": moves, "grasp_attempts": 1,
+                "perception": perception}
 
     results = [trial("Pear", True, vis=0.05, moves=2), trial("Pear", False, FAILURES[4], 0.55),
-               trial("Banana", True, vis=1.0, moves=1)]
+               trial("Banana", True, vis=1.0, moves=1),
+               trial("Banana", False, FAILURES[1], perception="wrong"),
+               trial("Pear", False, FAILURES[3], perception="missed")]
     m = summarise(results)["piled"]
-    assert m["trials"] == 3 and m["successes"] == 2 and m["success_rate"] == pytest.approx(2 / 3)
-    assert m["failures"][FAILURES[4]] == 1 and sum(m["failures"].values()) == 1
-    assert m["per_object"]["Pear"] == {"trials": 2, "successes": 1,
-                                       "failures": {f: int(f == FAILURES[4]) for f in FAILURES}}
+    assert m["trials"] == 5 and m["successes"] == 2 and m["success_rate"] == pytest.approx(2 / 5)
+    assert m["failures"][FAILURES[4]] == 1 and sum(m["failures"].values()) == 3
+    assert m["per_object"]["Pear"] == {"trials": 3, "successes": 1,
+                                       "failures": {f: int(f in (FAILURES[3], FAILURES[4]))
+                                                    for f in FAILURES}}
     bins = {b["bin"]: (b["trials"], b["successes"]) for b in m["visibility"]}
-    assert bins["0-10"] == (1, 1) and bins["50-60"] == (1, 0) and bins["90-100"] == (1, 1)
+    assert bins["0-10"] == (1, 1) and bins["50-60"] == (1, 0) and bins["90-100"] == (3, 1)
     assert m["segmentation_moves"] == 3 and m["moves_per_success"] == pytest.approx(1.5)
+    # perception against grasping: wrong or missed detections are perception failures
+    assert m["perception"] == {"matched": 3, "wrong": 1, "missed": 1}
+    assert m["detection_match_rate"] == pytest.approx(3 / 5)
+    assert m["perception_failures"] == 2 and m["grasping_failures"] == 1
+    assert m["failures_by_cause"]["grasping"][FAILURES[4]] == 1
+    assert m["failures_by_cause"]["perception"][FAILURES[1]] == 1
+    assert m["failures_by_cause"]["perception"][FAILURES[3]] == 1
 
 
 def _app():
@@ -141,5 +154,7 @@ def test_command_writes_metrics_and_report(tmp_path, monkeypatch):
     assert iso["trials"] == 2 and list(iso["failures"]) == list(FAILURES)
     assert iso["success_rate"] == iso["successes"] / 2 and metrics["trials_per_second"] > 0
     html = (out / "report.html").read_text()
-    assert "Table 4.3" in html and "isolated" in html
+    assert "Table 4.3" in html and "isolated" in html and "Perception against grasping" in html
+    assert sum(iso["perception"].values()) == 2
+    assert iso["perception_failures"] + iso["grasping_failures"] == 2 - iso["successes"]
     assert len((out / "trials.jsonl").read_text().splitlines()) == 2
