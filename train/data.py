@@ -2,8 +2,9 @@
 
 A sample is a plain dict (DESIGN.md, "Training contract")::
 
-    {"image": float32 tensor (C, H, W), values in [0, 1],
-     "target": {"boxes": float32 (N, 4) xyxy pixels of the resized image,
+    {"image": float32 tensor (C, H, W), values in [0, 1] (H, W: the stored size, the crop
+               with ``crop_size``, or input_size²),
+     "target": {"boxes": float32 (N, 4) xyxy pixels of "image",
                 "labels": int64 (N,), contiguous 1..K (0 is background, never a label),
                 "masks": uint8 (N, H, W) visible masks,
                 "image_id": int64 scalar (the dataset's image id),
@@ -31,6 +32,21 @@ Resizing: with ``input_size`` S > 0 every image becomes S×S (aspect not kept, l
 550² and the thesis's 448² square mode); masks use nearest-neighbour; boxes are recomputed
 from the resized masks and instances that vanish are dropped. ``input_size`` 0 keeps sizes.
 
+Native-scale crops (``crop_size`` C, training only; the plant presets): after augmentation
+and :func:`to_input` (so depth keeps its whole-image normalisation), a C×C window of the
+stored pixels is cut out at native scale, no resampling (a side shorter than C stays whole:
+no padding). With probability ``crop_on_instance`` (0.9) the window is placed around a random
+pixel of a random instance's mask (albumentations' ``CropNonEmptyMaskIfExists``: every such
+crop holds part of an instance), otherwise uniformly (``RandomCrop``: background-only crops
+teach the model to stay silent on empty table). Instances cut by the border keep their pixels
+inside the window (masks clipped), boxes and areas are recomputed from the clipped masks, and
+an instance left with fewer than ``crop_min_area`` (24) pixels is dropped; its remnant pixels
+become background of the crop. The window comes from ``numpy.random.default_rng([seed, epoch,
+image index, 1])``, a stream of its own, so a crop never changes the augmentation's draws.
+``input_size`` S > 0 still resizes the crop to S×S afterwards; the native presets use
+``input_size`` 0, so training sees C×C crops and validation and ``predict`` see whole images at
+their stored size (fully convolutional models; boxes and masks come back in stored pixels).
+
 Augmentation (training only, on the stored arrays before resizing): ``none``; ``flip``
 (horizontal, p 0.5); ``thesis`` — Table 3.1 of seed 001 (``001_3a30fc69cbf3b219.txt``, §3.1
 "Data Augmentation") through :func:`clutterkit.synth.augment.augment_arrays` (the YCB
@@ -43,6 +59,7 @@ number of workers and after a resume.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -249,20 +266,75 @@ def masks_to_boxes_xyxy(masks: np.ndarray) -> np.ndarray:
     return boxes
 
 
+CROP_ON_INSTANCE = 0.9
+"""Share of native-scale crops placed around an instance pixel (the rest are uniform)."""
+CROP_MIN_AREA = 24
+"""Fewest pixels an instance cut by a crop's border keeps to stay a training instance (a
+5-px stem 5 px into the window; a smaller stub is no shape a model could learn)."""
+
+
+@functools.lru_cache(maxsize=16)
+def _crop_pipeline(height: int, width: int, on_instance: bool):
+    """An albumentations crop of ``height``×``width`` px: around a mask pixel or uniform."""
+    import albumentations as A
+
+    crop = A.CropNonEmptyMaskIfExists(height, width) if on_instance else \
+        A.RandomCrop(height, width)
+    return A.Compose([crop])
+
+
+def random_crop(array: np.ndarray, masks: np.ndarray, crop_size: int,
+                rng: np.random.Generator, *, on_instance: float = CROP_ON_INSTANCE,
+                min_area: int = CROP_MIN_AREA) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A native-scale training crop (module docstring, "Native-scale crops").
+
+    ``array``: float32 (H, W, C) model input; ``masks``: bool/uint8 (N, H, W) instance masks in
+    the same pixels; ``crop_size``: side C of the window in pixels (a shorter image side stays
+    whole, nothing is padded or resampled); ``rng``: draws the window (same state, same crop).
+    Returns ``(array (h, w, C), masks bool (M, h, w), keep bool (N,))`` with h = min(C, H),
+    w = min(C, W): ``keep`` marks the instances with at least ``min_area`` pixels inside the
+    window (their masks clipped to it, in input order); the others are dropped.
+    """
+    height, width = array.shape[:2]
+    size = (min(int(crop_size), height), min(int(crop_size), width))
+    around = len(masks) > 0 and bool(rng.random() < on_instance)
+    pipeline = _crop_pipeline(*size, around)
+    pipeline.set_random_seed(int(rng.integers(2**31)))
+    data = {"image": array}
+    if len(masks):
+        data["masks"] = np.ascontiguousarray(masks, dtype=np.uint8)
+    out = pipeline(**data)
+    if not len(masks):
+        return out["image"], np.zeros((0, *size), bool), np.zeros(0, bool)
+    cut = np.asarray(out["masks"]).astype(bool).reshape(len(masks), *size)
+    keep = cut.sum(axis=(1, 2)) >= min_area
+    return out["image"], cut[keep], keep
+
+
 class SegmentationDataset(torch.utils.data.Dataset):
     """Samples of one split of a dataset directory (see the module docstring for the format).
 
     ``root``: the dataset folder; ``split``: train|val|test; ``input_kind``: rgb|fused|depth|
     rgbd; ``input_size``: square side in pixels (0 = keep); ``augment``: none|flip|thesis;
-    ``seed``: the run seed for augmentation. Call :meth:`set_epoch` before each epoch.
+    ``crop_size``: side of the native-scale training crop in pixels (None = whole images;
+    ``crop_on_instance`` and ``crop_min_area`` as in :func:`random_crop`); ``seed``: the run
+    seed for augmentation and crops. Call :meth:`set_epoch` before each epoch.
     ``input_spec``: the :class:`InputSpec` of ``input_kind`` (for the model builder);
     ``channels``: its channel count.
     """
 
     def __init__(self, root: str | Path, split: str, *, input_kind: str = "rgb",
-                 input_size: int = 0, augment: str = "none", seed: int = 0):
+                 input_size: int = 0, augment: str = "none", seed: int = 0,
+                 crop_size: int | None = None, crop_on_instance: float = CROP_ON_INSTANCE,
+                 crop_min_area: int = CROP_MIN_AREA):
         if augment not in AUGMENTS:
             raise UserError(f"augment {augment!r}: expected one of {', '.join(AUGMENTS)}")
+        if crop_size is not None and int(crop_size) < 16:
+            raise UserError(f"crop_size {crop_size}: a crop must be at least 16 px (or null "
+                            "for whole images)")
+        if not 0.0 <= crop_on_instance <= 1.0 or crop_min_area < 1:
+            raise UserError(f"crop_on_instance {crop_on_instance} must lie in [0, 1] and "
+                            f"crop_min_area {crop_min_area} be ≥ 1")
         self.ds = Dataset(root)
         self.split = split
         try:
@@ -293,6 +365,8 @@ class SegmentationDataset(torch.utils.data.Dataset):
         self.channels = self.input_spec.num_channels
         self.input_size = int(input_size)
         self.augment = augment
+        self.crop_size = None if crop_size is None else int(crop_size)
+        self.crop_on_instance, self.crop_min_area = float(crop_on_instance), int(crop_min_area)
         self.seed = int(seed)
         self.epoch = 0
 
@@ -320,6 +394,12 @@ class SegmentationDataset(torch.utils.data.Dataset):
             rng = np.random.default_rng([self.seed, self.epoch, index])
             colour, depth, masks = self._augment(colour, depth, masks, rng)
         array = to_input(colour, depth)
+        if self.crop_size is not None:
+            rng = np.random.default_rng([self.seed, self.epoch, index, 1])
+            array, masks, keep = random_crop(array, masks, self.crop_size, rng,
+                                             on_instance=self.crop_on_instance,
+                                             min_area=self.crop_min_area)
+            labels = labels[keep]
         if self.input_size > 0:
             array = resize_input(array, self.input_size)
             masks = np.stack([cv2.resize(m.astype(np.uint8), (self.input_size,) * 2,

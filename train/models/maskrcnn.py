@@ -19,7 +19,8 @@ the config names torchvision weights.
 - Inputs: the model does **not** resize (the data pipeline sets the input size); it
   normalises with the input spec's mean/std (torchvision's transform), pads the batch to a
   multiple of 32, and returns boxes and masks in input pixels.
-- Masks are 28×28 per RoI (torchvision's mask head; the thesis's ``MASK_SHAPE``).
+- Masks are 2·``mask_roi_size`` px square per RoI (default 28×28: torchvision's mask head,
+  the thesis's ``MASK_SHAPE``).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from torchvision.models.detection.faster_rcnn import (
 from torchvision.models.detection.mask_rcnn import MaskRCNNHeads, MaskRCNNPredictor
 from torchvision.models.detection.rpn import RPNHead
 from torchvision.models.detection.transform import GeneralizedRCNNTransform
+from torchvision.ops import MultiScaleRoIAlign
 from torchvision.ops.misc import FrozenBatchNorm2d
 
 from clutterkit.errors import UserError
@@ -105,6 +107,10 @@ class Config:
     """3×3 convolutions of the v1 mask head (torchvision: 4)."""
     mask_head_channels: int = field(default=256, metadata={"min": 1})
     """Width of the v1 mask head's convolutions and deconvolution (torchvision: 256)."""
+    mask_roi_size: int = field(default=14, metadata={"min": 1})
+    """Side of the mask head's RoIAlign features; the predicted mask is twice it (torchvision:
+    14 → 28×28). Thin parts need more: a 150 px cutting at 28² gets 5 px per mask cell, about
+    one 5-px stem; 28 → 56² halves that (the native plant preset)."""
     box_batch_size_per_image: int = field(default=512, metadata={"min": 1})
     """RoIs sampled per image for the box/mask heads (thesis TRAIN_ROIS_PER_IMAGE 200)."""
     box_positive_fraction: float = field(default=0.25, metadata={"min": 0, "max": 1})
@@ -196,6 +202,9 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
                                             norm_layer=nn.BatchNorm2d if cfg.head_norm else None),
                  "mask_predictor": MaskRCNNPredictor(cfg.mask_head_channels,
                                                      cfg.mask_head_channels, num_classes)}
+    # torchvision's default mask RoI pooling with a configurable output side
+    extra["mask_roi_pool"] = MultiScaleRoIAlign(featmap_names=["0", "1", "2", "3"],
+                                                output_size=cfg.mask_roi_size, sampling_ratio=2)
     mean, std = list(spec.mean), list(spec.std)
     model = MaskRCNN(
         backbone, num_classes=None if cfg.variant == "v1" else num_classes,
