@@ -42,6 +42,11 @@ def run_command(
     device: str | None = typer.Option(None, "--device", metavar="auto|cpu|cuda",
                                       help="Where to train and predict (default: the "
                                       "recipe's, auto)."),
+    reuse: Path | None = typer.Option(None, "--reuse", metavar="Y", help="A finished (or "
+                                      "partly finished) experiment folder of the recipe this "
+                                      "one uses (cip: an occlusion run): its stages with the "
+                                      "same specification are read from Y in place, never "
+                                      "rerun; Y is never written."),
     resume: bool = RESUME,
     overwrite: bool = OVERWRITE,
     quiet: bool = QUIET,
@@ -50,7 +55,8 @@ def run_command(
     from clutterkit.experiment.runner import run_experiment
 
     results = run_experiment(name, out, scale=scale, sets=sets, resume=resume,
-                             overwrite=overwrite, device=device, quiet=quiet, echo=typer.echo)
+                             overwrite=overwrite, device=device, quiet=quiet, reuse=reuse,
+                             echo=typer.echo)
     for claim in results["claims"]:
         typer.echo(claim["sentence"])
     typer.echo(f"results: {Path(out) / 'results.json'}; report: {Path(out) / 'report.html'}")

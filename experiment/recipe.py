@@ -6,9 +6,16 @@ type or an out-of-range value is a one-line :class:`~clutterkit.errors.UserError
 key. ``--set`` overrides address list items by their ``name`` (or index):
 ``--set arms.YRGB.cpu.steps=500``, ``--set datasets.cucumbers.smoke.num=6``.
 
-Scales: every dataset and arm carries one :class:`DatasetScale` / :class:`ArmScale` per
-scale (``smoke``, ``cpu``, ``paper``); the scale's overrides come after the spec's own, so
-a scale only states what differs (image size, counts, steps).
+Scales: every dataset, arm and grasps entry carries one :class:`DatasetScale` /
+:class:`ArmScale` / :class:`GraspScale` per scale (``smoke``, ``cpu``, ``paper``); the
+scale's overrides come after the spec's own, so a scale only states what differs (image
+size, counts, steps, CIP pixel sizes).
+
+Another recipe's parts: ``uses: {recipe: occlusion, datasets: [...], arms: [...]}`` takes
+those datasets and arms from that recipe as they stand there (:class:`UsesSpec`), placed
+before this recipe's own; they are one set of settings in one file, and a run with
+``--reuse Y`` reads their finished stages from an experiment folder Y of that recipe
+(:mod:`clutterkit.experiment.reuse`). ``--set`` addresses them as this recipe's own items.
 
 Metric expressions (claims and seed-table columns) are ``name[:arg[:arg]][*factor]``, e.g.
 ``mask_mean_050``, ``mask_ap:0.75``, ``pq:complex``, ``pq:normal:Target Cutting*100``,
@@ -146,6 +153,14 @@ class ArmSpec:
 
 
 @dataclass
+class GraspScale:
+    """A grasps entry at one scale."""
+
+    overrides: list[str] = field(default_factory=list)
+    """``key=value`` CIP config overrides for this scale (after the entry's own)."""
+
+
+@dataclass
 class GraspSpec:
     """CIP stem grasps (``clutterkit grasp plants``) on GT or an arm's predicted masks."""
 
@@ -159,7 +174,11 @@ class GraspSpec:
     match_iou: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """Mask IoU a predicted mask needs to be matched to a GT cutting."""
     overrides: list[str] = field(default_factory=list)
-    """``key=value`` CIP config overrides (:class:`clutterkit.grasp.cip_config.CIPConfig`)."""
+    """``key=value`` CIP config overrides at every scale
+    (:class:`clutterkit.grasp.cip_config.CIPConfig`)."""
+    smoke: GraspScale = field(default_factory=GraspScale)
+    cpu: GraspScale = field(default_factory=GraspScale)
+    paper: GraspScale = field(default_factory=GraspScale)
 
 
 @dataclass
@@ -228,6 +247,18 @@ class SeedTable:
 
 
 @dataclass
+class UsesSpec:
+    """Datasets and arms this recipe takes from another recipe, as they stand there."""
+
+    recipe: str = ""
+    """A built-in experiment name or a recipe file (relative to this recipe's folder)."""
+    datasets: list[str] = field(default_factory=list)
+    """Names of that recipe's datasets to take (every one a taken arm trains or tests on)."""
+    arms: list[str] = field(default_factory=list)
+    """Names of that recipe's arms to take (with the arms they start from)."""
+
+
+@dataclass
 class Recipe:
     """An experiment: datasets → arms (train, predict, evaluate) → grasps → claims → report."""
 
@@ -242,6 +273,8 @@ class Recipe:
     """Confidence a detection needs in the ``detection`` metric (001 §4.6: 0.8)."""
     scale_notes: dict = field(default_factory=dict)
     """Per scale, a sentence for the report (e.g. paper: the expected GPU time)."""
+    uses: UsesSpec | None = None
+    """Datasets and arms taken from another recipe (placed before this recipe's own)."""
     datasets: list[DatasetSpec] = field(default_factory=list)
     arms: list[ArmSpec] = field(default_factory=list)
     grasps: list[GraspSpec] = field(default_factory=list)
@@ -372,9 +405,8 @@ def _apply_set(tree: dict, assignment: str) -> None:
                             "or a list")
 
 
-def load_recipe(name_or_file: str, sets: list[str] | tuple[str, ...] = ()) -> tuple[Recipe, Path]:
-    """The :class:`Recipe` of a built-in name or file, with ``sets`` applied; and its path."""
-    path = recipe_path(name_or_file)
+def _read_tree(path: Path) -> dict:
+    """The raw YAML mapping of recipe file ``path`` (a fresh copy)."""
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
@@ -382,9 +414,89 @@ def load_recipe(name_or_file: str, sets: list[str] | tuple[str, ...] = ()) -> tu
     tree = load_yaml(text, f"recipe {path}") or {}
     if not isinstance(tree, dict):
         raise UserError(f"recipe {path}: expected a mapping at the top level")
-    tree = copy.deepcopy(tree)
-    for assignment in sets:
+    return copy.deepcopy(tree)
+
+
+def used_recipe_path(value: str, recipe_file: Path) -> Path:
+    """The file of ``uses.recipe`` ``value``: a file beside ``recipe_file``, else a built-in
+    name or a path from the working folder."""
+    beside = recipe_file.parent / value
+    if Path(value).suffix in (".yaml", ".yml") and beside.is_file():
+        return beside
+    return recipe_path(value)
+
+
+def _items_by_name(tree: dict, kind: str) -> dict[str, dict]:
+    return {item["name"]: item for item in tree.get(kind) or []
+            if isinstance(item, dict) and isinstance(item.get("name"), str)}
+
+
+def _expand_uses(tree: dict, path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """``tree`` with the datasets and arms its ``uses`` names copied in from the used recipe
+    (itself expanded first), before its own; ``tree`` unchanged when it has no ``uses``.
+
+    A relative ``config``/``preset`` of a taken item that lies beside the used recipe is made
+    absolute, so it names the same file from here.
+    """
+    if tree.get("uses") is None:
+        return tree
+    where = f"recipe {path}: uses"
+    try:
+        uses = build(UsesSpec, tree["uses"]) if isinstance(tree["uses"], dict) else None
+    except UserError as err:
+        raise UserError(f"{where}: {err}") from None
+    if uses is None or not uses.recipe:
+        raise UserError(f"{where}: expected a mapping with recipe, datasets and arms, e.g. "
+                        "{recipe: occlusion, datasets: [plants], arms: [AdaptIS]}")
+    used_file = used_recipe_path(uses.recipe, path)
+    if used_file.resolve() in seen or used_file.resolve() == path.resolve():
+        raise UserError(f"{where}: {uses.recipe!r} uses this recipe in turn (a cycle)")
+    used = _expand_uses(_read_tree(used_file), used_file, (*seen, path.resolve()))
+    used_name = used.get("name") or used_file.stem
+    pools = {"datasets": _items_by_name(used, "datasets"), "arms": _items_by_name(used, "arms")}
+    wanted = {"datasets": list(uses.datasets), "arms": list(uses.arms)}
+    for kind, names in wanted.items():
+        for name in names:
+            if name not in pools[kind]:
+                raise UserError(f"{where}.{kind}: {name!r} is not one of recipe {used_name!r}'s "
+                                f"{kind} ({', '.join(pools[kind]) or 'none'})")
+        own = set(_items_by_name(tree, kind))
+        if own & set(names):
+            raise UserError(f"{where}.{kind}: {sorted(own & set(names))} also declared in this "
+                            f"recipe's {kind}; keep one of the two")
+    for name in wanted["arms"]:
+        arm = pools["arms"][name]
+        needs = [("trains on", arm.get("data"), "datasets"),
+                 ("tests on", arm.get("test") or arm.get("data"), "datasets"),
+                 ("starts from", arm.get("weights_from"), "arms")]
+        for verb, ref, kind in needs:
+            if ref is not None and ref not in wanted[kind]:
+                raise UserError(f"{where}.arms: {name} {verb} {ref!r}, which uses.{kind} does "
+                                "not take; add it")
+    taken = {kind: [copy.deepcopy(pools[kind][n]) for n in names]
+             for kind, names in wanted.items()}
+    for kind, key in (("datasets", "config"), ("arms", "preset")):
+        for item in taken[kind]:
+            value = item.get(key)
+            if isinstance(value, str) and not Path(value).is_absolute() \
+                    and (used_file.parent / value).is_file():
+                item[key] = str((used_file.parent / value).resolve())
+    return {**tree, "datasets": taken["datasets"] + list(tree.get("datasets") or []),
+            "arms": taken["arms"] + list(tree.get("arms") or [])}
+
+
+def load_recipe(name_or_file: str, sets: list[str] | tuple[str, ...] = ()) -> tuple[Recipe, Path]:
+    """The :class:`Recipe` of a built-in name or file, with ``uses`` expanded and ``sets``
+    applied (``uses.*`` ones before the expansion, the rest after); and its path."""
+    path = recipe_path(name_or_file)
+    tree = _read_tree(path)
+    early = [a for a in sets if a.split("=", 1)[0].strip().startswith("uses.")]
+    for assignment in early:
         _apply_set(tree, assignment)
+    tree = _expand_uses(tree, path)
+    for assignment in sets:
+        if assignment not in early:
+            _apply_set(tree, assignment)
     try:
         recipe = build(Recipe, tree)
     except UserError as err:

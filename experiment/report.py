@@ -135,8 +135,8 @@ def write_results_and_report(ctx: Context, records: dict) -> dict:
                         "mask_mean_050": (((t.evaluation or {}).get("ap") or {}).get("segm")
                                           or {}).get("overall", {}).get("mean_050")}
                  for name, t in targets.items() if t.evaluation is not None},
-        "stages": {k: {"seconds": v.get("seconds"), "reused": v.get("reused")}
-                   for k, v in records.items()},
+        "stages": {k: {"seconds": v.get("seconds"), "reused": v.get("reused"),
+                       "from": v.get("from")} for k, v in records.items()},
     }
     atomic_write_json(ctx.out / "results.json", results)
     sections = [Section("Experiment", f"{recipe.title} ({recipe.seed_work}). {recipe.summary}"),

@@ -4,7 +4,10 @@ Flow: load the recipe (:mod:`clutterkit.experiment.recipe`) → check ``X`` and,
 ``--resume``, that it was started with the same resolved recipe and scale → claim ``X``
 through :func:`clutterkit.outdir.claim_dir` (kind ``experiment``) → write
 ``X/experiment.json`` (resolved recipe, scale, clutterkit version, ``git describe``) → run
-the stages of :mod:`clutterkit.experiment.stages` in order (a finished stage is reused) →
+the stages of :mod:`clutterkit.experiment.stages` in order (a finished stage is reused;
+with ``--reuse Y`` the stages of what the recipe ``uses`` are read from Y in place, after
+:func:`clutterkit.experiment.reuse.plan_reuse` checked them, and ``experiment.json``
+records them under ``reused``: stage id → folder) →
 ``X/results.json`` (per claim: ours, the seed's, the difference, reproduced, a sentence;
 the seed tables with ours; per-arm summaries) → ``X/report.md`` + ``X/report.html``
 (:mod:`clutterkit.experiment.report`).
@@ -55,9 +58,9 @@ def code_version() -> dict:
     return {"clutterkit": __version__, "git": git}
 
 
-def _check_resume(out: Path, resolved: dict, scale: str) -> None:
+def _check_resume(out: Path, resolved: dict, scale: str) -> dict:
     """``--resume`` needs ``X/experiment.json`` of the same recipe (the device aside) and
-    scale."""
+    scale; returns that file's content."""
     path = out / "experiment.json"
     if not path.is_file():
         raise UserError(f"--resume: {out} holds no experiment.json (nothing to resume; start "
@@ -69,21 +72,48 @@ def _check_resume(out: Path, resolved: dict, scale: str) -> None:
                         f"now {scale}; resume with the same --scale")
     before = {k: v for k, v in (previous.get("recipe") or {}).items() if k != "device"}
     now = {k: v for k, v in resolved.items() if k != "device"}  # may change between tries
+    for key, value in now.items():  # a key added since (e.g. uses) that this recipe leaves off
+        if value is None:
+            before.setdefault(key, None)
     if before != now:
         changed = sorted(k for k in set(now) | set(before) if now.get(k) != before.get(k))
         raise UserError(f"--resume: {out} was started with another recipe (differs in "
                         f"{', '.join(changed[:4])}); resume with the same recipe and --set, "
                         "or pass --overwrite")
+    return previous
+
+
+def _reuse_folder(out: Path, previous: dict | None, reuse: Path | None,
+                  echo: Callable[[str], None]) -> Path | None:
+    """The folder to read the used stages from: ``--reuse``, or on ``--resume`` the one
+    ``X/experiment.json`` recorded (a different one, or a new one, is refused)."""
+    if previous is None:
+        return reuse
+    recorded = sorted(set((previous.get("reused") or {}).values()))
+    if reuse is None:
+        if recorded:
+            echo(f"--resume: reading the stages {out} was started with from {recorded[0]}")
+            return Path(recorded[0])
+        return None
+    if not recorded:
+        raise UserError(f"--resume: {out} was started without --reuse and runs those stages "
+                        "itself; resume without --reuse (or start afresh with --overwrite)")
+    if recorded != [str(Path(reuse).resolve())]:
+        raise UserError(f"--resume: {out} was started reading stages from {recorded[0]}, not "
+                        f"{Path(reuse).resolve()}; resume with that --reuse")
+    return reuse
 
 
 def run_experiment(name_or_file: str, out: Path, *, scale: str = "smoke",
                    sets: list[str] | tuple[str, ...] = (), resume: bool = False,
                    overwrite: bool = False, device: str | None = None, quiet: bool = True,
-                   echo: Callable[[str], None] = print) -> dict:
+                   reuse: Path | None = None, echo: Callable[[str], None] = print) -> dict:
     """Run experiment ``name_or_file`` (a built-in name or a recipe YAML) into ``out``.
 
-    Returns the ``results.json`` content. Raises :class:`UserError` on bad input, before
-    ``out`` is touched.
+    ``reuse``: a (partly) finished experiment folder of the recipe this one ``uses``; those
+    stages are read from it and never run (it is never written). Returns the
+    ``results.json`` content. Raises :class:`UserError` on bad input, before ``out`` is
+    touched.
     """
     if scale not in SCALES:
         raise UserError(f"--scale {scale!r}: expected one of {', '.join(SCALES)}")
@@ -92,18 +122,30 @@ def run_experiment(name_or_file: str, out: Path, *, scale: str = "smoke",
         recipe.device = device
     out = Path(out)
     resolved = to_dict(recipe)
-    check_dir(out, KIND, owned=OWNED, resume=resume, overwrite=overwrite,
+    inputs = [] if reuse is None else [reuse]
+    check_dir(out, KIND, owned=OWNED, resume=resume, overwrite=overwrite, inputs=inputs,
               legacy="experiment.json")
-    if resume:
-        _check_resume(out, resolved, scale)
+    previous = _check_resume(out, resolved, scale) if resume else None
+    reuse = _reuse_folder(out, previous, reuse, echo)
+    ctx = Context(recipe, recipe_file, out, scale, device=recipe.device, quiet=quiet)
+    if reuse is not None:
+        from clutterkit.experiment.reuse import plan_reuse
+
+        try:
+            ctx.sources = plan_reuse(ctx, Path(reuse), echo)
+        except UserError as err:
+            if previous is None:
+                raise
+            raise UserError(f"{err} ({out} was started reading these stages from there; "
+                            "restore that folder, or start afresh with --overwrite)") from None
     claim = claim_dir(out, KIND, owned=OWNED, resume=resume, overwrite=overwrite,
-                      legacy="experiment.json")
+                      inputs=[*inputs, *ctx.sources.values()], legacy="experiment.json")
     try:
         if not resume:
             atomic_write_json(out / "experiment.json", {
                 "recipe": resolved, "recipe_file": str(recipe_file), "scale": scale,
-                "sets": list(sets), "code": code_version(), "created": utc_now()})
-        ctx = Context(recipe, recipe_file, out, scale, device=recipe.device, quiet=quiet)
+                "sets": list(sets), "reused": {k: str(v) for k, v in ctx.sources.items()},
+                "code": code_version(), "created": utc_now()})
         stages = plan_stages(recipe)
         echo(f"experiment {recipe.name} at scale {scale}: {len(stages)} stages → {out}")
         records = {}

@@ -10,6 +10,10 @@ Layout of the experiment folder ``X``::
     X/scores/<target>.json   detection score (arms) or rectangle-metric grid (grasps)
     X/.stages/<stage>.json   written when a stage has finished: the stage is then reused
 
+A stage read from another experiment folder Y (``--reuse``, :mod:`clutterkit.experiment.reuse`)
+has its folder, score file and marker in Y: :class:`Context` sends every path of such a stage
+there (``sources``), and :func:`run_stage` only reads its marker, never runs it.
+
 A stage that finished is never repeated on ``--resume``; an unfinished one is continued
 where the stage itself can continue (a dataset run's ``--resume`` keeps its finished images,
 training continues from ``checkpoints/last.pt``) and otherwise redone into a replaced
@@ -25,7 +29,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from clutterkit.experiment.recipe import ArmSpec, DatasetSpec, GraspSpec, Recipe, resolve_file
@@ -45,30 +49,40 @@ class Context:
     scale: str
     device: str = "auto"
     quiet: bool = True
+    sources: dict[str, Path] = field(default_factory=dict)
+    """Stage id → the experiment folder that holds it, for stages read from another folder
+    (``--reuse``); every other stage is in ``out``."""
+
+    def root(self, stage_id: str) -> Path:
+        """The experiment folder holding stage ``stage_id`` (``out`` unless reused)."""
+        return self.sources.get(stage_id, self.out)
 
     def data_dir(self, name: str) -> Path:
         """``X/data/<name>``: dataset ``name``."""
-        return self.out / "data" / name
+        return self.root(f"data/{name}") / "data" / name
 
     def run_dir(self, arm: str) -> Path:
         """``X/runs/<arm>``: the training run of ``arm``."""
-        return self.out / "runs" / arm
+        return self.root(f"runs/{arm}") / "runs" / arm
 
     def pred_dir(self, arm: str) -> Path:
         """``X/pred/<arm>``: ``arm``'s predictions on its test split."""
-        return self.out / "pred" / arm
+        return self.root(f"pred/{arm}") / "pred" / arm
 
     def eval_dir(self, arm: str) -> Path:
         """``X/eval/<arm>``: the evaluation of those predictions."""
-        return self.out / "eval" / arm
+        return self.root(f"eval/{arm}") / "eval" / arm
 
     def grasps_dir(self, name: str) -> Path:
         """``X/grasps/<name>``: CIP grasps of grasps entry ``name``."""
-        return self.out / "grasps" / name
+        return self.root(f"grasps/{name}") / "grasps" / name
 
     def score_file(self, target: str) -> Path:
-        """``X/scores/<target>.json``: detection score or rectangle-metric grid."""
-        return self.out / SCORES_DIR / f"{target}.json"
+        """``X/scores/<target>.json``: detection score (an arm's, written by its evaluation
+        stage) or rectangle-metric grid (a grasps entry's)."""
+        arms = {a.name for a in self.recipe.arms}
+        stage = f"eval/{target}" if target in arms else f"grasps/{target}"
+        return self.root(stage) / SCORES_DIR / f"{target}.json"
 
 
 
@@ -82,21 +96,28 @@ class Stage:
 
 
 def done_file(ctx: Context, stage_id: str) -> Path:
-    """The marker that says stage ``stage_id`` finished."""
-    return ctx.out / STAGES_DIR / f"{stage_id.replace('/', '--')}.json"
+    """The marker that says stage ``stage_id`` finished (in the folder that holds it)."""
+    return ctx.root(stage_id) / STAGES_DIR / f"{stage_id.replace('/', '--')}.json"
+
+
+def make_generator(ctx: Context, spec: DatasetSpec):
+    """The generator of dataset ``spec`` at the context's scale (its config file ← its
+    overrides ← the scale's)."""
+    from clutterkit.synth.cli import GENERATORS
+
+    return GENERATORS[spec.generator](resolve_file(spec.config, ctx.recipe_file),
+                                      [*spec.overrides, *getattr(spec, ctx.scale).overrides])
 
 
 def _dataset_stage(spec: DatasetSpec) -> Stage:
     def run(ctx: Context) -> dict:
         from clutterkit.dataset import MANIFEST, read_manifest
-        from clutterkit.synth.cli import GENERATORS
         from clutterkit.synth.runner import RUN_STATE, RunOptions
         from clutterkit.synth.runner import run as run_generator
 
         scale = getattr(spec, ctx.scale)
         out = ctx.data_dir(spec.name)
-        config = resolve_file(spec.config, ctx.recipe_file)
-        generator = GENERATORS[spec.generator](config, [*spec.overrides, *scale.overrides])
+        generator = make_generator(ctx, spec)
         resume = (out / RUN_STATE).is_file()
         if not resume and (out / MANIFEST).is_file():  # finished before its marker was written
             manifest = read_manifest(out)
@@ -189,15 +210,23 @@ def _evaluate_stage(arm: ArmSpec) -> Stage:
     return Stage(f"eval/{arm.name}", f"evaluate → eval/{arm.name}", run)
 
 
+def cip_config(ctx: Context, spec: GraspSpec):
+    """The resolved CIPConfig of grasps entry ``spec`` at the context's scale (defaults ←
+    the entry's overrides ← the scale's)."""
+    from clutterkit.config import load_config
+    from clutterkit.grasp.cip_config import CIPConfig
+
+    return load_config(CIPConfig, None, [*spec.overrides, *getattr(spec, ctx.scale).overrides])
+
+
 def _grasps_stage(spec: GraspSpec) -> Stage:
     def run(ctx: Context) -> dict:
         import yaml
 
-        from clutterkit.config import load_config, to_dict
+        from clutterkit.config import to_dict
         from clutterkit.dataset import Dataset
         from clutterkit.evaluate.coco import read_results
         from clutterkit.evaluate.grasps import ground_truth_rects, rectangle_metric_grid
-        from clutterkit.grasp.cip_config import CIPConfig
         from clutterkit.grasp.cli import (
             KIND,
             OWNED,
@@ -207,7 +236,7 @@ def _grasps_stage(spec: GraspSpec) -> Stage:
         from clutterkit.outdir import atomic_write_text, claim_dir
 
         out, data = ctx.grasps_dir(spec.name), ctx.data_dir(spec.data)
-        config = load_config(CIPConfig, None, list(spec.overrides))
+        config = cip_config(ctx, spec)
         instances = Dataset(data).load(spec.split)
         inputs = [data]
         if spec.masks == "gt":
@@ -251,10 +280,18 @@ def run_stage(ctx: Context, stage: Stage, echo: Callable[[str], None]) -> dict:
 
     Returns the stage's record (``{"id", "seconds", "reused", ...}``).
     """
-    marker = done_file(ctx, stage.id)
-    if marker.is_file():
-        from clutterkit.dataset import read_json
+    from clutterkit.dataset import read_json
+    from clutterkit.errors import UserError
 
+    marker = done_file(ctx, stage.id)
+    if stage.id in ctx.sources:  # read from another experiment folder: never run, never write
+        if not marker.is_file():
+            raise UserError(f"--reuse: stage {stage.id} is no longer finished in "
+                            f"{ctx.sources[stage.id]} ({marker.name} is gone); not running it "
+                            "there")
+        echo(f"  {stage.label}: read from {ctx.sources[stage.id]}")
+        return {**read_json(marker), "reused": True, "from": str(ctx.sources[stage.id])}
+    if marker.is_file():
         record = read_json(marker)
         echo(f"  {stage.label}: done earlier, reused")
         return {**record, "reused": True}

@@ -1,8 +1,9 @@
 # Seed 002 (002_5fee67a01e17e683.txt), Table 3 and section 4.2: CIP stem grasps of Target and
 # Singularized cuttings on the GT masks and on the masks the occlusion experiment's model
-# (AdaptIS-like, same datasets and settings as configs/experiments/occlusion.yaml) predicts;
-# rectangle-metric grid (IoU 0.25/0.50/0.75 x angle 5/15/30/45 deg) and ms per image.
-#   clutterkit experiment run cip --out X --scale smoke|cpu|paper
+# (AdaptIS-like) predicts; rectangle-metric grid (IoU 0.25/0.50/0.75 x angle 5/15/30/45 deg)
+# and ms per image. The datasets and AdaptIS arms are the occlusion recipe's own (`uses:`), so
+# a finished occlusion run Y can lend them:
+#   clutterkit experiment run cip --out X --scale smoke|cpu|paper [--reuse Y]
 name: cip
 title: "CIP grasp detection of plant cuttings: rectangle metric on GT and predicted masks"
 seed_work: 002_5fee67a01e17e683.txt
@@ -10,48 +11,44 @@ summary: >-
   CIP grasps (clutterkit grasp plants) on the Target and Singularized cuttings of the
   occlusion experiment's test set, once on the GT masks (the detector alone) and once on the
   AdaptIS-like model's predicted masks (the seed's pipeline), scored with the rectangle metric.
-  The AdaptIS arm repeats the occlusion recipe's (same datasets, seeds and settings), so
-  its masks are those of the occlusion experiment.
+  The datasets and the two AdaptIS stages are taken from the occlusion recipe as they stand
+  there (same seeds and settings at every scale), so its masks are those of the occlusion
+  experiment; with --reuse they are read from a finished occlusion run.
 scale_notes:
-  smoke: "Smoke scale: 96x96 px, 3 training and 2 test images, 2 steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: as the occlusion experiment's AdaptIS (120 composites at 256x256, 20 test images, 200 + 40 steps); CIP itself takes milliseconds per image."
-  paper: "Paper scale: as the occlusion experiment's paper scale (about 1-2 GPU days for AdaptIS, an estimate); CIP runs on the CPU (the seed: 15 ms per image on a Xeon Silver 4216)."
-datasets:
-  - name: plants
-    generator: plants
-    seed: 0
-    smoke: {num: 4, overrides: ["size=[96,96]", "instances=[2,3]", "splits=[3,1,0]"]}
-    cpu: {num: 120, overrides: ["size=[256,256]", "splits=[9,1,0]"]}
-    paper: {num: 5500, overrides: ["splits=[10,1,0]"]}
-  - name: plants_test
-    generator: plants
-    seed: 1
-    overrides: [complex_fraction=0.5, "splits=[0,0,1]"]
-    smoke: {num: 2, overrides: ["size=[96,96]", "instances=[2,3]"]}
-    cpu: {num: 20, overrides: ["size=[256,256]"]}
-    paper: {num: 100}
-arms:
-  - name: AdaptIS-stage1
-    model: adaptis
-    data: plants
-    preset: configs/train/adaptis_tiny.yaml
-    evaluate: false
-    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
-    cpu: {steps: 200, overrides: [workers=1, val_every=0]}
-    paper: {steps: 150000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
-  - name: AdaptIS
-    model: adaptis
-    data: plants
-    test: plants_test
-    preset: configs/train/adaptis_tiny.yaml
-    weights_from: AdaptIS-stage1
-    overrides: [model.stage=proposals]
-    smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
-    cpu: {steps: 40, overrides: [workers=1, val_every=0, warmup_steps=10]}
-    paper: {steps: 10000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
+  smoke: "Smoke scale: the occlusion recipe's smoke datasets and AdaptIS arms (96 px, a few images, 2 steps); the numbers only prove the pipeline runs (CIP's rectangles are 1.5 px high at 96 px)."
+  cpu: "CPU scale: the occlusion recipe's cpu datasets and AdaptIS arms (see the size table below; 256 px); CIP itself takes milliseconds per image. With --reuse they come from an occlusion run and cost nothing here."
+  paper: "Paper scale: the occlusion recipe's paper scale (about 1-2 GPU days for AdaptIS, an estimate); CIP runs on the CPU (the seed: 15 ms per image on a Xeon Silver 4216)."
+uses:
+  recipe: occlusion
+  datasets: [plants, plants_test]
+  arms: [AdaptIS-stage1, AdaptIS]
+# CIP's pixel sizes are set for 640-px images and clutterkit.grasp.cip_config scales them by
+# s = image size / 640 (kernels rounded to odd sizes, at least 1 px). The generator scales its
+# stems the same way (3.5-7 px at 640) but draws them at least 1 px and in whole pixels, so
+# at s < 1 CIP's filters cut real stems. Per scale, in 640-px units (CIP scales them back):
+#   stem_width_range_px max = (ceil(7 s) + 1) / s: the widest stem as drawn, whole pixels,
+#       plus 1 px for a stem crossing the pixel grid at a slant (s = 0.4: 4 px -> 10;
+#       s = 0.15: 3 px -> 20); min stays the seed's 2.
+#   gripper_opening_px = max x 20 / 7: the seed's opening-to-widest-stem ratio (28, 57).
+#   leaf_kernel_px = max + 2: as the seed's 9 = 7 + 2, so the leaf opening still removes
+#       the widest stem (12, 22).
+#   smoothing_kernel_px = 1: the seed's 5-px median scales to 3 px at s = 0.4, which erases
+#       the 1-px stems and stem ends the generator draws there (at s = 0.15 it scales to
+#       1 px already; set anyway so both small scales run the same filters).
+#   paper (s = 1): the seed's values, no overrides. Both entries carry the same values.
 grasps:
-  - {name: gt_masks, data: plants_test, masks: gt}
-  - {name: predicted_masks, data: plants_test, masks: AdaptIS}
+  - name: gt_masks
+    data: plants_test
+    masks: gt
+    smoke: {overrides: ["stem_width_range_px=[2,20]", gripper_opening_px=57, leaf_kernel_px=22, smoothing_kernel_px=1]}
+    cpu: {overrides: ["stem_width_range_px=[2,10]", gripper_opening_px=28, leaf_kernel_px=12, smoothing_kernel_px=1]}
+    paper: {overrides: []}
+  - name: predicted_masks
+    data: plants_test
+    masks: AdaptIS
+    smoke: {overrides: ["stem_width_range_px=[2,20]", gripper_opening_px=57, leaf_kernel_px=22, smoothing_kernel_px=1]}
+    cpu: {overrides: ["stem_width_range_px=[2,10]", gripper_opening_px=28, leaf_kernel_px=12, smoothing_kernel_px=1]}
+    paper: {overrides: []}
 claims:
   - id: rectangle_metric_gt_masks
     statement: "CIP reaches 94 % on the rectangle metric at (30 deg, IoU 0.5) on GT masks (at least 89 %)"

@@ -1,9 +1,16 @@
 """`clutterkit experiment`: the four built-in recipes at smoke scale, resume after a crash,
-bad recipes as one line."""
+``--reuse`` of another experiment's finished stages, bad recipes as one line.
+
+One module-scoped set of smoke runs (:func:`smoke_runs`) serves every test that needs a
+finished experiment: frgbd, dr and occlusion once each, cip once on its own and once reading
+the occlusion run's stages (``--reuse``).
+"""
 
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -28,9 +35,28 @@ def _comparable(results: dict) -> dict:
     return {"claims": claims, "tables": tables, "arms": results["arms"]}
 
 
+def _tree_state(root: Path) -> dict[str, tuple]:
+    """Every entry under ``root`` (hidden ones, folders and ``root`` itself included):
+    relative path → (is folder, size, mtime in ns, bytes of a file)."""
+    state = {}
+    for path in [root, *sorted(root.rglob("*"))]:
+        info = path.lstat()
+        data = None if path.is_dir() else path.read_bytes()
+        state[str(path.relative_to(root))] = (path.is_dir(), info.st_size, info.st_mtime_ns,
+                                              data)
+    return state
+
+
+USED_STAGES = ["data/plants", "data/plants_test", "runs/AdaptIS-stage1", "runs/AdaptIS",
+               "pred/AdaptIS", "eval/AdaptIS"]
+"""The occlusion recipe's stages the cip recipe takes (``uses``)."""
+
+
 @pytest.fixture(scope="module")
 def smoke_runs(tmp_path_factory):
-    """Each built-in experiment run once at smoke scale through the CLI."""
+    """Each built-in experiment run once at smoke scale through the CLI; cip twice: on its
+    own (``cip``) and reading the occlusion run's stages (``cip_reuse``, with the occlusion
+    folder's state before and after it in ``occlusion_before`` / ``occlusion_after``)."""
     root = tmp_path_factory.mktemp("experiments")
     outs = {}
     for name in EXPERIMENTS:
@@ -38,6 +64,13 @@ def smoke_runs(tmp_path_factory):
         result = _run_cli("run", name, "--out", str(out), "--scale", "smoke", "--quiet")
         assert result.exit_code == 0, result.output
         outs[name] = out
+    outs["occlusion_before"] = _tree_state(outs["occlusion"])
+    out = root / "cip_reuse"
+    result = _run_cli("run", "cip", "--out", str(out), "--scale", "smoke", "--quiet",
+                      "--reuse", str(outs["occlusion"]))
+    assert result.exit_code == 0, result.output
+    outs["cip_reuse"], outs["cip_reuse_output"] = out, result.output
+    outs["occlusion_after"] = _tree_state(outs["occlusion"])
     return outs
 
 
@@ -154,6 +187,116 @@ def test_a_run_killed_mid_training_resumes_to_the_same_numbers(tmp_path, monkeyp
     assert _comparable(again) == _comparable(reference)
 
 
+def test_cip_takes_the_occlusion_recipes_datasets_and_arms():
+    occlusion, _ = load_recipe("occlusion")
+    cip, _ = load_recipe("cip")
+    assert cip.uses is not None and cip.uses.recipe == "occlusion"
+    for kind in ("datasets", "arms"):
+        names = getattr(cip.uses, kind)
+        assert [i.name for i in getattr(cip, kind)] == names  # nothing of its own besides
+        theirs = {i.name: i for i in getattr(occlusion, kind)}
+        assert [i for i in getattr(cip, kind)] == [theirs[n] for n in names]
+    changed, _ = load_recipe("cip", ["arms.AdaptIS.cpu.steps=7"])  # --set reaches them
+    assert changed.arms[1].cpu.steps == 7
+
+
+def test_reuse_reads_the_other_folder_in_place_and_never_writes_it(smoke_runs):
+    from clutterkit.experiment.reuse import used_stage_ids
+
+    occlusion, out = smoke_runs["occlusion"].resolve(), smoke_runs["cip_reuse"]
+    assert used_stage_ids(load_recipe("cip")[0]) == USED_STAGES
+    assert smoke_runs["occlusion_after"] == smoke_runs["occlusion_before"]
+    assert "reading 6 finished stages from" in smoke_runs["cip_reuse_output"]
+    experiment = json.loads((out / "experiment.json").read_text())
+    assert experiment["reused"] == {stage: str(occlusion) for stage in USED_STAGES}
+    results = json.loads((out / "results.json").read_text())
+    for stage in USED_STAGES:
+        assert results["stages"][stage] == {**results["stages"][stage], "reused": True,
+                                            "from": str(occlusion)}
+        kind, name = stage.split("/")
+        assert not (out / kind / name).exists()  # read there, not copied here
+    for grasps in ("grasps/gt_masks", "grasps/predicted_masks"):
+        assert results["stages"][grasps]["reused"] is False
+        assert (out / grasps / "grasps.json").is_file()
+    own = json.loads((smoke_runs["cip"] / "results.json").read_text())
+    assert json.loads((smoke_runs["cip"] / "experiment.json").read_text())["reused"] == {}
+    assert all(own["stages"][s]["from"] is None for s in USED_STAGES)
+    assert (smoke_runs["cip"] / "runs" / "AdaptIS" / "checkpoints" / "last.pt").is_file()
+    # Same seeds and settings: reading occlusion's stages gives cip's own numbers.
+    assert _comparable(results) == _comparable(own)
+
+
+def test_resume_with_reuse_repeats_nothing(smoke_runs):
+    out, occlusion = smoke_runs["cip_reuse"], smoke_runs["occlusion"]
+    before = _tree_state(out / ".stages")
+    for extra in (["--reuse", str(occlusion)], []):  # without it: the folder it recorded
+        result = _run_cli("run", "cip", "--out", str(out), "--scale", "smoke", "--quiet",
+                          "--resume", *extra)
+        assert result.exit_code == 0, result.output
+        results = json.loads((out / "results.json").read_text())
+        assert all(v["reused"] for v in results["stages"].values())
+        assert _tree_state(out / ".stages") == before
+    assert _tree_state(occlusion) == smoke_runs["occlusion_before"]
+
+
+def _one_error_line(result) -> str:
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert result.exit_code == 2, result.output
+    assert len(lines) == 1 and lines[0].startswith("error:"), result.output
+    return lines[0]
+
+
+def test_reuse_of_a_differing_or_unfinished_stage_is_refused(smoke_runs, tmp_path):
+    occlusion = smoke_runs["occlusion"]
+    cases = [
+        (["--set", "arms.AdaptIS.smoke.steps=3"],
+         "stage runs/AdaptIS differs in steps (here 3, there 2)"),
+        (["--set", "datasets.plants_test.seed=5"],
+         "stage data/plants_test differs in seed (here 5, there 1)"),
+        (["--set", "arms.AdaptIS-stage1.preset=configs/train/adaptis_r50.yaml"],
+         "stage runs/AdaptIS-stage1 differs in config."),  # the preset's contents
+        (["--device", "cpu"], "stage runs/AdaptIS-stage1 differs in device"),
+    ]
+    for extra, message in cases:
+        result = _run_cli("run", "cip", "--out", str(tmp_path / "X"), "--scale", "smoke",
+                          "--reuse", str(occlusion), *extra)
+        assert message in _one_error_line(result)
+        assert not (tmp_path / "X").exists()
+    assert _tree_state(occlusion) == smoke_runs["occlusion_before"]
+
+    partly = tmp_path / "partly"  # an occlusion run whose AdaptIS has not finished
+    shutil.copytree(occlusion, partly)
+    (partly / ".stages" / "pred--AdaptIS.json").unlink()
+    result = _run_cli("run", "cip", "--out", str(tmp_path / "X"), "--scale", "smoke",
+                      "--reuse", str(partly))
+    assert "stage pred/AdaptIS has not finished there" in _one_error_line(result)
+    for args, message in (
+            (["cip", "--reuse", str(smoke_runs["frgbd"])],
+             "an experiment of recipe 'frgbd', not 'occlusion'"),
+            (["occlusion", "--reuse", str(partly)], "takes nothing from another recipe"),
+            (["cip", "--reuse", str(tmp_path / "nowhere")], "no such folder"),
+            (["cip", "--reuse", str(partly), "--scale", "cpu"], "differs in scale")):
+        result = _run_cli("run", *args, "--out", str(tmp_path / "X"))
+        assert message in _one_error_line(result)
+    assert not (tmp_path / "X").exists()
+
+
+def test_a_resume_after_the_reused_folder_is_deleted_says_so(smoke_runs, tmp_path):
+    lent = tmp_path / "occlusion"
+    shutil.copytree(smoke_runs["occlusion"], lent)
+    out = tmp_path / "X"
+    result = _run_cli("run", "cip", "--out", str(out), "--scale", "smoke", "--quiet",
+                      "--reuse", str(lent))
+    assert result.exit_code == 0, result.output
+    shutil.rmtree(lent)
+    result = _run_cli("run", "cip", "--out", str(out), "--scale", "smoke", "--resume")
+    line = _one_error_line(result)
+    assert "no such folder" in line and "restore that folder" in line
+    result = _run_cli("run", "cip", "--out", str(out), "--scale", "smoke", "--resume",
+                      "--reuse", str(smoke_runs["occlusion"]))
+    assert "was started reading stages from" in _one_error_line(result)
+
+
 def test_resume_with_another_recipe_is_refused(smoke_runs):
     result = CliRunner().invoke(app, ["experiment", "run", "occlusion", "--out",
                                       str(smoke_runs["occlusion"]), "--resume", "--set",
@@ -197,9 +340,7 @@ def test_unknown_experiment_and_bad_set_are_one_line(tmp_path):
 def test_every_scale_of_a_builtin_recipe_resolves(name, tmp_path):
     """cpu and paper settings are not run in tests, so check that each one builds: every
     arm's TrainConfig and every dataset's generator config and plan."""
-    from clutterkit.experiment.recipe import resolve_file
-    from clutterkit.experiment.stages import Context, train_config
-    from clutterkit.synth.cli import GENERATORS
+    from clutterkit.experiment.stages import Context, cip_config, make_generator, train_config
 
     recipe, path = load_recipe(name)
     for scale in ("smoke", "cpu", "paper"):
@@ -208,9 +349,9 @@ def test_every_scale_of_a_builtin_recipe_resolves(name, tmp_path):
             assert train_config(ctx, arm).max_steps == getattr(arm, scale).steps
         for spec in recipe.datasets:
             size = getattr(spec, scale)
-            generator = GENERATORS[spec.generator](resolve_file(spec.config, path),
-                                                   [*spec.overrides, *size.overrides])
-            assert len(generator.plan(size.num, spec.seed)) == size.num
+            assert len(make_generator(ctx, spec).plan(size.num, spec.seed)) == size.num
+        for grasps in recipe.grasps:
+            cip_config(ctx, grasps).check()
 
 
 def _target(mean_050=None, pq_normal=None, pq_complex=None):
