@@ -38,7 +38,11 @@ MODEL_HELP = {
     "maskrcnn": "Mask R-CNN (torchvision): resnet50/18/101 or mobilenet_v3_large FPN.",
     "yolact": "YOLACT++ (seed 000).",
     "adaptis": "AdaptIS-like point-proposal network (seed 002).",
+    "grconvnet": "GR-ConvNet (Kumra et al. 2020) on the annotations' simulated grasps "
+                 "(synth ycb --set grasps.enabled=true); validated with the rectangle metric.",
 }
+GRASP_MODELS = ("grconvnet",)
+"""Models of task ``grasp`` (kept here for the same reason as :data:`MODEL_HELP`)."""
 
 
 def _given(ctx: typer.Context, name: str) -> bool:
@@ -93,7 +97,9 @@ def _train(ctx: typer.Context, model_name: str, *, data: Path, out: Path, config
     summary = run_training(model_name, data, out, cfg, resume=resume, overwrite=overwrite,
                            progress=not quiet)
     best = summary["best_mAP"]
-    best_text = f", best val mask mAP {best:.4f}" if best is not None else ""
+    what = ("rectangle accuracy (IoU > 0.25, angle < 30°)" if model_name in GRASP_MODELS
+            else "mask mAP")
+    best_text = f", best val {what} {best:.4f}" if best is not None else ""
     skipped = summary["skipped_annotations"]
     skipped_text = ""
     if skipped["train"] or skipped["val"]:

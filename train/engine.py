@@ -10,7 +10,9 @@ Python entry point::
 :mod:`clutterkit.train.models`). ``train_data`` yields the sample dicts of
 :mod:`clutterkit.train.data`; ``val_data`` is a
 :class:`~clutterkit.train.data.SegmentationDataset` (COCO mask AP every ``val_every``
-steps) or None. :func:`run_training` is what ``clutterkit train <model>`` calls: it builds the
+steps) or None. A model of task ``grasp`` (GR-ConvNet) trains on the dense-map samples of
+:mod:`clutterkit.train.grasp_data` and validates with the rectangle metric
+(:func:`clutterkit.train.grasp_data.validator`): ``fit``'s ``validator`` argument. :func:`run_training` is what ``clutterkit train <model>`` calls: it builds the
 datasets and the model, starts ``torch.distributed`` under ``torchrun``, then calls
 :func:`fit`.
 
@@ -19,9 +21,11 @@ The run folder ``R/``::
     R/config.yaml            resolved TrainConfig (with the model's sub-config)
     R/run.json               model name, dataset, categories, input channels, world size
     R/log.jsonl              one JSON line per logged step ({"kind": "train", ...}) and per
-                             validation ({"kind": "val", "step", "segm": {...}, "bbox": {...}})
+                             validation ({"kind": "val", "step", "segm": {...}, "bbox": {...}};
+                             grasp models: "grasp": {"accuracy", ...})
     R/checkpoints/last.pt    every ckpt_every steps and at the end
-    R/checkpoints/best.pt    the best validation mask mAP so far
+    R/checkpoints/best.pt    the best validation score so far (mask mAP; grasp models: the
+                             rectangle accuracy at IoU > 0.25, angle < 30°)
 
 :func:`run_training` claims ``R/`` through :func:`clutterkit.outdir.claim_dir` (kind ``run``)
 after every check has passed (the data's train and val splits read, the config built, the
@@ -133,7 +137,8 @@ class TrainConfig:
     augment: Literal["none", "flip", "thesis"] = "none"
     """Training augmentation: none, horizontal flip, or the thesis's Table 3.1 pipeline."""
     input_size: int = field(default=448, metadata={"min": 0})
-    """Square input side in pixels (thesis IMAGE_MIN/MAX_DIM 448, square); 0 = keep sizes."""
+    """Square input side in pixels (thesis IMAGE_MIN/MAX_DIM 448, square); 0 = keep sizes.
+    Grasp models: the side of the square training crop (validation sees whole images)."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """auto = CUDA when available, else CPU."""
     ddp_find_unused: bool = False
@@ -269,10 +274,17 @@ def evaluate(model: nn.Module, dataset, device: torch.device, *, max_images: int
     return score_results(dataset.gt, results, ids)
 
 
-def _val_record(step: int, metrics: dict) -> dict:
+def mask_ap_validator(model: nn.Module, dataset, device: torch.device,
+                      cfg: TrainConfig) -> tuple[dict, float | None]:
+    """The validation of segmentation models: (the ``log.jsonl`` record's fields, ``{"segm":
+    {...}, "bbox": {...}}``, and the score best.pt keeps: mask mAP) of :func:`evaluate` on
+    ``cfg.val_max_images`` images with ``cfg.score_threshold``."""
+    amp = bool(cfg.amp and device.type == "cuda")
+    metrics = evaluate(model, dataset, device, max_images=cfg.val_max_images, amp=amp,
+                       score_threshold=cfg.score_threshold)
     keep = ("mAP", "AP50", "AP75", "AP_by_iou", "AR", "num_results")
-    return {"kind": "val", "step": step,
-            **{t: {k: m[k] for k in keep if k in m} for t, m in metrics.items()}}
+    fields = {t: {k: m[k] for k in keep if k in m} for t, m in metrics.items()}
+    return fields, metrics["segm"]["mAP"]
 
 
 # ----------------------------------------------------------------------------- the loop
@@ -304,7 +316,8 @@ class _Progress:
 
 def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str | Path, *,
         resume: bool = False, meta: dict | None = None, progress: bool = False,
-        stop_after: int | None = None, resume_checkpoint: dict | None = None) -> dict:
+        stop_after: int | None = None, resume_checkpoint: dict | None = None,
+        validator=mask_ap_validator) -> dict:
     """Train ``model`` for ``cfg.max_steps`` steps; log, validate and checkpoint into ``out_dir``.
 
     ``train_data``: a torch Dataset of sample dicts (``set_epoch`` is honoured).
@@ -314,6 +327,9 @@ def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str |
     ``fit`` writes into ``out_dir`` without claiming it: :func:`run_training` claims first.
     ``meta``: extra JSON-able fields stored in every checkpoint (model name, categories…).
     ``stop_after``: end after this many total steps (as if interrupted; checkpoint written).
+    ``validator(model, val_data, device, cfg) -> (record fields, score or None)``: what a
+    validation logs and the score best.pt keeps (higher is better; default: mask AP,
+    :func:`mask_ap_validator`; grasp models: :func:`clutterkit.train.grasp_data.validator`).
     Under ``torchrun`` the model is wrapped in DistributedDataParallel; only rank 0 logs,
     validates and writes. Returns ``{"step", "loss", "best_mAP", "last", "best", "seconds"}``.
     Raises :class:`TrainingDiverged` on a non-finite loss.
@@ -438,12 +454,9 @@ def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str |
                 window = {"data": 0.0, "step": 0.0, "n": 0, "losses": {}}
             if val_data is not None and cfg.val_every and (step % cfg.val_every == 0 or finished):
                 if info.is_main:
-                    metrics = evaluate(unwrap(model), val_data, device,
-                                       max_images=cfg.val_max_images, amp=amp,
-                                       score_threshold=cfg.score_threshold)
+                    fields, value = validator(unwrap(model), val_data, device, cfg)
                     with open(log_path, "a") as fh:
-                        fh.write(json.dumps(_val_record(step, metrics)) + "\n")
-                    value = metrics["segm"]["mAP"]
+                        fh.write(json.dumps({"kind": "val", "step": step, **fields}) + "\n")
                     if value is not None and value > best_map:
                         best_map = value
                         checkpoint(step, best_path)
@@ -523,7 +536,7 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
     annotations of categories the model does not learn).
     """
     from clutterkit.train.data import SegmentationDataset
-    from clutterkit.train.models import BUILDERS
+    from clutterkit.train.models import BUILDERS, model_info
 
     out = Path(out)
     info = dist.env_info()
@@ -536,24 +549,37 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
         if not last.is_file():
             raise UserError(f"--resume: {out} holds no checkpoints/last.pt to continue from")
         resume_checkpoint = load_checkpoint(last)
-    train = SegmentationDataset(data, "train", input_kind=cfg.input, input_size=cfg.input_size,
-                                augment=cfg.augment, seed=cfg.seed)
-    train[0]  # the first image decodes: a broken dataset fails before --out is touched
-    val = validation_set(data, cfg)
-    skipped = {"train": sum(skipped_annotations(train).values()),
-               "val": sum(skipped_annotations(val).values()) if val is not None else 0}
+    validator, task_meta = mask_ap_validator, {}
+    if model_info(model_name).task == "grasp":
+        from clutterkit.train import grasp_data
+
+        train, val = grasp_data.datasets(data, cfg)
+        validator = grasp_data.validator
+        skipped = {"train": 0, "val": 0}
+        num_classes, categories, label_to_category = 1, [], {}
+        task_meta = {"task": "grasp", "grasps": {"jaw_size": train.jaw_size,
+                                                 "width_scale": train.width_scale}}
+    else:
+        train = SegmentationDataset(data, "train", input_kind=cfg.input,
+                                    input_size=cfg.input_size, augment=cfg.augment, seed=cfg.seed)
+        train[0]  # the first image decodes: a broken dataset fails before --out is touched
+        val = validation_set(data, cfg)
+        skipped = {"train": sum(skipped_annotations(train).values()),
+                   "val": sum(skipped_annotations(val).values()) if val is not None else 0}
+        num_classes, categories = train.num_classes, train.categories
+        label_to_category = train.label_to_category
     torch.manual_seed(cfg.seed)
-    model = BUILDERS[model_name](train.num_classes, train.input_spec, cfg.model)
+    model = BUILDERS[model_name](num_classes, train.input_spec, cfg.model)
     info = dist.init(device.type)
     claim = None
     try:
         claim = _claim_run(out, data, resume=resume, overwrite=overwrite)
         meta = {"model_name": model_name, "data": str(Path(data).resolve()),
-                "num_classes": train.num_classes, "in_channels": train.channels,
+                "num_classes": num_classes, "in_channels": train.channels,
                 "input": cfg.input, "input_size": cfg.input_size,
-                "input_spec": train.input_spec.to_dict(), "categories": train.categories,
-                "label_to_category": {str(k): v for k, v in train.label_to_category.items()},
-                "world_size": info.world_size}
+                "input_spec": train.input_spec.to_dict(), "categories": categories,
+                "label_to_category": {str(k): v for k, v in label_to_category.items()},
+                "world_size": info.world_size, **task_meta}
         if info.is_main:
             from clutterkit.outdir import atomic_write_json
 
@@ -561,7 +587,8 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
                                                  "validation": val is not None,
                                                  "skipped_annotations": skipped})
         summary = fit(model, train, val, cfg, out, resume=resume, meta=meta,
-                      progress=progress, resume_checkpoint=resume_checkpoint)
+                      progress=progress, resume_checkpoint=resume_checkpoint,
+                      validator=validator)
         summary["world_size"] = info.world_size
         summary["skipped_annotations"] = skipped
         return summary

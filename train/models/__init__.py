@@ -21,6 +21,12 @@ YOLACT++ and the AdaptIS-like model):
   list[{"boxes": (N, 4) xyxy float pixels of the input, "labels": (N,) int64 1..K,
   "scores": (N,) float, "masks": (N, 1, H, W) or (N, H, W) float probabilities}]``.
 
+GR-ConvNet (``grconvnet``, task ``grasp``) follows the same ``Config`` / ``build`` contract
+but is no detector: its samples' targets are the four dense grasp maps of
+:mod:`clutterkit.train.grasp_data`, train mode returns its loss dict and eval mode the maps
+(:class:`clutterkit.train.models.grconvnet.GraspModel`); the engine validates it with the
+rectangle metric instead of mask AP.
+
 ``MODELS[name]`` is a :class:`ModelInfo` (builder, config class, predict defaults);
 ``BUILDERS[name]`` its builder. To add a model, import its module and add one entry.
 """
@@ -34,7 +40,7 @@ from types import ModuleType
 from torch import nn
 
 from clutterkit.errors import UserError
-from clutterkit.train.models import adaptis, maskrcnn, yolact
+from clutterkit.train.models import adaptis, grconvnet, maskrcnn, yolact
 from clutterkit.train.models.common import load_torch_file, model_config, read_state_dict
 
 __all__ = ["BUILDERS", "MODELS", "ModelInfo", "load_torch_file", "model_config", "model_info",
@@ -55,6 +61,9 @@ class ModelInfo:
     """``clutterkit predict``'s default panoptic threshold: detections scoring below it are not
     painted into the panoptic PNG (0 for a model whose masks are already selected and never
     overlap)."""
+    task: str = "segmentation"
+    """``segmentation`` (COCO samples, mask AP validation) or ``grasp`` (dense grasp maps of
+    :mod:`clutterkit.train.grasp_data`, rectangle-metric validation)."""
 
 
 MODELS: dict[str, ModelInfo] = {
@@ -62,6 +71,7 @@ MODELS: dict[str, ModelInfo] = {
                           maskrcnn.PANOPTIC_THRESHOLD),
     "yolact": ModelInfo(yolact, yolact.build, yolact.Config, yolact.PANOPTIC_THRESHOLD),
     "adaptis": ModelInfo(adaptis, adaptis.build, adaptis.Config, adaptis.PANOPTIC_THRESHOLD),
+    "grconvnet": ModelInfo(grconvnet, grconvnet.build, grconvnet.Config, 0.0, task="grasp"),
 }
 """Model name → :class:`ModelInfo`."""
 
