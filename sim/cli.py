@@ -14,7 +14,7 @@ a training run folder of ``clutterkit train maskrcnn`` on YCB images
 (:mod:`clutterkit.sim.detector`; its categories must be the sim's objects, else one line
 and exit 2 before any trial), starting at confidence ``--threshold`` (0.8) and lowering it
 as Algorithm 2 does. ``--grasper``: ``gt`` (the best simulated antipodal label) or a
-GR-ConvNet run folder (``sim train-grasp``).
+GR-ConvNet run folder (``clutterkit train grconvnet``).
 """
 
 from __future__ import annotations
@@ -66,9 +66,12 @@ def grasp_command(
     scenarios = list(dict.fromkeys(scenario))
     if detector not in MODES:
         _check_detector(Path(detector), scenarios)
-    if grasper not in MODES and not (Path(grasper) / "model.pt").is_file():
-        raise UserError(f"--grasper {grasper}: neither gt nor a GR-ConvNet run folder (one "
-                        "holding model.pt, from clutterkit sim train-grasp)")
+    if grasper not in MODES:
+        from clutterkit.sim.grconv import is_grasp_run
+
+        if not is_grasp_run(grasper):
+            raise UserError(f"--grasper {grasper}: neither gt nor a GR-ConvNet run folder "
+                            "(from clutterkit train grconvnet)")
     _check_objects(objects)
     run_grasp(out, scenarios, trials, detector, grasper, objects, seed, workers, overwrite,
               quiet, threshold)

@@ -97,7 +97,7 @@ class TrialConfig:
     carry_height: float = field(default=0.3, metadata={"min": 0.05})
     """Tool height while carrying to a tray, metres."""
     grasper: str = "gt"
-    """``gt`` (the best simulated label) or a GR-ConvNet run folder (``sim train-grasp``)."""
+    """``gt`` (the best simulated label) or a GR-ConvNet run folder (``clutterkit train grconvnet``)."""
     detector: str = "gt"
     """``gt`` (what the renderer sees) or a training run folder (``clutterkit train``)."""
     threshold: float = field(default=0.8, metadata={"min": 0.0, "max": 1.0})
