@@ -64,8 +64,7 @@ def grasp_command(
     """Run target-driven grasping trials and write their metrics and report."""
     _check_scenarios(scenario)
     scenarios = list(dict.fromkeys(scenario))
-    if detector not in MODES:
-        _check_detector(Path(detector), scenarios)
+    checkpoint = None if detector in MODES else _check_detector(Path(detector), scenarios)
     if grasper not in MODES:
         from clutterkit.sim.grconv import is_grasp_run
 
@@ -74,13 +73,14 @@ def grasp_command(
                             "(from clutterkit train grconvnet)")
     _check_objects(objects)
     run_grasp(out, scenarios, trials, detector, grasper, objects, seed, workers, overwrite,
-              quiet, threshold)
+              quiet, threshold, checkpoint)
 
 
 def run_grasp(out: Path, scenarios: list[str], trials: int, detector: str, grasper: str,
               objects: Path | None, seed: int, workers: int, overwrite: bool,
-              quiet: bool, threshold: float = 0.8) -> dict:
-    """Run the trials, write ``out`` (module doc) and return the metrics dict."""
+              quiet: bool, threshold: float = 0.8, checkpoint: dict | None = None) -> dict:
+    """Run the trials, write ``out`` (module doc) and return the metrics dict;
+    ``checkpoint``: the detector run's checkpoint ``{"path", "step"}`` (recorded)."""
     import json
 
     from clutterkit.evaluate.render import write_report
@@ -107,7 +107,7 @@ def run_grasp(out: Path, scenarios: list[str], trials: int, detector: str, grasp
         atomic_write_text(out / "trials.jsonl",
                           "".join(json.dumps(r, sort_keys=True) + "\n" for r in results))
         metrics = {"scenarios": summarise(results), "detector": detector, "grasper": grasper,
-                   "threshold": threshold,
+                   "threshold": threshold, "detector_checkpoint": checkpoint,
                    "objects": str(objects) if objects else "stand-ins", "seed": seed,
                    "workers": workers, "seconds": round(seconds, 2),
                    "trials_per_second": len(results) / seconds if seconds > 0 else None}
@@ -206,14 +206,16 @@ def _mode(value: str) -> str:
     return value if value in MODES else str(Path(value).resolve())
 
 
-def _check_detector(run: Path, scenarios: list[str]) -> None:
+def _check_detector(run: Path, scenarios: list[str]) -> dict:
     """One-line UserError unless ``run`` is a training run whose categories cover the sim's
-    objects and the scenarios' targets (before anything is written or simulated)."""
+    objects and the scenarios' targets (before anything is written or simulated); returns
+    its checkpoint's ``{"path", "step"}``."""
     from clutterkit.sim.detector import check_categories, read_run
     from clutterkit.sim.world import TARGETS
 
-    _path, ckpt = read_run(run)
+    path, ckpt = read_run(run)
     check_categories(run, ckpt, sorted({t for s in scenarios for t in TARGETS[s]}))
+    return {"path": str(path.resolve()), "step": ckpt.get("step")}
 
 
 def _check_scenarios(scenarios: list[str]) -> None:

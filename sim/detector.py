@@ -68,6 +68,9 @@ def read_run(run: str | Path) -> tuple[Path, dict]:
     if not run.is_dir():
         raise UserError(f"--detector {run}: neither gt nor a run folder (from clutterkit "
                         "train maskrcnn)")
+    if not any((run / "checkpoints" / f"{n}.pt").is_file() for n in ("best", "last")):
+        raise UserError(f"--detector {run}: no checkpoints/best.pt or checkpoints/last.pt "
+                        "(has its training written a checkpoint yet?)")
     path = resolve_checkpoint(run, "auto")
     return path, load_checkpoint(path)
 

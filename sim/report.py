@@ -181,7 +181,9 @@ def build_report(metrics: dict, dpi: int = 90) -> Report:
                  "target was never visible enough to be seen; every other failure is a "
                  "grasping, pushing or physics error.")
     else:
-        text += (f"\n\nDetector run: starting confidence {metrics.get('threshold')}, lowered "
+        ckpt = metrics.get("detector_checkpoint") or {}
+        text += (f"\n\nDetector run: checkpoint {ckpt.get('path')} (step {ckpt.get('step')}); "
+                 f"starting confidence {metrics.get('threshold')}, lowered "
                  "by 0.1 after each empty look following a move to the recognition area "
                  "(Algorithm 2). A failure is a perception failure when the target was never "
                  "detected or an object other than the target (mask IoU < 0.5 with its true "
