@@ -97,6 +97,8 @@ def run_grasp(out: Path, scenarios: list[str], trials: int, detector: str, grasp
         def progress(result: dict) -> None:
             if not quiet:
                 state = "success" if result["success"] else result["failure"]
+                if detector not in MODES:
+                    state += f" (target detection {result['perception']})"
                 typer.echo(f"{result['scenario']} {result['index']:4d} {result['target']:14s} "
                            f"{state}", err=True)
 
