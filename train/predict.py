@@ -12,11 +12,15 @@
     P/panoptic.json    COCO panoptic JSON of those PNGs (categories of the dataset)
     P/timing.json      images, mean / p50 / p90 ms per image at batch 1 (model forward incl.
                        host→device copy and output post-processing), FPS, device, input size
+                       (0 = whole images at their stored size)
     P/predict.json     what was run: checkpoint, step, split, thresholds
 
 Models run on the training input (``input`` channels at ``input_size``²); boxes are scaled
 and masks (probabilities) bilinearly resized back to the stored image size, then
-thresholded at 0.5. An image without detections is a valid result.
+thresholded at 0.5. A run trained with ``input_size`` 0 (the native-resolution presets, e.g.
+``configs/train/maskrcnn_plants.yaml``, which train on ``crop_size`` crops) sees each whole
+image at its stored size: nothing is resampled, boxes and masks come back in stored pixels.
+An image without detections is a valid result.
 
 One scoring rule: ``predict`` keeps detections scoring ≥ the run's ``score_threshold``
 (unless ``--score-threshold`` says otherwise), runs the model as validation did (float16
@@ -184,7 +188,8 @@ def panoptic_segments(dets: dict, shape: tuple[int, int], *, threshold: float,
 
 
 def timing_summary(times_ms: list[float], device: torch.device, input_size: int) -> dict:
-    """``{"images", "mean_ms", "p50_ms", "p90_ms", "fps", "device", "input_size", "batch"}``."""
+    """``{"images", "mean_ms", "p50_ms", "p90_ms", "fps", "device", "input_size", "batch"}``;
+    ``input_size`` 0 = whole images at their stored size (native-resolution runs)."""
     arr = np.asarray(times_ms, np.float64)
     mean = float(arr.mean()) if arr.size else None
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
@@ -317,7 +322,8 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
             "checkpoint": str(ckpt_path), "step": ckpt.get("step"),
             "model": meta.get("model_name"), "data": str(data), "split": split,
             "score_threshold": score_threshold, "panoptic_threshold": panoptic_threshold,
-            "input": meta["input"], "amp": amp})
+            "input": meta["input"], "input_size": meta["input_size"],
+            "crop_size": meta.get("crop_size"), "amp": amp})
     finally:
         claim.release()
     summary = {"images": len(pan_records), "detections": len(results), "timing": timing,
