@@ -1,19 +1,21 @@
-"""Grasp rectangles from simulated grasps, GR-ConvNet's maps and network, labels → training."""
+"""Grasp rectangles from simulated grasps, GR-ConvNet's maps and network, and a GR-ConvNet
+trained on ``synth ycb`` grasp labels through the engine driving a trial."""
 
 from __future__ import annotations
 
-import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from clutterkit.errors import UserError
 from clutterkit.evaluate.grasps import rect_corners
 from clutterkit.sim.labels import GraspCandidate
-from clutterkit.sim.rects import MAX_WIDTH_PX, grasp_maps, grasp_rect, rect_grasp
+from clutterkit.sim.rects import MAX_WIDTH_PX, grasp_maps, grasp_rect, rect_grasp, rect_record
 from clutterkit.synth.render import look_at
-from clutterkit.train.models.grconvnet import build, grasp_loss
+from clutterkit.train.models.grconvnet import Config, GRConvNet, build, grasp_loss
 
 torch.set_num_threads(1)  # tiny tensors: threads cost more than they give on a shared CPU
 K = np.array([[300.0, 0.0, 159.5], [0.0, 300.0, 119.5], [0.0, 0.0, 1.0]])
@@ -56,7 +58,7 @@ def test_maps_fill_the_middle_third_with_angle_and_width():
 
 def test_grconvnet_shapes_and_loss_decrease():
     torch.manual_seed(0)
-    model = build(4, {"channels": 4, "dropout": 0.0})
+    model = GRConvNet(4, Config(channels=4, dropout=0.0))
     x = torch.randn(2, 4, 16, 20)
     out = model(x)
     assert set(out) == {"quality", "cos", "sin", "width"}
@@ -72,57 +74,67 @@ def test_grconvnet_shapes_and_loss_decrease():
         loss.backward()
         optimiser.step()
     assert float(loss.detach()) < first
-    with pytest.raises(ValueError, match="unknown"):
-        build(4, {"chanels": 4})
+    with pytest.raises(UserError, match="chanels"):
+        build(1, "rgbd", {"chanels": 4})
+    wrapped = build(1, "rgbd", {"channels": 4}).eval()  # any size: padded to multiples of 4
+    maps = wrapped([torch.rand(4, 18, 22)])[0]
+    assert set(maps) == set(out) and all(v.shape == (18, 22) for v in maps.values())
 
 
-def _fake_labels(root, n=5, shape=(32, 40)):
-    """A tiny labels folder: one bright square per scene with one horizontal rectangle."""
-    (root / "scenes").mkdir(parents=True)
-    entries = []
-    for i in range(n):
-        rgb = np.zeros((*shape, 3), np.uint8)
-        ids = np.zeros(shape, np.int32)
-        x0 = 8 + 3 * i
-        rgb[10:22, x0:x0 + 12] = 200
-        ids[10:22, x0:x0 + 12] = 1
-        depth = np.where(ids > 0, 0.70, 0.75).astype(np.float32)
-        np.savez_compressed(root / "scenes" / f"{i:06d}.npz", rgb=rgb, depth=depth, ids=ids,
-                            K=K, cam_to_world=CAM)
-        entries.append({"image_id": i, "annotation_id": 1000 * i + 1, "object": "FoamBrick",
-                        "category_id": 4, "bbox": [x0, 10, 12, 12], "visible_pixels": 144,
-                        "rects": [[x0 + 5.5, 15.5, 14.0, 8.0, 0.0]]})
-    (root / "grasps.json").write_text(json.dumps(entries))
+def test_stored_rectangles_keep_the_angle_in_range():
+    assert rect_record([1.23456, 2.0, 3.0, 4.0, 179.99996]) == [1.235, 2.0, 3.0, 4.0, 0.0]
+    assert rect_record([0, 0, 1, 1, -30.0])[4] == 150.0
 
 
-def test_training_writes_a_run_scored_by_the_rectangle_metric(tmp_path):
-    from clutterkit.sim.grconv import GRConvGrasper, train
+@pytest.fixture(scope="module")
+def grasp_run(tmp_path_factory):
+    """A GR-ConvNet trained 2 steps on the engine on 2 labelled ``synth ycb`` scenes."""
+    from typer.testing import CliRunner
 
-    data, run = tmp_path / "L", tmp_path / "R"
-    _fake_labels(data)
-    run.mkdir()
-    metrics = train([data], run, "rgbd", channels=4, epochs=2, minutes=1.0, log=lambda _: None)
-    assert metrics["test_scenes"] == 1 and metrics["grid"]["num_instances"] == 1
-    assert 0.0 <= metrics["rectangle_accuracy"] <= 1.0 and len(metrics["loss"]) == 2
-    grasper = GRConvGrasper(run)
-    with np.load(data / "scenes" / "000004.npz") as z:
-        mask = z["ids"] == 1
-        found = grasper.rects(z["rgb"], z["depth"], mask, 300.0, count=2)
+    from clutterkit.cli import app
+
+    root = tmp_path_factory.mktemp("grasps")
+    args = ["synth", "ycb", "--out", str(root / "D"), "--num", "2", "--workers", "1",
+            "--quiet"]
+    for s in ("camera.width=96", "camera.height=72", "camera.fx=92.25", "camera.fy=92.25",
+              "scenes=isolated", "scene.isolated_objects=2", "grasps.enabled=true",
+              "grasps.tests=1", "grasps.samples=10", "grasps.yaws=6", "splits=[1,0,1]"):
+        args += ["--set", s]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    args = ["train", "grconvnet", "--data", str(root / "D"), "--out", str(root / "R"),
+            "--config", str(Path(__file__).resolve().parents[2] / "configs" / "train" /
+                            "grconvnet_tiny.yaml"), "--quiet"]
+    for s in ("max_steps=2", "batch_size=1", "input_size=32", "val_every=0",
+              "model.channels=4"):
+        args += ["--set", s]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return root / "R"
+
+
+def test_a_trained_run_proposes_grasps_inside_the_mask(grasp_run):
+    from clutterkit.sim.grconv import GRConvGrasper, is_grasp_run
+
+    assert is_grasp_run(grasp_run) and not is_grasp_run(grasp_run.parent / "D")
+    grasper = GRConvGrasper(grasp_run)
+    rgb = np.full((48, 64, 3), 90, np.uint8)
+    depth = np.full((48, 64), 0.75, np.float32)
+    mask = np.zeros((48, 64), bool)
+    mask[10:30, 20:40] = True
+    rgb[mask], depth[mask] = 200, 0.70
+    found = grasper.rects(rgb, depth, mask, 60.0, count=2)
     assert len(found) == 2 and all(mask[int(r[1]), int(r[0])] for r, _q in found)
+    assert all(r[3] == pytest.approx(grasper.jaw_size * 60.0 / 0.70) for r, _q in found)
 
 
-def test_a_trained_run_drives_a_trial(tmp_path):
-    from clutterkit.sim.grconv import train
+def test_a_trained_run_drives_a_trial(grasp_run):
     from clutterkit.sim.trial import FAILURES, TrialConfig, run_trial
     from clutterkit.sim.world import GraspWorld, make_renderer
     from clutterkit.synth.physics import ShapeCache
     from clutterkit.synth.ycb_meshes import load_models
 
-    data, run = tmp_path / "L", tmp_path / "R"
-    _fake_labels(data)
-    run.mkdir()
-    train([data], run, "rgbd", channels=4, epochs=1, minutes=1.0, log=lambda _: None)
-    config = TrialConfig(grasper=str(run), max_iterations=3)
+    config = TrialConfig(grasper=str(grasp_run), max_iterations=3)
     world = GraspWorld(config.world, load_models(["FoamBrick", "TennisBall", "Pear", "Banana"],
                                                  None), ShapeCache(), make_renderer(config.world))
     try:
