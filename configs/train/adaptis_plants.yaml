@@ -20,9 +20,11 @@ val_every: 100
 ckpt_every: 100
 val_max_images: 10
 model:
-  backbone: unet
-  unet_width: 16
-  unet_depth: 4
+  # ResNet-18 + FPN, features at stride 4 (masks upsampled to full size), not adaptis_tiny's
+  # full-resolution U-Net: at 256 px crops a U-Net-16 step cost ~16 s against ~3.5 s here
+  # (batch 4, one thread, both measured on the same busy machine), too slow for 15 min.
+  backbone: resnet18
+  fpn_channels: 64
   feature_channels: 16
   controller_channels: 64
   head_channels: 16
