@@ -32,9 +32,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from clutterkit.dataset import Dataset, DatasetError
 from clutterkit.errors import UserError
-from clutterkit.train.data import check_input_available, input_spec, load_raw, to_input
+from clutterkit.train.data import SegmentationDataset, input_spec, load_raw, to_input
 
 GRASP_AUGMENTS = ("none", "flip")
 """Augmentations grasp samples support (``thesis``'s scale and crop steps are not)."""
@@ -79,7 +78,10 @@ class GraspDataset(torch.utils.data.Dataset):
     ``input_kind``: rgb|fused|depth|rgbd (:data:`clutterkit.train.data.INPUT_SPECS`);
     ``crop``: training window side in pixels (0: whole images); ``augment``: none|flip;
     ``seed``: the run seed; ``width_scale``: pixels of opening a width target of 1 stands for.
-    ``anns[image_id]``: the image's annotations, id order (masks for evaluation).
+    ``anns[image_id]``: the image's annotations of thing categories, id order (masks for
+    evaluation). Reading and checking the split is
+    :class:`~clutterkit.train.data.SegmentationDataset`'s; its images with a rectangle are
+    the samples.
     """
 
     def __init__(self, root: str | Path, split: str, *, input_kind: str = "rgbd", crop: int = 0,
@@ -90,29 +92,16 @@ class GraspDataset(torch.utils.data.Dataset):
                             "quarter turns only)")
         if crop < 0:
             raise UserError(f"input_size {crop}: expected ≥ 0 (0 = whole images)")
-        self.ds = Dataset(root)
-        self.split = split
-        try:
-            data = self.ds.load(split)
-        except DatasetError as err:
-            raise UserError(f"--data {root}: split {split!r} cannot be read ({err})") from None
-        self.gt = data
-        self.anns: dict[int, list[dict]] = {}
-        for ann in data["annotations"]:
-            self.anns.setdefault(ann["image_id"], []).append(ann)
-        for anns in self.anns.values():
-            anns.sort(key=lambda a: a["id"])
-        if not any("grasps" in a for a in data["annotations"]):
+        source = SegmentationDataset(root, split, input_kind=input_kind)  # reads, checks
+        self.ds, self.split, self.gt, self.anns = source.ds, split, source.gt, source.anns
+        if not any("grasps" in a for a in self.gt["annotations"]):
             raise UserError(f"--data {root}: split {split!r} has no 'grasps' in its annotations "
                             "(make a labelled set with `clutterkit synth ycb --set "
                             "grasps.enabled=true`)")
-        self.images = sorted((im for im in data["images"]
-                              if image_rects(self.anns.get(im["id"], []))),
-                             key=lambda im: im["id"])
+        self.images = [im for im in source.images if image_rects(self.anns.get(im["id"], []))]
         if not self.images:
             raise UserError(f"--data {root}: split {split!r} has no image with a grasp "
                             "rectangle")
-        check_input_available(self.ds, self.images, input_kind, split)
         self.input_kind = input_kind
         self.input_spec = input_spec(input_kind)
         self.channels = self.input_spec.num_channels
