@@ -90,7 +90,13 @@ def _scale_section(ctx: Context, records: dict) -> tuple[Section, dict]:
                          str(cfg.max_steps), str(cfg.batch_size), str(cfg.input_size),
                          f"{seconds:.1f}"])
     note = recipe.scale_notes.get(ctx.scale, "")
-    section = Section(f"Size of this run (scale {ctx.scale})", note)
+    lent: dict[str, list[str]] = {}
+    for stage_id, folder in ctx.sources.items():
+        lent.setdefault(str(folder), []).append(stage_id)
+    for folder, ids in lent.items():
+        note += (f" Read from the experiment folder {folder} (--reuse; same specification, "
+                 f"seconds are its own): {', '.join(ids)}.")
+    section = Section(f"Size of this run (scale {ctx.scale})", note.strip())
     section.tables.append(Table("table-datasets", "Datasets made", ["Dataset", "Generator",
                                 "Images", "train/val/test", "Seconds"], data_rows))
     section.tables.append(Table("table-arms", "Arms trained", [

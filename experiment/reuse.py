@@ -17,6 +17,9 @@ resolved and with its inputs' specifications nested in it:
 Ours is computed from this run's recipe and the files and code as they are now; Y's from
 what Y recorded: ``Y/experiment.json`` (recipe, scale) and the resolved configs its stages
 wrote (``data/<d>/dataset.json``, ``runs/<arm>/config.yaml``, ``grasps/<g>/config.yaml``).
+A config key Y's record lacks (a field added to the config since Y ran) counts as that
+field's default, as the project adds a knob with the old behaviour as its default; a key
+only Y has (a field removed since) is a difference.
 Y is only read: no claim, no lock, no marker, nothing written. A stage Y has not finished,
 or whose specification differs, is refused in one line naming the stage and the first
 differing key (:func:`plan_reuse`), before the run's own folder is touched.
@@ -66,6 +69,17 @@ def _read_yaml(path: Path) -> dict:
         raise UserError(f"--reuse: {path}: cannot read it ({err})") from None
 
 
+def _with_defaults(recorded: dict, defaults: dict) -> dict:
+    """``recorded`` with every key it lacks (at any depth) taken from ``defaults``."""
+    out = dict(recorded)
+    for key, value in defaults.items():
+        if key not in out:
+            out[key] = value
+        elif isinstance(out[key], dict) and isinstance(value, dict):
+            out[key] = _with_defaults(out[key], value)
+    return out
+
+
 def stage_spec(ctx: Context, stage_id: str, *, recorded: bool = False,
                memo: dict | None = None) -> dict:
     """The specification of stage ``stage_id`` of ``ctx`` (module docstring), a JSON-able
@@ -86,17 +100,26 @@ def stage_spec(ctx: Context, stage_id: str, *, recorded: bool = False,
         spec = {"scale": ctx.scale, "generator": d.generator, "seed": d.seed, "num": size.num,
                 "overrides": [*d.overrides, *size.overrides]}
         if recorded:
+            from clutterkit.synth.cli import GENERATORS
+
             manifest = read_manifest(ctx.data_dir(name))
+            defaults = to_dict(GENERATORS[d.generator](None, []).config)
             spec.update(generator=manifest["generator"], seed=manifest["seed"],
-                        num=sum(manifest["splits"].values()), config=manifest["config"])
+                        num=sum(manifest["splits"].values()),
+                        config=_with_defaults(manifest["config"] or {}, _plain(defaults)))
         else:
             spec["config"] = to_dict(make_generator(ctx, d).config)
     elif kind in ("runs", "pred", "eval"):
         arm = next(a for a in recipe.arms if a.name == name)
         if kind == "runs":
             size = getattr(arm, ctx.scale)
-            config = (_read_yaml(ctx.run_dir(name) / "config.yaml") if recorded
-                      else to_dict(train_config(ctx, arm)))
+            if recorded:
+                from clutterkit.train.engine import train_config_class
+
+                config = _with_defaults(_read_yaml(ctx.run_dir(name) / "config.yaml"),
+                                        _plain(to_dict(train_config_class(arm.model)())))
+            else:
+                config = to_dict(train_config(ctx, arm))
             config.get("model", {}).pop("weights", None)  # a path; weights_from says whose
             spec = {"scale": ctx.scale, "model": arm.model, "input": arm.input,
                     "steps": size.steps, "device": ctx.device,
@@ -112,8 +135,13 @@ def stage_spec(ctx: Context, stage_id: str, *, recorded: bool = False,
                     "detection_confidence": recipe.detection_confidence}
     elif kind == "grasps":
         g = next(x for x in recipe.grasps if x.name == name)
-        config = (_read_yaml(ctx.grasps_dir(name) / "config.yaml") if recorded
-                  else to_dict(cip_config(ctx, g)))
+        if recorded:
+            from clutterkit.grasp.cip_config import CIPConfig
+
+            config = _with_defaults(_read_yaml(ctx.grasps_dir(name) / "config.yaml"),
+                                    _plain(to_dict(CIPConfig())))
+        else:
+            config = to_dict(cip_config(ctx, g))
         spec = {"data": spec_of(f"data/{g.data}"), "split": g.split,
                 "masks": "gt" if g.masks == "gt" else spec_of(f"pred/{g.masks}"),
                 "match_iou": g.match_iou, "config": config}

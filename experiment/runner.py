@@ -83,18 +83,14 @@ def _check_resume(out: Path, resolved: dict, scale: str) -> dict:
     return previous
 
 
-def _reuse_folder(out: Path, previous: dict | None, reuse: Path | None,
-                  echo: Callable[[str], None]) -> Path | None:
+def _reuse_folder(out: Path, previous: dict | None, reuse: Path | None) -> Path | None:
     """The folder to read the used stages from: ``--reuse``, or on ``--resume`` the one
     ``X/experiment.json`` recorded (a different one, or a new one, is refused)."""
     if previous is None:
         return reuse
     recorded = sorted(set((previous.get("reused") or {}).values()))
     if reuse is None:
-        if recorded:
-            echo(f"--resume: reading the stages {out} was started with from {recorded[0]}")
-            return Path(recorded[0])
-        return None
+        return Path(recorded[0]) if recorded else None
     if not recorded:
         raise UserError(f"--resume: {out} was started without --reuse and runs those stages "
                         "itself; resume without --reuse (or start afresh with --overwrite)")
@@ -126,7 +122,7 @@ def run_experiment(name_or_file: str, out: Path, *, scale: str = "smoke",
     check_dir(out, KIND, owned=OWNED, resume=resume, overwrite=overwrite, inputs=inputs,
               legacy="experiment.json")
     previous = _check_resume(out, resolved, scale) if resume else None
-    reuse = _reuse_folder(out, previous, reuse, echo)
+    reuse = _reuse_folder(out, previous, reuse)
     ctx = Context(recipe, recipe_file, out, scale, device=recipe.device, quiet=quiet)
     if reuse is not None:
         from clutterkit.experiment.reuse import plan_reuse

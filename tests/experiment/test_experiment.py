@@ -26,12 +26,21 @@ def _run_cli(*args: str):
     return CliRunner().invoke(app, ["experiment", *args], catch_exceptions=False)
 
 
-def _comparable(results: dict) -> dict:
-    """The numbers of results.json that do not come from a clock."""
+def _comparable(results: dict, recipe_file: str | None = None) -> dict:
+    """The numbers of results.json that do not come from a clock (FPS, ms per image)."""
+    from clutterkit.experiment.recipe import TIMING_METRICS, parse_metric
+
     claims = [{k: c[k] for k in ("id", "ours", "seed", "reproduced")} for c in results["claims"]
               if not c["timing"]]
-    tables = {tid: [r["ours"] for r in t["rows"]] for tid, t in results["seed_tables"].items()
-              if "table2" != tid or results["experiment"] != "frgbd"}  # frgbd Table 2 has FPS
+    recipe, _ = load_recipe(recipe_file or results["experiment"])
+    tables = {}
+    for table in recipe.seed_tables:
+        rows = results["seed_tables"][table.id]["rows"]
+        tables[table.id] = [None if row["ours"] is None else [
+            v for v, m in zip(row["ours"], spec.metrics if spec.metrics is not None else table.metrics,
+                                strict=True)
+            if m == "-" or parse_metric(m, "test")[0] not in TIMING_METRICS]
+            for row, spec in zip(rows, table.rows, strict=True)]
     return {"claims": claims, "tables": tables, "arms": results["arms"]}
 
 
@@ -181,10 +190,10 @@ def test_a_run_killed_mid_training_resumes_to_the_same_numbers(tmp_path, monkeyp
     assert (out / "data" / "plants" / "dataset.json").stat().st_mtime_ns == data_stamp
     log = [json.loads(line) for line in (out / "runs" / "M" / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in log if r["kind"] == "train"][-1] == 4
-    assert _comparable(results) == _comparable(reference)
+    assert _comparable(results, str(recipe)) == _comparable(reference, str(recipe))
     again = run_experiment(str(recipe), out, resume=True, **quiet)  # all done: all reused
     assert all(v["reused"] for v in again["stages"].values())
-    assert _comparable(again) == _comparable(reference)
+    assert _comparable(again, str(recipe)) == _comparable(reference, str(recipe))
 
 
 def test_cip_takes_the_occlusion_recipes_datasets_and_arms():
@@ -247,6 +256,10 @@ def _one_error_line(result) -> str:
 
 
 def test_reuse_of_a_differing_or_unfinished_stage_is_refused(smoke_runs, tmp_path):
+    import yaml
+
+    from clutterkit.train.engine import train_config_class as config_class
+
     occlusion = smoke_runs["occlusion"]
     cases = [
         (["--set", "arms.AdaptIS.smoke.steps=3"],
@@ -263,6 +276,22 @@ def test_reuse_of_a_differing_or_unfinished_stage_is_refused(smoke_runs, tmp_pat
         assert message in _one_error_line(result)
         assert not (tmp_path / "X").exists()
     assert _tree_state(occlusion) == smoke_runs["occlusion_before"]
+
+    older = tmp_path / "older"  # its TrainConfig lacks a key (a field added since) or differs
+    shutil.copytree(occlusion, older)
+    config_file = older / "runs" / "AdaptIS" / "config.yaml"
+    config = yaml.safe_load(config_file.read_text())
+    assert config["clip_grad_norm"] == config_class("adaptis")().clip_grad_norm
+    del config["clip_grad_norm"]
+    config_file.write_text(yaml.safe_dump(config, sort_keys=False))
+    result = _run_cli("run", "cip", "--out", str(tmp_path / "ok"), "--scale", "smoke",
+                      "--quiet", "--reuse", str(older))
+    assert result.exit_code == 0, result.output  # absent: the default, which ours is
+    config["clip_grad_norm"] = 9.0
+    config_file.write_text(yaml.safe_dump(config, sort_keys=False))
+    result = _run_cli("run", "cip", "--out", str(tmp_path / "X"), "--scale", "smoke",
+                      "--reuse", str(older))
+    assert "stage runs/AdaptIS differs in config.clip_grad_norm" in _one_error_line(result)
 
     partly = tmp_path / "partly"  # an occlusion run whose AdaptIS has not finished
     shutil.copytree(occlusion, partly)
@@ -313,6 +342,12 @@ def test_resume_with_another_recipe_is_refused(smoke_runs):
     ("name: bad\ndatasets: [{name: d}]\narms: [{name: A, data: d}]\nclaims:\n"
      "  - {id: c, kind: at_least, a: {target: A, metric: mask_mean_05}, seed_a: 1}\n",
      "did you mean mask_mean_050"),
+    ("name: bad\nuses: {recipe: occlusion, arms: [Nope]}\n",
+     "uses.arms: 'Nope' is not one of recipe 'occlusion''s arms"),
+    ("name: bad\nuses: {recipe: occlusion, datasets: [plants, plants_test], arms: [AdaptIS]}\n",
+     "AdaptIS starts from 'AdaptIS-stage1', which uses.arms does not take; add it"),
+    ("name: bad\nuses: {recipe: occlusion, datasets: [plants]}\ndatasets: [{name: plants}]\n",
+     "also declared in this recipe's datasets"),
 ])
 def test_a_bad_recipe_is_one_line(tmp_path, text, message):
     recipe = tmp_path / "bad.yaml"
