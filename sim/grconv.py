@@ -72,15 +72,16 @@ def accuracy_at(grid: dict, iou: float = 0.25, angle: float = 30.0) -> float | N
     return grid["accuracy"][i][j]
 
 
-def score_grasps(model, dataset, device, max_images: int = 0) -> dict:
-    """The rectangle metric grid of ``model`` (a
+def grasp_predictions(model, dataset, device, max_images: int = 0
+                      ) -> tuple[list[dict], dict[int, list]]:
+    """(predictions, ground truth) of ``model`` (a
     :class:`~clutterkit.train.models.grconvnet.GraspModel`) on a
-    :class:`~clutterkit.train.grasp_data.GraspDataset` of whole images: per annotation with
-    ground-truth ``grasps``, the top-1 rectangle inside its visible mask (module doc), on the
-    first ``max_images`` images (0: all). Leaves the model in eval mode."""
+    :class:`~clutterkit.train.grasp_data.GraspDataset` of whole images, on its first
+    ``max_images`` images (0: all): per annotation with ground-truth ``grasps``, the top-1
+    rectangle inside its visible mask (module doc) as ``{"image_id", "annotation_id",
+    "rect", "score"}``, and annotation id → its ``grasps``. Leaves the model in eval mode."""
     import torch
 
-    from clutterkit.evaluate.grasps import rectangle_metric_grid
     from clutterkit.masks import decode_rle
 
     model.eval()
@@ -98,8 +99,18 @@ def score_grasps(model, dataset, device, max_images: int = 0) -> dict:
             mask = decode_rle(ann["segmentation"]).astype(bool)
             for rect, score in predict_rects(maps, mask, depth, fx, dataset.jaw_size,
                                              width_scale=model.config.width_scale):
-                predictions.append({"annotation_id": ann["id"], "rect": rect, "score": score})
-    return rectangle_metric_grid(predictions, truth)
+                predictions.append({"image_id": image["id"], "annotation_id": ann["id"],
+                                    "rect": [round(v, 3) for v in rect],
+                                    "score": round(score, 6)})
+    return predictions, truth
+
+
+def score_grasps(model, dataset, device, max_images: int = 0) -> dict:
+    """The rectangle metric grid (:func:`~clutterkit.evaluate.grasps.rectangle_metric_grid`)
+    of :func:`grasp_predictions`."""
+    from clutterkit.evaluate.grasps import rectangle_metric_grid
+
+    return rectangle_metric_grid(*grasp_predictions(model, dataset, device, max_images))
 
 
 def is_grasp_run(run: str | Path) -> bool:
@@ -129,12 +140,25 @@ def load_run(run: str | Path, checkpoint: str = "auto"):
     return model, ckpt
 
 
+PREDICT_KIND = "grasp-predictions"
+"""The outdir kind of ``clutterkit predict`` on a GR-ConvNet run."""
+PREDICT_OWNED = ("grasps.json", "metrics.json")
+"""What it writes."""
+
+
 def evaluate_run(run: str | Path, data: str | Path | None = None, split: str = "test",
-                 checkpoint: str = "auto", device: str = "cpu") -> dict:
+                 checkpoint: str = "auto", device: str = "cpu", max_images: int = 0,
+                 out: str | Path | None = None, overwrite: bool = False) -> dict:
     """Score a GR-ConvNet run on split ``split`` of ``data`` (default: the dataset it trained
-    on) with the rectangle metric (:func:`score_grasps`): ``{"rectangle_accuracy"`` (IoU >
-    0.25, angle < 30°), ``"grid"`` (the full grid, its ``instances`` left out), ``"run"``,
-    ``"data"``, ``"split"``, ``"step"}``."""
+    on; its first ``max_images`` images, 0: all) with the rectangle metric: ``{"rectangle_
+    accuracy"`` (IoU > 0.25, angle < 30°), ``"grid"`` (the full grid, its ``instances`` left
+    out), ``"run"``, ``"data"``, ``"split"``, ``"step"``, ``"images"}``. With ``out``
+    (``clutterkit predict R --out P`` on a GR-ConvNet run) it also writes, claimed through
+    :mod:`clutterkit.outdir` (kind ``grasp-predictions``), ``P/grasps.json`` (the
+    :func:`grasp_predictions`, the rectangle metric's input format) and ``P/metrics.json``
+    (this dict, with the per-instance records)."""
+    from clutterkit.evaluate.grasps import rectangle_metric_grid
+    from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
     from clutterkit.train.engine import resolve_device
     from clutterkit.train.grasp_data import GraspDataset
 
@@ -144,10 +168,25 @@ def evaluate_run(run: str | Path, data: str | Path | None = None, split: str = "
     dev = resolve_device(device)
     dataset = GraspDataset(root, split, input_kind=meta["input"],
                            width_scale=model.config.width_scale)
-    grid = score_grasps(model.to(dev), dataset, dev)
-    return {"rectangle_accuracy": accuracy_at(grid),
-            "grid": {k: v for k, v in grid.items() if k != "instances"},
-            "run": str(run), "data": str(root), "split": split, "step": int(ckpt["step"])}
+    if out is not None:
+        check_dir(Path(out), PREDICT_KIND, owned=PREDICT_OWNED, overwrite=overwrite,
+                  inputs=[run, root])
+    predictions, truth = grasp_predictions(model.to(dev), dataset, dev, max_images)
+    grid = rectangle_metric_grid(predictions, truth)
+    result = {"rectangle_accuracy": accuracy_at(grid),
+              "grid": {k: v for k, v in grid.items() if k != "instances"},
+              "run": str(run), "data": str(root), "split": split, "step": int(ckpt["step"]),
+              "images": len(dataset.images[: max_images or None])}
+    if out is not None:
+        claim = claim_dir(Path(out), PREDICT_KIND, owned=PREDICT_OWNED, overwrite=overwrite,
+                          inputs=[run, root])
+        try:
+            atomic_write_json(Path(out) / "grasps.json", predictions)
+            atomic_write_json(Path(out) / "metrics.json",
+                              {**result, "instances": grid["instances"]})
+        finally:
+            claim.release()
+    return result
 
 
 def train(*_args, **_kwargs):

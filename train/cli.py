@@ -168,8 +168,15 @@ def predict_command(
                             "split (AP per IoU 0.50:0.95 and per class) and the box AP."),
     quiet: bool = QUIET,
 ) -> None:
-    """Predict a split: COCO results.json, panoptic/ + panoptic.json, timing.json."""
+    """Predict a split: COCO results.json, panoptic/ + panoptic.json, timing.json. For a
+    GR-ConvNet run: grasps.json (top-1 rectangle per labelled instance) and metrics.json
+    (the rectangle metric)."""
+    from clutterkit.sim.grconv import is_grasp_run
     from clutterkit.train.predict import predict_run
+
+    if is_grasp_run(run):
+        _predict_grasps(run, data, split, out, checkpoint, device, num, overwrite)
+        return
 
     for flag, value in (("--score-threshold", score_threshold),
                         ("--panoptic-threshold", panoptic_threshold)):
@@ -195,6 +202,24 @@ def predict_command(
         if box["mAP"] is not None:
             typer.echo(f"bbox AP {box['mAP']:.4f}  AP50 {box['AP50']:.4f}  "
                        f"AP75 {box['AP75']:.4f}")
+
+
+def _predict_grasps(run: Path, data: Path | None, split: str, out: Path, checkpoint: str,
+                    device: str, num: int, overwrite: bool) -> None:
+    """``clutterkit predict`` of a GR-ConvNet run (:func:`clutterkit.sim.grconv.evaluate_run`)."""
+    from clutterkit.evaluate.grasps import grid_markdown
+    from clutterkit.sim.grconv import evaluate_run
+
+    if num < 0:
+        raise UserError(f"--num {num}: expected ≥ 0 (0 = the whole split)")
+    result = evaluate_run(run, data, split, checkpoint, device, max_images=num, out=out,
+                          overwrite=overwrite)
+    accuracy = result["rectangle_accuracy"]
+    text = "n/a (no labelled instance)" if accuracy is None else f"{accuracy:.1%}"
+    typer.echo(f"rectangle metric (IoU > 0.25, angle < 30°, top-1) on "
+               f"{result['grid']['num_instances']} labelled instances of {result['images']} "
+               f"{split} images: {text}; predictions: {out / 'grasps.json'}")
+    typer.echo(grid_markdown(result["grid"], reference=None))
 
 
 def register(app: typer.Typer) -> None:

@@ -126,6 +126,15 @@ def test_the_engine_trains_grconvnet_and_scores_it(grasp_set, tmp_path, kind):
     assert scored["grid"]["num_instances"] == 2 and scored["step"] == 3
     assert scored["grid"]["num_predicted"] == 2  # one rectangle inside each mask
     assert 0.0 <= scored["rectangle_accuracy"] <= 1.0
+    if kind == "rgbd":  # the CLI: predict writes the predictions and the metric
+        result = CliRunner().invoke(app, ["predict", str(run), "--split", "test", "--out",
+                                          str(tmp_path / "P")])
+        assert result.exit_code == 0, result.output
+        assert "rectangle metric (IoU > 0.25, angle < 30°, top-1) on 2 labelled" in result.output
+        predictions = json.loads((tmp_path / "P" / "grasps.json").read_text())
+        assert len(predictions) == 2 and all(len(p["rect"]) == 5 for p in predictions)
+        metrics = json.loads((tmp_path / "P" / "metrics.json").read_text())
+        assert metrics["rectangle_accuracy"] == scored["rectangle_accuracy"]
 
 
 def test_an_exact_prediction_scores_one_and_a_collapsed_width_zero(grasp_set):
