@@ -89,7 +89,7 @@ DOMAIN_PRESETS = {
 }
 """(model, domain) → a domain's own preset, used when its file exists (else ``PRESETS``)."""
 
-STEPS = {"maskrcnn": 900, "yolact": 600, "adaptis": 300}
+STEPS = {"maskrcnn": 900, "yolact": 300, "adaptis": 300}
 """Model → default optimizer steps per row (≤ 10 min of training on 2 idle cores); the
 domain's preset's own ``max_steps`` when it has one (plants)."""
 
