@@ -208,7 +208,7 @@ def plan_reuse(ctx: Context, folder: Path,
     if not folder.is_dir():
         raise UserError(f"--reuse {folder}: no such folder")
     used_name = load_recipe(str(used_recipe_path(recipe.uses.recipe, ctx.recipe_file)))[0].name
-    theirs_ctx, done = read_experiment(folder)
+    theirs_ctx, _ = read_experiment(folder)
     if theirs_ctx.recipe.name != used_name:
         raise UserError(f"--reuse {folder}: an experiment of recipe {theirs_ctx.recipe.name!r}, "
                         f"not {used_name!r} (the recipe {recipe.name} uses)")
