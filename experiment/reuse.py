@@ -23,6 +23,12 @@ only Y has (a field removed since) is a difference.
 Y is only read: no claim, no lock, no marker, nothing written. A stage Y has not finished,
 or whose specification differs, is refused in one line naming the stage and the first
 differing key (:func:`plan_reuse`), before the run's own folder is touched.
+
+X keeps reading those stages from Y: ``X/experiment.json`` records Y (``reused``), and a
+later ``--resume`` of X (with or without ``--reuse``) checks Y again. Once Y is deleted or
+changed, that next run of X stops in one line naming Y; X's finished ``results.json`` and
+report stay as they were, but X cannot be continued or reported again without Y (copy the
+stages into X by running it afresh without ``--reuse``).
 """
 
 from __future__ import annotations
