@@ -36,6 +36,11 @@ uses:
 #       the 1-px stems and stem ends the generator draws there (at s = 0.15 it scales to
 #       1 px already; set anyway so both small scales run the same filters).
 #   paper (s = 1): the seed's values, no overrides. Both entries carry the same values.
+# Measured on GT masks (the cpu test set, 20 images at 256 px, 42 cuttings): rectangle metric
+# at (IoU 0.5, 30 deg) 12 % with the seed's values scaled alone, 40 % with these; the same
+# set drawn at 640 px gives 77 % with the seed's values. What is left at 256 px: grasps on
+# petioles and stem ends (1 px there, as thin as a stem) and 1-2 px offsets on rectangles
+# only 4 px high.
 grasps:
   - name: gt_masks
     data: plants_test
