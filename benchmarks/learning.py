@@ -43,6 +43,7 @@ import argparse
 import concurrent.futures
 import json
 import multiprocessing
+import os
 import resource
 import subprocess
 import sys
@@ -59,7 +60,6 @@ row's Mask R-CNN run can serve as ``sim grasp --detector``."""
 
 def ycb_root() -> Path | None:
     """The real YCB meshes (PyBullet layout) for the YCB domain, or None for the stand-ins."""
-    import os
     root = Path(os.environ.get("CLUTTERKIT_YCB_ROOT")
                 or REPO.parent / "shared" / "data" / "pybullet-object-models-ycb")
     return root if root.is_dir() else None
@@ -155,10 +155,14 @@ def _train(model: str, domain: str, data: Path, out: Path, sets: list[str],
 
 
 def row(model: str, domain: str, input_kind: str, data: str, work: str, steps: int,
-        seed: int, threads: int) -> dict:
-    """Train, predict and score one row (run in its own process); returns its figures."""
+        seed: int, threads: int, parent_pid: int) -> dict:
+    """Train, predict and score one row (run in its own process, which dies with the
+    benchmark's process ``parent_pid``); returns its figures."""
     import torch
 
+    from clutterkit.synth.runner import die_with_parent
+
+    die_with_parent(parent_pid)
     from clutterkit.dataset import Dataset
     from clutterkit.evaluate.panoptic import panoptic_quality
     from clutterkit.train.predict import predict_run
@@ -278,7 +282,7 @@ def main() -> None:
         steps = args.steps or default_steps(model, domain)
         with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
             r = pool.submit(row, model, domain, kind, str(datasets[domain]), str(args.work),
-                            steps, args.seed, args.threads).result()
+                            steps, args.seed, args.threads, os.getpid()).result()
         r["threads"], r["seed"] = args.threads, args.seed
         print(table_line(row_cells(r), False), flush=True)
         if args.json:
