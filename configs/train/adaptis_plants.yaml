@@ -5,7 +5,7 @@
 # crops") and validation / `clutterkit predict` whole 640x640 images (input_size 0).
 #   Stage 1:  clutterkit train adaptis --data D --out R1 --config configs/train/adaptis_plants.yaml
 #   Stage 2:  clutterkit train adaptis --data D --out R2 --config configs/train/adaptis_plants.yaml \
-#               --weights R1/checkpoints/last.pt --set model.stage=proposals --set max_steps=60
+#               --weights R1/checkpoints/last.pt --set model.stage=proposals --set max_steps=90
 optimizer: adamw
 lr: 0.001
 weight_decay: 0.0001
@@ -15,9 +15,11 @@ batch_size: 4
 augment: flip
 input_size: 0               # whole images at their stored size for validation and predict
 crop_size: 256              # native-scale training crops
-max_steps: 300
-val_every: 100
-ckpt_every: 100
+# 1.6 CPU-s per step at 1 thread (measured, data loading included): stage 1's 450 steps plus
+# stage 2's 90 (benchmarks/learning.py runs a fifth of them) ≈ 15 min at one thread.
+max_steps: 450
+val_every: 150
+ckpt_every: 150
 val_max_images: 10
 model:
   # ResNet-18 + FPN, features at stride 4 (masks upsampled to full size), not adaptis_tiny's

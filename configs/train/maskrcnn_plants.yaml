@@ -13,7 +13,9 @@ augment: flip
 lr: 0.02
 warmup_steps: 50
 schedule: cosine
-max_steps: 600
+# 1.9 CPU-s per step at 1 thread (measured, data loading included): 500 steps = 16 min at one
+# thread, ~11 min with benchmarks/learning.py's 2 threads + 2 loader workers on 2 idle cores.
+max_steps: 500
 log_every: 10
 val_every: 100
 ckpt_every: 100

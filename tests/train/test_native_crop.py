@@ -132,7 +132,7 @@ def test_crop_size_errors_are_one_line(plants):
         SegmentationDataset(plants, "train", crop_size=8)
 
 
-def _preset(name: str, tmp: Path, sets: list[str]):
+def _preset(name: str, sets: list[str]):
     from clutterkit.config import load_config
     from clutterkit.train.engine import train_config_class
 
@@ -151,7 +151,7 @@ def test_preset_trains_on_crops_and_predicts_whole_images(plants, tmp_path, name
     sets += {"maskrcnn": ["model.box_score_thresh=0.0"],
              "adaptis": ["model.thing_threshold=0.0", "model.max_iterations=3",
                          "model.min_area=1"]}[name]
-    cfg = _preset(name, tmp_path, sets)
+    cfg = _preset(name, sets)
     assert cfg.input_size == 0 and cfg.crop_size == 64  # whole images, native crops
     run = tmp_path / "run"
     summary = run_training(name, plants, run, cfg, progress=False)
@@ -173,7 +173,9 @@ def test_preset_trains_on_crops_and_predicts_whole_images(plants, tmp_path, name
     result = predict_run(run, plants, "test", out, checkpoint="last", device="cpu",
                          score_threshold=0.0, ap=True)
     assert result["images"] == 1 and result["metrics"]["segm"]["mAP"] is not None
-    for r in json.loads((out / "results.json").read_text()):
+    results = json.loads((out / "results.json").read_text())
+    assert results or name == "adaptis"  # Mask R-CNN at box_score_thresh 0 always detects
+    for r in results:
         assert r["segmentation"]["size"] == [HEIGHT, WIDTH]
     timing = json.loads((out / "timing.json").read_text())
     assert timing["input_size"] == 0
