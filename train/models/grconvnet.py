@@ -18,13 +18,16 @@ H, W (padded to multiples of 4, the maps cropped back).
 Loss (``map_loss``): ``all`` is the paper's — the mean smooth-L1 of each map over every
 pixel. With ``grasp``, the cos, sin and width terms are averaged over the pixels of the
 labelled grasp regions only (quality > 0 in the target), quality over every pixel. Why:
-with rectangles a few percent of the image, the paper's per-pixel mean is ≈ 98 % background
+with rectangles a few percent of the image, the paper's per-pixel mean is mostly background
 zeros, and smooth-L1 of errors below 1 is quadratic (gradient ∝ error), so the width head
-learns the background's 0 and the width read at the quality peak shrinks far below the
-labelled opening (the 8.3 % "collapsed width map" run: its rectangles were too narrow to
-reach IoU 0.25). ``width_scale``: the width target is the opening in pixels ÷ this,
-clipped to [0, 1] (the paper: 112 at a 224-px Cornell crop; a 320×240 sim camera sees a
-10 cm opening as ≈ 44 px, so 112 squeezes every target below 0.4).
+learns the background's 0. ``width_scale``: the width target is the opening in pixels ÷
+this, clipped to [0, 1] (the paper: 112 at a 224-px Cornell crop; the 320×240 sim camera sees
+the openings at a median 26 px, so 112 puts the targets near 0.23). Measured on a 131-image
+``synth ycb`` grasp set (isolated + piled, real meshes), 170 steps of the tiny preset at
+96-px crops: ``all`` with 112 predicts widths at a median 5 % of the labelled opening (the
+"collapsed width map") and scores 0 % / 4 % (test / val) on the rectangle metric; ``grasp``
+with 50 predicts a median 115 % and scores 9 % / 10 %, its misses then being where the
+quality peak lands (median 15 px from a labelled centre, against 9-px jaws) and the angle.
 """
 
 from __future__ import annotations
