@@ -58,6 +58,7 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/adaptis_infer.py --threads 1 --clock cpu
 	$(PY) benchmarks/evaluate.py --num 500 --size 256
 	$(PY) benchmarks/cip.py
+	$(PY) benchmarks/sim_trials.py
 
 cards: $(VENV)/.installed
 	rm -rf $(DEMO)/cards_plants
