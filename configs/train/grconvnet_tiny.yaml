@@ -15,7 +15,7 @@ schedule: cosine
 clip_grad_norm: 5.0
 augment: flip
 input: rgbd
-max_steps: 1000
+max_steps: 500           # about 1.1 s a step on one loaded core at 128 px: ~9 min
 log_every: 10
 val_every: 250
 ckpt_every: 250
