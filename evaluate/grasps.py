@@ -94,8 +94,10 @@ def ground_truth_rects(instances: dict, category_ids: Iterable[int] | None = Non
     """Ground-truth rectangles per annotation id from a COCO instances dict.
 
     For each annotation (of ``category_ids`` when given) whose ``grasp`` holds a ``rect``,
-    the list is ``[grasp["rect"], *annotation["grasp_alternatives"]]``; annotations without
-    a ground-truth grasp (``grasp`` null or absent) are left out, so they are not scored.
+    the list is ``[grasp["rect"], *annotation["grasp_alternatives"]]``; an annotation with a
+    ``grasps`` list instead (``synth ycb --set grasps.enabled=true``: simulated grasps,
+    best first) gives that list. Annotations with neither (``grasp`` null or absent, no or
+    empty ``grasps``) are left out, so they are not scored.
     """
     keep = None if category_ids is None else {int(c) for c in category_ids}
     rects: dict[int, list[list[float]]] = {}
@@ -103,10 +105,13 @@ def ground_truth_rects(instances: dict, category_ids: Iterable[int] | None = Non
         if keep is not None and int(ann["category_id"]) not in keep:
             continue
         grasp = ann.get("grasp")
-        if not isinstance(grasp, dict) or grasp.get("rect") is None:
+        if isinstance(grasp, dict) and grasp.get("rect") is not None:
+            options = [list(map(float, grasp["rect"]))]
+            options += [list(map(float, r)) for r in ann.get("grasp_alternatives") or [] if r]
+        elif ann.get("grasps"):
+            options = [list(map(float, r)) for r in ann["grasps"]]
+        else:
             continue
-        options = [list(map(float, grasp["rect"]))]
-        options += [list(map(float, r)) for r in ann.get("grasp_alternatives") or [] if r]
         rects[int(ann["id"])] = options
     return rects
 

@@ -161,48 +161,6 @@ def labels_command(
                f"{summary['labelled_objects']} visible objects in {num} scenes -> {out}")
 
 
-@sim_app.command("train-grasp")
-@handle_user_errors
-def train_grasp_command(
-    data: list[Path] = typer.Option(..., "--data", "-d", help="A sim labels folder; "
-                                    "repeatable."),
-    out: Path = options.out_option("Run folder to write (model.pt, metrics.json)."),
-    input_kind: str = typer.Option("rgbd", "--input", help="rgb, depth or rgbd."),
-    channels: int = typer.Option(16, "--channels", min=4, max=256, help="GR-ConvNet width C "
-                                 "(16: CPU preset, 32: the paper's)."),
-    epochs: int = typer.Option(30, "--epochs", min=1, max=10_000, help="Most epochs."),
-    minutes: float = typer.Option(8.0, "--minutes", min=0.0, help="Stop after the epoch "
-                                  "that passes this many minutes."),
-    crop: int = typer.Option(96, "--crop", min=0, max=4096, help="Training crop side in px "
-                             "around a labelled object (a multiple of 4; 0: whole images)."),
-    seed: int = options.SEED,
-    overwrite: bool = options.OVERWRITE,
-) -> None:
-    """Train GR-ConvNet on simulated grasp labels; report the rectangle metric on held-out
-    scenes (every 5th)."""
-    from clutterkit.outdir import claim_dir
-    from clutterkit.sim.grconv import INPUTS, train
-    from clutterkit.sim.grconv import KIND as RUN_KIND
-    from clutterkit.sim.grconv import OWNED as RUN_OWNED
-
-    if crop % 4:
-        raise UserError(f"--crop {crop}: must be a multiple of 4 (GR-ConvNet halves twice)")
-    if input_kind not in INPUTS:
-        raise UserError(f"--input {input_kind}: not one of {', '.join(INPUTS)}")
-    for root in data:
-        if not (root / "grasps.json").is_file():
-            raise UserError(f"--data {root}: not a sim labels folder (no grasps.json)")
-    claim = claim_dir(out, RUN_KIND, owned=RUN_OWNED, overwrite=overwrite, inputs=data,
-                      flag="--out")
-    try:
-        metrics = train(list(data), out, input_kind, channels, epochs, minutes, seed=seed,
-                        crop=crop, log=lambda line: typer.echo(line, err=True))
-    finally:
-        claim.release()
-    typer.echo(f"rectangle metric (IoU > 0.25, angle < 30°) on {metrics['test_scenes']} "
-               f"held-out scenes: {metrics['rectangle_accuracy']:.1%} -> {out}")
-
-
 def _mode(value: str) -> str:
     """``gt``, or the absolute path of a run folder (workers may run elsewhere)."""
     return value if value in MODES else str(Path(value).resolve())

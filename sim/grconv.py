@@ -29,10 +29,6 @@ from clutterkit.errors import UserError
 
 INPUTS = ("rgb", "depth", "rgbd")
 """Input kinds a simulated camera can feed (it has no F-RGBD image)."""
-KIND = "run"
-"""The outdir kind of a GR-ConvNet run folder (the engine's)."""
-OWNED = ("config.yaml", "run.json", "log.jsonl", "checkpoints")
-"""What a GR-ConvNet run folder holds (the engine's ``RUN_OWNED``)."""
 
 
 def predict_rects(outputs: dict[str, np.ndarray], mask: np.ndarray, depth: np.ndarray | None,
@@ -187,14 +183,6 @@ def evaluate_run(run: str | Path, data: str | Path | None = None, split: str = "
         finally:
             claim.release()
     return result
-
-
-def train(*_args, **_kwargs):
-    """Retired: GR-ConvNet trains on the shared engine. Raises the UserError that says so
-    (``sim train-grasp`` still imports this name)."""
-    raise UserError("sim train-grasp is retired: train GR-ConvNet with `clutterkit train "
-                    "grconvnet --data D --out R` on a dataset from `clutterkit synth ycb --set "
-                    "grasps.enabled=true`")
 
 
 class GRConvGrasper:

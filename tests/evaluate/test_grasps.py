@@ -81,6 +81,17 @@ def test_ground_truth_rects_join_main_rect_and_alternatives():
     assert ground_truth_rects(coco, category_ids=[3]) == {4: [[0, 0, 4, 10, 0]]}
 
 
+def test_ground_truth_rects_read_simulated_grasps_lists():
+    coco = _coco([
+        {"id": 1, "category_id": 1, "grasps": [[10, 20, 30, 9, 45.0], [11, 21, 28, 9, 50.0]]},
+        {"id": 2, "category_id": 1, "grasps": []},
+        {"id": 3, "category_id": 1, "grasp": {"rect": [1, 2, 3, 4, 5]},
+         "grasps": [[9, 9, 9, 9, 9]]},
+    ])
+    assert ground_truth_rects(coco) == {1: [[10, 20, 30, 9, 45.0], [11, 21, 28, 9, 50.0]],
+                                        3: [[1, 2, 3, 4, 5]]}
+
+
 def test_grid_counts_each_criterion():
     gt = {
         1: [[100, 100, 5, 10, 0]],
