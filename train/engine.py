@@ -139,6 +139,11 @@ class TrainConfig:
     input_size: int = field(default=448, metadata={"min": 0})
     """Square input side in pixels (thesis IMAGE_MIN/MAX_DIM 448, square); 0 = keep sizes.
     Grasp models: the side of the square training crop (validation sees whole images)."""
+    crop_size: int | None = field(default=None, metadata={"min": 16})
+    """Segmentation models: train on random ``crop_size``² windows of the stored pixels at
+    native scale (9 in 10 around an instance; cut instances clipped, remnants under 24 px
+    dropped: :func:`clutterkit.train.data.random_crop`); validation and ``predict`` still see
+    whole images (at their stored size with ``input_size`` 0). None = whole images."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """auto = CUDA when available, else CPU."""
     ddp_find_unused: bool = False
@@ -561,7 +566,8 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
                                                  "width_scale": train.width_scale}}
     else:
         train = SegmentationDataset(data, "train", input_kind=cfg.input,
-                                    input_size=cfg.input_size, augment=cfg.augment, seed=cfg.seed)
+                                    input_size=cfg.input_size, augment=cfg.augment, seed=cfg.seed,
+                                    crop_size=cfg.crop_size)
         train[0]  # the first image decodes: a broken dataset fails before --out is touched
         val = validation_set(data, cfg)
         skipped = {"train": sum(skipped_annotations(train).values()),
@@ -576,7 +582,7 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
         claim = _claim_run(out, data, resume=resume, overwrite=overwrite)
         meta = {"model_name": model_name, "data": str(Path(data).resolve()),
                 "num_classes": num_classes, "in_channels": train.channels,
-                "input": cfg.input, "input_size": cfg.input_size,
+                "input": cfg.input, "input_size": cfg.input_size, "crop_size": cfg.crop_size,
                 "input_spec": train.input_spec.to_dict(), "categories": categories,
                 "label_to_category": {str(k): v for k, v in label_to_category.items()},
                 "world_size": info.world_size, **task_meta}
