@@ -145,12 +145,12 @@ class RunDetector:
         import torch
 
         from clutterkit.train.data import to_tensor
-        from clutterkit.train.predict import _to_numpy_detections
+        from clutterkit.train.predict import to_numpy_detections
 
         array = self.model_input(color, depth)
         with torch.no_grad():
             output = self.model([to_tensor(array)])[0]
-        dets = _to_numpy_detections(output, color.shape[:2], array.shape[:2],
+        dets = to_numpy_detections(output, color.shape[:2], array.shape[:2],
                                     self.label_to_category)
         return [Detection(self.names[int(c)], float(s), m, b) for b, s, c, m in
                 zip(dets["boxes"], dets["scores"], dets["category_ids"], dets["masks"],

@@ -54,7 +54,7 @@ PREDICTIONS_OWNED = ("results.json", "panoptic", "panoptic.json", "timing.json",
 """What ``clutterkit predict`` writes in its folder (``--overwrite`` deletes these only)."""
 
 
-def _to_numpy_detections(output: dict, orig_hw: tuple[int, int], input_hw: tuple[int, int],
+def to_numpy_detections(output: dict, orig_hw: tuple[int, int], input_hw: tuple[int, int],
                          label_to_category: dict[int, int]) -> dict:
     """One model output (input pixels) → numpy arrays in stored-image pixels.
 
@@ -93,7 +93,7 @@ def iter_predictions(model: nn.Module, dataset, device: torch.device, *,
     """Run ``model`` (eval mode, batch 1) over a SegmentationDataset.
 
     Yields ``(image_record, detections, milliseconds)`` per image: detections as in
-    :func:`_to_numpy_detections` restricted to scores ≥ ``score_threshold``; milliseconds of
+    :func:`to_numpy_detections` restricted to scores ≥ ``score_threshold``; milliseconds of
     copy + forward + post-processing (CUDA synchronised). ``warmup`` untimed forwards on the
     first image come first.
     """
@@ -111,7 +111,7 @@ def iter_predictions(model: nn.Module, dataset, device: torch.device, *,
         start = time.perf_counter()
         with autocast:
             output = model([image.to(device, non_blocking=True)])[0]
-        dets = _to_numpy_detections(output, (record["height"], record["width"]),
+        dets = to_numpy_detections(output, (record["height"], record["width"]),
                                     tuple(image.shape[-2:]), dataset.label_to_category)
         if device.type == "cuda":
             torch.cuda.synchronize(device)
