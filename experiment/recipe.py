@@ -121,6 +121,9 @@ class ArmScale:
     """Training steps (``max_steps``)."""
     overrides: list[str] = field(default_factory=list)
     """``key=value`` training overrides for this scale (after the arm's own)."""
+    preset: str | None = None
+    """This scale's training config YAML in place of the arm's ``preset`` (e.g. the plant
+    presets that train at native resolution at the cpu scale only); None = the arm's."""
 
 
 @dataclass
@@ -477,10 +480,13 @@ def _expand_uses(tree: dict, path: Path, seen: tuple[Path, ...] = ()) -> dict:
              for kind, names in wanted.items()}
     for kind, key in (("datasets", "config"), ("arms", "preset")):
         for item in taken[kind]:
-            value = item.get(key)
-            if isinstance(value, str) and not Path(value).is_absolute() \
-                    and (used_file.parent / value).is_file():
-                item[key] = str((used_file.parent / value).resolve())
+            holders = [item] + [item[scale] for scale in ("smoke", "cpu", "paper")
+                                if kind == "arms" and isinstance(item.get(scale), dict)]
+            for holder in holders:
+                value = holder.get(key)
+                if isinstance(value, str) and not Path(value).is_absolute() \
+                        and (used_file.parent / value).is_file():
+                    holder[key] = str((used_file.parent / value).resolve())
     return {**tree, "datasets": taken["datasets"] + list(tree.get("datasets") or []),
             "arms": taken["arms"] + list(tree.get("arms") or [])}
 

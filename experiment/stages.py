@@ -134,14 +134,14 @@ def _dataset_stage(spec: DatasetSpec) -> Stage:
 
 
 def train_config(ctx: Context, arm: ArmSpec):
-    """The resolved TrainConfig of ``arm`` at the context's scale (preset ← overrides ←
-    scale overrides ← steps, input, device)."""
+    """The resolved TrainConfig of ``arm`` at the context's scale (the scale's preset, else
+    the arm's ← overrides ← scale overrides ← steps, input, device)."""
     from clutterkit.config import build, load_config, to_dict
     from clutterkit.train.engine import train_config_class
 
     scale = getattr(arm, ctx.scale)
     cls = train_config_class(arm.model)
-    cfg = load_config(cls, resolve_file(arm.preset, ctx.recipe_file),
+    cfg = load_config(cls, resolve_file(scale.preset or arm.preset, ctx.recipe_file),
                       [*arm.overrides, *scale.overrides])
     cfg = build(cls, {**to_dict(cfg), "max_steps": scale.steps, "input": arm.input,
                       "device": ctx.device})

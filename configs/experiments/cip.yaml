@@ -16,7 +16,7 @@ summary: >-
   experiment; with --reuse they are read from a finished occlusion run.
 scale_notes:
   smoke: "Smoke scale: the occlusion recipe's smoke datasets and AdaptIS arms (96 px, a few images, 2 steps); the numbers only prove the pipeline runs (CIP's rectangles are 1.5 px high at 96 px)."
-  cpu: "CPU scale: the occlusion recipe's cpu datasets and AdaptIS arms (see the size table below; 256 px); CIP itself takes milliseconds per image. With --reuse they come from an occlusion run and cost nothing here."
+  cpu: "CPU scale: the occlusion recipe's cpu datasets and AdaptIS arms (see the size table below; 640 px, the seed's size, so CIP keeps the seed's settings); CIP itself takes milliseconds per image. With --reuse they come from an occlusion run and cost nothing here."
   paper: "Paper scale: the occlusion recipe's paper scale (about 1-2 GPU days for AdaptIS, an estimate); CIP runs on the CPU (the seed: 15 ms per image on a Xeon Silver 4216)."
 uses:
   recipe: occlusion
@@ -35,24 +35,24 @@ uses:
 #   smoothing_kernel_px = 1: the seed's 5-px median scales to 3 px at s = 0.4, which erases
 #       the 1-px stems and stem ends the generator draws there (at s = 0.15 it scales to
 #       1 px already; set anyway so both small scales run the same filters).
-#   paper (s = 1): the seed's values, no overrides. Both entries carry the same values.
-# Measured on GT masks (the cpu test set, 20 images at 256 px, 42 cuttings): rectangle metric
-# at (IoU 0.5, 30 deg) 12 % with the seed's values scaled alone, 40 % with these; the same
-# set drawn at 640 px gives 77 % with the seed's values. What is left at 256 px: grasps on
-# petioles and stem ends (1 px there, as thin as a stem) and 1-2 px offsets on rectangles
-# only 4 px high.
+#   cpu and paper (s = 1, 640 px images): the seed's values, no overrides.
+# Measured on GT masks (a 20-image test set at 256 px, 42 cuttings, when the cpu scale was
+# 256 px): rectangle metric at (IoU 0.5, 30 deg) 12 % with the seed's values scaled alone, 40 %
+# with max 10 / opening 28 / leaf 12 / smoothing 1; the same set drawn at 640 px gives 77 %
+# with the seed's values. What is left at 256 px: grasps on petioles and stem ends (1 px
+# there, as thin as a stem) and 1-2 px offsets on rectangles only 4 px high.
 grasps:
   - name: gt_masks
     data: plants_test
     masks: gt
     smoke: {overrides: ["stem_width_range_px=[2,20]", gripper_opening_px=57, leaf_kernel_px=22, smoothing_kernel_px=1]}
-    cpu: {overrides: ["stem_width_range_px=[2,10]", gripper_opening_px=28, leaf_kernel_px=12, smoothing_kernel_px=1]}
+    cpu: {overrides: []}
     paper: {overrides: []}
   - name: predicted_masks
     data: plants_test
     masks: AdaptIS
     smoke: {overrides: ["stem_width_range_px=[2,20]", gripper_opening_px=57, leaf_kernel_px=22, smoothing_kernel_px=1]}
-    cpu: {overrides: ["stem_width_range_px=[2,10]", gripper_opening_px=28, leaf_kernel_px=12, smoothing_kernel_px=1]}
+    cpu: {overrides: []}
     paper: {overrides: []}
 claims:
   - id: rectangle_metric_gt_masks

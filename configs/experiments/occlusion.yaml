@@ -12,21 +12,21 @@ summary: >-
   (the seed's 50/50 test split) and scored with PQ/SQ/RQ per class and occlusion level.
 scale_notes:
   smoke: "Smoke scale: 96x96 px composites, 3 training and 2 test images, 2 steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: 120 composites at 256x256 (108 train, 12 val; the seed's 640 px scaled down) and a test set of 20 images (10 normal, 10 complex); AdaptIS tiny (U-Net width 16, 128 px, batch 4) 200 + 40 steps, Mask R-CNN tiny (ResNet-18, 256 px, batch 2) 200 steps, from random weights; sized for about 15 min on 2 idle cores. Far from the seed's schedule: expect low PQ."
+  cpu: "CPU scale: 120 composites at the seed's 640x640 (108 train, 12 val) and a test set of 20 images (10 normal, 10 complex); the plant presets that train at native resolution (random 256/384 px crops, whole 640 px images at inference): AdaptIS-like on ResNet-18 FPN (configs/train/adaptis_plants.yaml) 450 + 90 steps, Mask R-CNN (configs/train/maskrcnn_plants.yaml) 500 steps, from random weights; about 30 min on 2 idle cores. Far from the seed's schedule (230 epochs on 5500 images): expect low PQ."
   paper: "Paper scale: 5500 training composites at 640x640 and a 100-image test set (50 normal, 50 complex, as the seed), AdaptIS ResNet-50 150000 + 10000 steps at batch 8 (the seed's 230 + 15 epochs), Mask R-CNN ResNet-50 40000 steps; expected about 1-2 GPU days for AdaptIS and 6 GPU hours for Mask R-CNN on one A100/H100-class GPU (an estimate, not measured)."
 datasets:
   - name: plants
     generator: plants
     seed: 0
     smoke: {num: 4, overrides: ["size=[96,96]", "instances=[2,3]", "splits=[3,1,0]"]}
-    cpu: {num: 120, overrides: ["size=[256,256]", "splits=[9,1,0]"]}
+    cpu: {num: 120, overrides: ["splits=[9,1,0]"]}
     paper: {num: 5500, overrides: ["splits=[10,1,0]"]}
   - name: plants_test
     generator: plants
     seed: 1
     overrides: [complex_fraction=0.5, "splits=[0,0,1]"]
     smoke: {num: 2, overrides: ["size=[96,96]", "instances=[2,3]"]}
-    cpu: {num: 20, overrides: ["size=[256,256]"]}
+    cpu: {num: 20}
     paper: {num: 100}
 arms:
   - name: AdaptIS-stage1
@@ -35,7 +35,7 @@ arms:
     preset: configs/train/adaptis_tiny.yaml
     evaluate: false
     smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
-    cpu: {steps: 200, overrides: [workers=1, val_every=0]}
+    cpu: {preset: configs/train/adaptis_plants.yaml, steps: 450, overrides: [workers=1, val_every=0]}
     paper: {steps: 150000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
   - name: AdaptIS
     model: adaptis
@@ -45,7 +45,7 @@ arms:
     weights_from: AdaptIS-stage1
     overrides: [model.stage=proposals]
     smoke: {steps: 2, overrides: [input_size=64, model.norm_radius=21.0, model.points_per_image=4, workers=0, val_every=0, warmup_steps=1, batch_size=1]}
-    cpu: {steps: 40, overrides: [workers=1, val_every=0, warmup_steps=10]}
+    cpu: {preset: configs/train/adaptis_plants.yaml, steps: 90, overrides: [workers=1, val_every=0, warmup_steps=10]}
     paper: {steps: 10000, overrides: [model.backbone=resnet50, input_size=640, model.norm_radius=210.0, batch_size=8, lr=0.0005, optimizer=adamw]}
   - name: MaskRCNN
     model: maskrcnn
@@ -53,7 +53,7 @@ arms:
     test: plants_test
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
-    cpu: {steps: 200, overrides: [workers=1, val_every=0]}
+    cpu: {preset: configs/train/maskrcnn_plants.yaml, steps: 500, overrides: [workers=1, val_every=0]}
     paper: {steps: 40000, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
 claims:
   - id: pq_complex_close_to_normal

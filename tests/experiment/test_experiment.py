@@ -389,6 +389,20 @@ def test_every_scale_of_a_builtin_recipe_resolves(name, tmp_path):
             cip_config(ctx, grasps).check()
 
 
+def test_a_scale_preset_replaces_the_arms_preset_at_that_scale_only(tmp_path):
+    """occlusion's cpu arms train with the native-resolution plant presets; smoke keeps the
+    arm's own tiny preset (and cip, which takes those arms, follows)."""
+    from clutterkit.experiment.stages import Context, train_config
+
+    for name in ("occlusion", "cip"):
+        recipe, path = load_recipe(name)
+        arm = next(a for a in recipe.arms if a.name == "AdaptIS-stage1")
+        cpu = train_config(Context(recipe, path, tmp_path, "cpu"), arm)
+        smoke = train_config(Context(recipe, path, tmp_path, "smoke"), arm)
+        assert (cpu.crop_size, cpu.input_size, cpu.model.backbone) == (256, 0, "resnet18")
+        assert (smoke.crop_size, smoke.model.backbone) == (None, "unet")
+
+
 def _target(mean_050=None, pq_normal=None, pq_complex=None):
     from clutterkit.experiment.metrics import Target
 
