@@ -56,6 +56,7 @@ from clutterkit.sim.labels import (
     execute_grasp,
     grasp_candidates,
     label_grasps,
+    pixel_points,
 )
 from clutterkit.sim.world import GraspWorld, WorldConfig
 
@@ -183,15 +184,9 @@ def visibility(seen: Seen, k: int) -> float:
 def mask_points(world: GraspWorld, seen: Seen, mask: np.ndarray, count: int,
                 rng: np.random.Generator) -> np.ndarray:
     """World x, y (P, 2) of up to ``count`` pixels of ``mask`` (H, W bool; drawn from
-    ``rng``), back-projected with the depth image."""
-    v, u = np.nonzero(mask)
-    if len(u) > count:
-        pick = np.sort(rng.choice(len(u), count, replace=False))
-        u, v = u[pick], v[pick]
-    d = seen.depth[v, u].astype(float)
-    K, pose = world.K, world.cam_to_world
-    cam = np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], 1)
-    return (cam @ pose[:3, :3].T + pose[:3, 3])[:, :2]
+    ``rng``), back-projected with the depth image through ``world``'s camera
+    (:func:`clutterkit.sim.labels.pixel_points`)."""
+    return pixel_points(mask, seen.depth, world.K, world.cam_to_world, count, rng)
 
 
 def load_grasper(run: str):
