@@ -244,6 +244,16 @@ def keep_freed_memory() -> None:
     libc.mallopt(m_trim_threshold, 256 << 20)
 
 
+def _start_method() -> str:
+    """The worker pool's start method: ``fork`` on POSIX, except in a process where Ray is
+    initialised (its gRPC threads do not survive a fork: a forked child crashed while
+    collecting garbage), and ``spawn`` elsewhere."""
+    ray = sys.modules.get("ray")
+    if os.name != "posix" or (ray is not None and ray.is_initialized()):
+        return "spawn"
+    return "fork"
+
+
 def die_with_parent(parent_pid: int) -> None:
     """Make this (worker) process exit when ``parent_pid``, its parent, is gone.
 
@@ -394,7 +404,7 @@ def _generate(generator: Generator, options: RunOptions, out: Path, *, claim_sta
             results = map(_generate_one, todo)
             _consume(results, bar, flagged, on_progress)
         else:
-            context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+            context = multiprocessing.get_context(_start_method())
             with ProcessPoolExecutor(options.workers, mp_context=context,
                                      initializer=_init_pool_worker,
                                      initargs=(os.getpid(), generator, out, options.seed,
