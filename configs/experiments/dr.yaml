@@ -18,7 +18,7 @@ summary: >-
 detection_confidence: 0.8
 scale_notes:
   smoke: "Smoke scale: 96x72 px, 3 training images per set, 2 test images, 2 steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: 160 training images per set (10 per object) at 320x240, 48 test images (3 per object), Mask R-CNN tiny (ResNet-18, 256 px) 300 steps each from random weights; sized for about 25 min on 2 idle cores (not measured)."
+  cpu: "CPU scale: 160 training images per set (10 per object) at 320x240, 48 test images (3 per object), Mask R-CNN tiny (ResNet-18, 256 px) 900 steps each from random weights (the learning benchmark's Mask R-CNN schedule); sized for about 20 min on 2 idle cores. (The first cpu scale trained 300 steps: neither model was usable.)"
   paper: "Paper scale: 1600 training images per set (100 per object, the thesis's), the 208-image test (16 objects x 13 instances), Mask R-CNN ResNet-50 at 448 px with the thesis's Appendix A.1 settings, 20000 steps each; expected about 3 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
 datasets:
   - name: standard
@@ -52,7 +52,7 @@ arms:
     test: heldout_test
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
-    cpu: {steps: 300, overrides: [workers=1, val_every=0]}
+    cpu: {steps: 900, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=448, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4, augment=thesis]}
   - name: DomainRandomized
     model: maskrcnn
@@ -60,7 +60,7 @@ arms:
     test: heldout_test
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
-    cpu: {steps: 300, overrides: [workers=1, val_every=0]}
+    cpu: {steps: 900, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=448, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4, augment=thesis]}
 claims:
   - id: dr_beats_standard

@@ -11,7 +11,7 @@ summary: >-
   predicted masks (Table 3, Figs 11-12).
 scale_notes:
   smoke: "Smoke scale: 96x72 px, 4 images, 2-3 training steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: 160 images at 320x240 (128/16/16), YOLACT++ tiny (ResNet-18, 320 px) and Mask R-CNN tiny (ResNet-18, 256 px), 300 steps each at batch 4/2, from random weights; sized for about 25 min on 2 idle cores (not measured)."
+  cpu: "CPU scale: 120 piles of 1-12 cucumbers at the seed's 640x480 (96/12/12), YOLACT++ tiny (ResNet-18, 320 px) 300 steps at batch 4 and Mask R-CNN tiny (ResNet-18, 256 px) 600 steps at batch 2, from random weights; sized for about 30 min on 2 idle cores. (The first cpu scale, 160 piles of 1-50 at 320x240 and 300 steps, trained models that found almost nothing: mask AP50 <= 0.03.)"
   paper: "Paper scale: 600 images at 640x480 (8:1:1, as the seed), YOLACT++ ResNet-50 at 550 px and Mask R-CNN ResNet-50 at 640 px with the seed's anchors, 20000 steps each; expected about 3-4 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
 datasets:
   - name: cucumbers
@@ -22,8 +22,8 @@ datasets:
       overrides: [camera.width=96, camera.height=72, camera.fx=92.25, camera.fy=92.25,
                   pile.min=3, pile.max=4, physics.max_settle_steps=600, "splits=[2,1,1]"]
     cpu:
-      num: 160
-      overrides: [camera.width=320, camera.height=240, camera.fx=307.5, camera.fy=307.5]
+      num: 120
+      overrides: [pile.max=12]
     paper:
       num: 600
 arms:
@@ -49,7 +49,7 @@ arms:
     input: fused
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
-    cpu: {steps: 300, overrides: [workers=1, val_every=0]}
+    cpu: {steps: 600, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, "model.anchor_sizes=[48,96,192,384,768]", "model.aspect_ratios=[0.333,0.5,1.0,2.0,3.0]", model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
   - name: MRGB
     model: maskrcnn
@@ -57,7 +57,7 @@ arms:
     input: rgb
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
-    cpu: {steps: 300, overrides: [workers=1, val_every=0]}
+    cpu: {steps: 600, overrides: [workers=1, val_every=0]}
     paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, "model.anchor_sizes=[48,96,192,384,768]", "model.aspect_ratios=[0.333,0.5,1.0,2.0,3.0]", model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
 claims:
   - id: frgbd_beats_rgb_yolact
