@@ -122,45 +122,6 @@ def run_grasp(out: Path, scenarios: list[str], trials: int, detector: str, grasp
     return metrics
 
 
-@sim_app.command("labels")
-@handle_user_errors
-def labels_command(
-    out: Path = options.out_option("Folder to write (scenes, grasps.json, labels.json)."),
-    scenario: str = typer.Option("isolated", "--scenario", "-s", help="isolated, packed, "
-                                 "piled or cluttered."),
-    num: int = options.num_option(20, "Number of scenes."),
-    tests: int = typer.Option(6, "--tests", min=1, max=1000, help="Most candidates tested "
-                              "per object (best antipodal score first)."),
-    objects: Path = OBJECTS,
-    seed: int = options.SEED,
-    workers: int = options.WORKERS,
-    overwrite: bool = options.OVERWRITE,
-) -> None:
-    """Grasp labels from simulation: every visible object's antipodal grasps, tested by
-    close, lift and shake, as grasp rectangles (see clutterkit.sim.dataset)."""
-    from clutterkit.outdir import claim_dir
-    from clutterkit.sim.dataset import KIND as LABELS_KIND
-    from clutterkit.sim.dataset import OWNED as LABELS_OWNED
-    from clutterkit.sim.dataset import write_labels
-
-    _check_scenarios([scenario])
-    _check_objects(objects)
-    claim = claim_dir(out, LABELS_KIND, owned=LABELS_OWNED, overwrite=overwrite)
-    try:
-        from dataclasses import replace
-
-        from clutterkit.sim.trial import TrialConfig
-
-        base = TrialConfig()
-        config = replace(base, labels=replace(base.labels, tests=tests))
-        summary = write_labels(out, scenario, num, seed, str(objects) if objects else None,
-                               workers, config)
-    finally:
-        claim.release()
-    typer.echo(f"{summary['rects']} grasp rectangles on {summary['objects_with_grasps']} of "
-               f"{summary['labelled_objects']} visible objects in {num} scenes -> {out}")
-
-
 def _mode(value: str) -> str:
     """``gt``, or the absolute path of a run folder (workers may run elsewhere)."""
     return value if value in MODES else str(Path(value).resolve())

@@ -1,136 +1,153 @@
-"""Grasp labels from simulation: scenes of the §4.4 scenarios, every visible object's
-antipodal candidates tested in pybullet (close, lift, shake), the successful ones written
-as grasp rectangles.
+"""The grasping world's own camera frames as a clutterkit dataset: ``clutterkit synth sim``.
 
-``clutterkit sim labels --scenario piled --num N --out D`` writes (``D`` claimed through
-:mod:`clutterkit.outdir`, kind ``sim-labels``):
+The sim's detector and grasper should learn from what the sim's camera sees: its table,
+trays, light and camera (:class:`~clutterkit.sim.world.GraspWorld`), not the YCB
+generator's randomised scenes (a Mask R-CNN trained on those found nothing in the sim's
+frames). This generator builds the §4.4 scenarios exactly as a trial does
+(:meth:`GraspWorld.build`), renders the overhead camera and writes the standard dataset
+(COCO instances + panoptic + manifest + card, through :mod:`clutterkit.synth.runner`: workers,
+shards, ``--resume``, Ray) with the YCB generator's annotation fields
+(:func:`clutterkit.synth.ycb.scene_sample`) and, with ``grasps.enabled`` (on by default),
+every visible object's simulated grasp rectangles (:func:`clutterkit.synth.ycb.add_scene_grasps`:
+close, lift, shake in pybullet). So one folder trains both ``clutterkit train maskrcnn`` (the
+``sim grasp --detector``) and ``clutterkit train grconvnet`` (the ``--grasper``).
 
-- ``scenes/000000.npz``: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres along the
-  optical axis (0: no hit), ``ids`` (H, W) int32 (0 background, k + 1 object k), ``K``
-  (3, 3) and ``cam_to_world`` (4, 4) float64 (OpenCV camera frame);
-- ``grasps.json``: one entry per labelled object: ``{"image_id": i, "annotation_id":
-  1000·i + k + 1, "object": name, "category_id": Table 4.1 id, "bbox": [x, y, w, h]
-  (visible mask, px), "visible_pixels": n, "rects": [[cx, cy, w, h, theta_deg], ...]
-  (successful grasps, best candidate first, :mod:`clutterkit.sim.rects`' convention)}``;
-  objects with no successful grasp have ``"rects": []``;
-- ``labels.json``: the scenario, seed, counts and label settings.
+Per image (``default_rng([seed, i])``, the runner's): the plan gives the scenario (exact
+shares of ``scenarios``, a permutation of the plan stream) and the target (each scenario's
+:data:`~clutterkit.sim.world.TARGETS` in turn); the world draws which other objects and their
+placements; the grasp tests draw their sample points from a stream seeded by the image rng's
+next draw. Trials (``sim grasp``) seed from ``default_rng([seed, scenario, i])``, so a trial
+never replays a training scene.
 
-Scene ``i`` uses ``default_rng([seed, 1000 + SCENARIOS.index(scenario), i])``; targets
-cycle over :data:`~clutterkit.sim.world.TARGETS`. GR-ConvNet's maps come on demand from
-:func:`clutterkit.sim.rects.grasp_maps`.
+Coordinates as :mod:`clutterkit.synth.ycb`: world = table frame (z up, metres), camera =
+OpenCV frame looking straight down (:class:`~clutterkit.sim.world.WorldConfig`: 320×240,
+f 307.5 px by default); depth uint16 mm along the optical axis.
 """
 
 from __future__ import annotations
 
-import io
-import json
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from clutterkit.sim.batch import init_worker, worker_world
-from clutterkit.sim.labels import object_grasps
-from clutterkit.sim.rects import grasp_rect, rect_record
-from clutterkit.sim.trial import TrialConfig, detect, mask_points
-from clutterkit.sim.world import SCENARIOS, TARGETS, GraspWorld
-from clutterkit.synth.ycb_objects import BY_NAME
+from clutterkit.config import load_config
+from clutterkit.dataset import Sample
+from clutterkit.errors import UserError
+from clutterkit.rng import assign_exact
+from clutterkit.sim.world import SCENARIOS, TARGETS, GraspWorld, WorldConfig, make_renderer
+from clutterkit.synth.ycb import add_scene_grasps, scene_sample
+from clutterkit.synth.ycb_config import GraspsConfig
+from clutterkit.synth.ycb_meshes import describe_models, load_models
+from clutterkit.synth.ycb_objects import OBJECT_NAMES, categories
 
-KIND = "sim-labels"
-OWNED = ("scenes", "grasps.json", "labels.json")
-
-
-@dataclass(frozen=True)
-class SceneJob:
-    """One labelled scene: ``scenario``, ``index``, ``seed``."""
-
-    scenario: str
-    index: int
-    seed: int
+__all__ = ["SimScenesConfig", "SimScenesGenerator", "build_generator"]
 
 
-def label_scene(world: GraspWorld, config: TrialConfig, job: SceneJob) -> tuple[dict, list[dict]]:
-    """Build ``job``'s scene in the empty ``world`` and label it: (arrays for the npz, the
-    ``grasps.json`` entries). Up to ``config.labels.tests`` candidates are tested per
-    object."""
-    rng = np.random.default_rng([job.seed, 1000 + SCENARIOS.index(job.scenario), job.index])
-    targets = TARGETS[job.scenario]
-    world.build(job.scenario, targets[job.index % len(targets)], rng)
-    seen = detect(world, config)
-    result = world.render()
-    arrays = {"rgb": result.color, "depth": result.depth, "ids": result.instance_ids,
-              "K": world.K, "cam_to_world": world.cam_to_world}
-    entries = []
-    for k, name in enumerate(world.names):
-        if seen.pixels[k] == 0:
-            continue
-        handle = world.handles[k]
-        pts = mask_points(world, seen, k, config.labels.samples, rng)
-        _, labels = object_grasps(world.client, handle, world.body(name),
-                                  world.physics.pose(handle), pts, world.com(k),
-                                  world.physics.shapes, config.gripper, config.labels)
-        v, u = np.nonzero(seen.visible[k])
-        entries.append({
-            "image_id": job.index, "annotation_id": 1000 * job.index + k + 1, "object": name,
-            "category_id": BY_NAME[name].id,
-            "bbox": [int(u.min()), int(v.min()), int(u.max() - u.min() + 1),
-                     int(v.max() - v.min() + 1)],
-            "visible_pixels": int(seen.pixels[k]),
-            "rects": [rect_record(grasp_rect(g, world.K, world.cam_to_world,
-                                             config.gripper.finger_width)) for g in labels]})
-    return arrays, entries
+@dataclass
+class SimGraspsConfig(GraspsConfig):
+    """:class:`~clutterkit.synth.ycb_config.GraspsConfig`, on by default here."""
+
+    enabled: bool = True
+    """Run the grasp tests (seconds per image) and write ``grasps`` in every annotation."""
 
 
-def _run(job: SceneJob) -> tuple[bytes, list[dict]]:
-    world, cfg = worker_world()
-    try:
-        arrays, entries = label_scene(world, cfg, job)
-    finally:
-        world.close()
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
-    return buffer.getvalue(), entries
+@dataclass
+class SimScenesConfig:
+    """``clutterkit synth sim``: frames of the grasping world's §4.4 scenarios."""
+
+    scenarios: list[str] = field(default_factory=lambda: list(SCENARIOS))
+    """Scenarios to build, in equal shares over the images (isolated, packed, piled, cluttered)."""
+    objects_root: str | None = None
+    """Folder of real YCB object models (as ``sim grasp --objects``); null: the stand-ins."""
+    world: WorldConfig = field(default_factory=WorldConfig)
+    """Table, trays and camera: keep them as ``sim grasp``'s (the defaults) for its detector."""
+    grasps: SimGraspsConfig = field(default_factory=SimGraspsConfig)
+    """Grasp labels from simulated trials (on by default; seconds per image)."""
+    splits: tuple[float, float, float] = (8.0, 1.0, 1.0)
+    """train:val:test ratios."""
+
+    def check(self) -> None:
+        if not self.scenarios:
+            raise UserError("scenarios: empty; name at least one of " + ", ".join(SCENARIOS))
+        unknown = [s for s in self.scenarios if s not in SCENARIOS]
+        if unknown:
+            raise UserError(f"scenarios: unknown {unknown}; valid: {', '.join(SCENARIOS)}")
+        if len(set(self.scenarios)) != len(self.scenarios):
+            raise UserError("scenarios: a scenario is listed twice")
 
 
-def write_labels(out: Path, scenario: str, num: int, seed: int, objects_root: str | None,
-                 workers: int, config: TrialConfig | None = None) -> dict:
-    """Label ``num`` scenes of ``scenario`` into the claimed folder ``out`` (module doc);
-    returns the ``labels.json`` summary."""
-    import multiprocessing
+class SimScenesGenerator:
+    """The runner's generator for frames of the grasping world (module doc)."""
 
-    from clutterkit.outdir import atomic_write_bytes, atomic_write_json
-    cfg = config or TrialConfig()
-    jobs = [SceneJob(scenario, i, seed) for i in range(num)]
-    entries: list[dict] = []
+    name = "sim"
 
-    def keep(job: SceneJob, payload: bytes, found: list[dict]) -> None:
-        atomic_write_bytes(out / "scenes" / f"{job.index:06d}.npz", payload)
-        entries.extend(found)
+    def __init__(self, config: SimScenesConfig):
+        self.config = config
+        self._models = None
+        self._shapes = None
+        self._renderer = None
 
-    if workers <= 1 or num <= 1:
-        init_worker(cfg, objects_root)
-        for job in jobs:
-            keep(job, *_run(job))
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(min(workers, num), initializer=init_worker,
-                      initargs=(cfg, objects_root)) as pool:
-            for job, (payload, found) in zip(jobs, pool.imap(_run, jobs), strict=True):
-                keep(job, payload, found)
-    atomic_write_json(out / "grasps.json", entries)
-    summary = {"scenario": scenario, "num_scenes": num, "seed": seed,
-               "objects": objects_root or "stand-ins", "labelled_objects": len(entries),
-               "objects_with_grasps": sum(1 for e in entries if e["rects"]),
-               "rects": sum(len(e["rects"]) for e in entries),
-               "tests_per_object": cfg.labels.tests, "image_size": [cfg.world.camera.width,
-                                                                    cfg.world.camera.height]}
-    atomic_write_json(out / "labels.json", summary)
-    return summary
+    # -- runner protocol ------------------------------------------------------------------
+    def categories(self) -> list[dict]:
+        """The 16 Table 4.1 objects (1–16) and background (17, stuff), as ``synth ycb``."""
+        return categories()
+
+    def manifest_fields(self) -> dict:
+        """``objects``: what each of the 16 objects used (real mesh or stand-in)."""
+        return {"objects": describe_models(list(OBJECT_NAMES), self.config.objects_root)}
+
+    def plan(self, num: int, seed: int) -> list[dict]:
+        """Per image: ``scenario`` (exact equal shares) and ``target`` (the scenario's targets
+        in turn)."""
+        scenarios = self.config.scenarios
+        which = assign_exact(num, [1.0] * len(scenarios), seed, "sim-scenario")
+        seen = dict.fromkeys(scenarios, 0)
+        plan = []
+        for k in which:
+            scenario = scenarios[int(k)]
+            targets = TARGETS[scenario]
+            plan.append({"scenario": scenario, "target": targets[seen[scenario] % len(targets)]})
+            seen[scenario] += 1
+        return plan
+
+    def setup(self) -> None:
+        """Per worker: object models, collision-shape cache and the offscreen renderer."""
+        from clutterkit.synth.physics import ShapeCache
+
+        self._models = load_models(list(OBJECT_NAMES), self.config.objects_root)
+        self._shapes = ShapeCache()
+        self._renderer = make_renderer(self.config.world)
+
+    # -- one image ------------------------------------------------------------------------
+    def generate(self, index: int, rng: np.random.Generator, plan: dict) -> Sample:
+        """Image ``index``: build the plan's scenario around its target, render the camera,
+        annotate every object in view and (``grasps.enabled``) test its grasps."""
+        if self._renderer is None:
+            self.setup()
+        world = GraspWorld(self.config.world, self._models, self._shapes, self._renderer)
+        try:
+            world.build(plan["scenario"], plan["target"], rng)
+            result = world.render()
+            poses = [world.physics.pose(h) for h in world.handles]
+            sample = scene_sample(result, world.names, poses, world.cam_to_world, world.K,
+                                  {"scenario": plan["scenario"], "background": "sim-table"})
+            if self.config.grasps.enabled:  # after every other draw
+                add_scene_grasps(sample, [world.body(n) for n in world.names], poses,
+                                 result.depth, world.K, world.cam_to_world, self._shapes,
+                                 self.config.grasps, np.random.default_rng(rng.integers(2**63)))
+        finally:
+            world.close()
+        return sample
 
 
-def read_labels(root: Path) -> tuple[list[Path], list[dict]]:
-    """The scene files (sorted) and ``grasps.json`` entries of a labels folder."""
-    root = Path(root)
-    scenes = sorted((root / "scenes").glob("*.npz"))
-    entries = json.loads((root / "grasps.json").read_text())
-    return scenes, entries
+def build_generator(config_file: str | Path | None = None, sets: Sequence[str] = (),
+                    **options) -> SimScenesGenerator:
+    """The sim-frames generator from defaults ← ``config_file`` ← ``--set`` strings."""
+    if options:
+        raise UserError(f"synth sim: unknown option(s) {sorted(options)}; use --set key=value")
+    config = load_config(SimScenesConfig, config_file, list(sets))
+    config.check()
+    describe_models(list(OBJECT_NAMES), config.objects_root)  # one-line error when incomplete
+    return SimScenesGenerator(config)

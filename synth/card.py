@@ -50,6 +50,9 @@ SOURCE_WORKS = {
                   "pose in clutter scenarios via instance segmentation"),
     "ycb": ("001_3a30fc69cbf3b219.txt", "Mak, Target Driven Object Grasping in Highly Cluttered "
             "Scenarios through Domain Randomization and Active Segmentation"),
+    "sim": ("001_3a30fc69cbf3b219.txt", "Mak, Target Driven Object Grasping in Highly Cluttered "
+            "Scenarios through Domain Randomization and Active Segmentation (section 4, the "
+            "grasping simulation's own camera)"),
 }
 
 LIMITATIONS = {
@@ -86,6 +89,16 @@ LIMITATIONS = {
         "hull (official layout); objects whose visual mesh or texture is missing fall back to "
         "the collision mesh and a flat colour (see *Sources and licence*).",
     ],
+    "sim": [
+        "Frames of the grasping simulation (`clutterkit sim grasp`): its one table, trays, "
+        "light and overhead camera, with no randomisation of any of them. A model trained "
+        "here is fitted to that simulation, not to real images or to `synth ycb`'s "
+        "randomised scenes.",
+        "Scenes are the §4.4 scenarios as a trial builds them, before any grasp or push; a "
+        "trial's later states (objects removed, pushed) are not in the data.",
+        "Without `objects_root`, objects are procedural stand-ins with the real dimensions "
+        "and dominant colours, not the scanned YCB meshes.",
+    ],
 }
 
 SOURCED_PLANT_LIMITATIONS = [
@@ -112,8 +125,9 @@ EXTRA_FIELDS = {
                                    "relative to the dataset folder",
         "camera": "`K` (3×3 intrinsics, pixels) and `cam_to_base` (4×4) where known",
         "scenario": "the scene type the image was made as",
-        "background / target_category": "ycb: `plain` or `textured` background, and the "
-                                         "category of the scene's target object",
+        "background / target_category": "ycb: `plain` or `textured` background (sim: "
+                                         "`sim-table`), and the category of the scene's "
+                                         "target object",
         "augmented_from / augment_copy": "offline augmentation: the source image id and "
                                          "the copy number",
         "fusion": "cucumbers: the α and depth range used for the F-RGBD image",
@@ -142,12 +156,12 @@ EXTRA_FIELDS = {
                  "(w across the stem, theta of the w axis from the x axis, y down), "
                  "`stem_width_px`, `clearance_px`; null when no place qualifies",
         "grasp_alternatives": "further valid grasp rects on the same cutting",
-        "grasps": "ycb with `grasps.enabled`: the successful simulated grasps, "
+        "grasps": "ycb and sim with `grasps.enabled`: the successful simulated grasps, "
                   "`[[cx, cy, w, h, theta_deg], ...]` in pixels (w the opening, h the jaw "
                   "size, theta of the w axis from the x axis in [0, 180), y down), best first",
         "priority / pose": "priority-grasp flag (cucumbers) and the 4×4 object-to-camera "
-                           "pose in metres (ycb)",
-        "target": "ycb: whether this object is the scene's target",
+                           "pose in metres (ycb, sim)",
+        "target": "ycb, sim: whether this object is the scene's target",
         "grasp (cucumbers)": "GT grab line: `points` (u1, v1 the larger v), `center`, "
                              "`angle_deg` [0, 180) counter-clockwise from +u with v up, "
                              "`width_px`, `width_mm`, `gripper_opening_mm`, `points_base`, "

@@ -58,10 +58,18 @@ def build_ycb(config: Path | None, sets: list[str]):
     return build_generator(config, sets)
 
 
+def build_sim(config: Path | None, sets: list[str]):
+    """The grasping world's frames (``sim/dataset.py``)."""
+    with c_output_silenced():  # pybullet prints its build time from C when imported
+        from clutterkit.sim.dataset import build_generator
+    return build_generator(config, sets)
+
+
 GENERATORS: dict[str, Callable[..., Any]] = {
     "plants": build_plants,
     "cucumbers": build_cucumbers,
     "ycb": build_ycb,
+    "sim": build_sim,
 }
 """``clutterkit synth <name>``: the builder of each generator, ``(config, sets) -> Generator``."""
 
@@ -69,9 +77,11 @@ GENERATOR_HELP = {
     "plants": "Occluded plant cuttings: cut-and-paste composites with OoS control (seed 002).",
     "cucumbers": "Cucumber piles: physics-dropped, RGB-D rendered, F-RGBD fused (seed 000).",
     "ycb": "YCB objects over plain or VisTex-style randomised backgrounds (seed 001).",
+    "sim": "Frames of the grasping simulation's camera (sim grasp's scenarios), with masks and "
+           "simulated grasp labels: trains its --detector and --grasper (seed 001).",
 }
 SET_EXAMPLES = {"plants": "oos.range=[0.15,0.3]", "cucumbers": "pile.max=20",
-                "ycb": "scenes=cluttered"}
+                "ycb": "scenes=cluttered", "sim": "scenarios=[piled,cluttered]"}
 """A ``--set`` each generator accepts, shown in its help."""
 
 OUT = out_option("Dataset folder to write.")

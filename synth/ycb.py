@@ -85,7 +85,8 @@ from clutterkit.synth.ycb_objects import (
 __all__ = ["YcbGenerator", "YcbConfig", "CameraConfig", "LightsConfig", "ObjectsConfig",
            "PhysicsConfig", "SceneConfig", "TexturesConfig", "ObjectModel", "ObjectSpec",
            "OBJECTS", "OBJECT_NAMES", "BY_NAME", "BACKGROUND_ID", "SCENES", "categories",
-           "stand_in", "load_models", "load_ycb_model", "describe_models", "build_generator"]
+           "stand_in", "load_models", "load_ycb_model", "describe_models", "build_generator",
+           "scene_sample", "add_scene_grasps"]
 
 TABLE_SIZE = 1.6  # side of the simulated table top, metres (far wider than the view)
 
@@ -212,25 +213,13 @@ class YcbGenerator:
     def add_grasps(self, scene: YcbScene, result, sample: Sample,
                    rng: np.random.Generator) -> None:
         """Test grasps on the objects of a rendered scene and write each visible instance's
-        successful ones as ``fields["grasps"]`` (module doc, step *grasps*); ``rng`` draws
-        the sample points. Distractors (``scene.distractors``, none by default) are not in the
-        grasp world: they are no obstacles to the jaws."""
-        from clutterkit.sim.labels import scene_grasps
-        from clutterkit.sim.rects import grasp_rect, rect_record
-
-        cfg = self.config.grasps
-        K = self._renderer.K
-        height, width = result.depth.shape
-        masks = [inst.visible for inst in sample.instances]
-        found = scene_grasps(self._bodies(scene.names), scene.poses, masks, result.depth, K,
-                             scene.cam_to_world, self._shapes, cfg.gripper, cfg, rng)
-        for inst, grasps in zip(sample.instances, found, strict=True):
-            if not inst.visible.any():
-                continue
-            rects = [rect_record(grasp_rect(g, K, scene.cam_to_world, cfg.gripper.finger_width))
-                     for g in grasps]
-            inst.fields["grasps"] = [r for r in rects
-                                     if 0 <= r[0] <= width - 1 and 0 <= r[1] <= height - 1]
+        successful ones as ``fields["grasps"]`` (module doc, step *grasps*; see
+        :func:`add_scene_grasps`); ``rng`` draws the sample points. Distractors
+        (``scene.distractors``, none by default) are not in the grasp world: they are no
+        obstacles to the jaws."""
+        add_scene_grasps(sample, self._bodies(scene.names), scene.poses, result.depth,
+                         self._renderer.K, scene.cam_to_world, self._shapes, self.config.grasps,
+                         rng)
 
     def compose(self, rng: np.random.Generator, plan: dict) -> YcbScene:
         """Everything random about one image, in a fixed order of draws from ``rng``:
@@ -427,34 +416,73 @@ class YcbGenerator:
         return np.ascontiguousarray(texture)
 
     def to_sample(self, scene: YcbScene, result) -> Sample:
-        """Instances with visible/amodal masks, visible_fraction, occluded_by, depth_rank,
-        pose (from the shared visibility of :class:`~clutterkit.synth.render.RenderResult`);
-        depth in mm with the table plane filled in."""
-        names, poses, cam_to_world = scene.names, scene.poses, scene.cam_to_world
-        K = self._renderer.K
-        world_to_cam = np.linalg.inv(cam_to_world)
-        fractions = result.visible_fractions()
-        occluders = result.occluded_by()
-        ranks = result.depth_ranks()
-        instances = []
-        for k, name in enumerate(names):
-            pose_cam = world_to_cam @ poses[k]
-            instances.append(Instance(
-                BY_NAME[name].id, result.visible(k), result.amodal[k],
-                {"visible_fraction": round(fractions[k], 6), "occluded_by": occluders[k],
-                 "depth_rank": ranks[k], "target": k == 0,
-                 "pose": np.round(pose_cam, 6).tolist()}))
-        depth_m = _fill_table_depth(result.depth, K, cam_to_world)
-        depth_mm = np.clip(np.round(depth_m * 1000.0), 0, 65535).astype(np.uint16)
-        visible = [i.visible for i in instances if i.visible.any()]
-        amodal = [i.amodal for i in instances if i.visible.any()]
-        fields = {"scenario": self.config.scenes, "background": self.config.background,
-                  "camera": {"K": K.round(6).tolist(), "cam_to_base": np.round(cam_to_world, 6).tolist()},
-                  "target_category": BY_NAME[names[0]].id,
-                  "occlusion": occlusion_level(visible, amodal),
-                  "oos": {k: round(v, 6) for k, v in oos_all(visible, amodal).items()}}
-        return Sample(image=result.color, instances=instances, channels={"depth": depth_mm},
-                      fields=fields, stuff_category_id=BACKGROUND_ID)
+        """The image of a rendered scene with its instances (:func:`scene_sample`)."""
+        return scene_sample(result, scene.names, scene.poses, scene.cam_to_world,
+                            self._renderer.K, {"scenario": self.config.scenes,
+                                               "background": self.config.background})
+
+
+def scene_sample(result, names: Sequence[str], poses: Sequence[np.ndarray],
+                 cam_to_world: np.ndarray, K: np.ndarray, fields: dict) -> Sample:
+    """The :class:`~clutterkit.dataset.Sample` of a rendered YCB scene.
+
+    ``result``: the :class:`~clutterkit.synth.render.RenderResult` whose objects are
+    ``names`` (Table 4.1 names) in order, at 4×4 mesh-to-world ``poses`` (metres), seen from
+    ``cam_to_world`` (4×4, OpenCV camera frame) with intrinsics ``K`` (3×3, pixels).
+    Instances get visible/amodal masks, visible_fraction, occluded_by, depth_rank, ``target``
+    (object 0) and ``pose`` (4×4 object-to-camera, metres); the image record gets ``fields``
+    plus camera, target category, occlusion level and OoS; depth is uint16 mm with the table
+    plane filled in where nothing was hit."""
+    world_to_cam = np.linalg.inv(cam_to_world)
+    fractions = result.visible_fractions()
+    occluders = result.occluded_by()
+    ranks = result.depth_ranks()
+    instances = []
+    for k, name in enumerate(names):
+        pose_cam = world_to_cam @ poses[k]
+        instances.append(Instance(
+            BY_NAME[name].id, result.visible(k), result.amodal[k],
+            {"visible_fraction": round(fractions[k], 6), "occluded_by": occluders[k],
+             "depth_rank": ranks[k], "target": k == 0,
+             "pose": np.round(pose_cam, 6).tolist()}))
+    depth_m = _fill_table_depth(result.depth, K, cam_to_world)
+    depth_mm = np.clip(np.round(depth_m * 1000.0), 0, 65535).astype(np.uint16)
+    visible = [i.visible for i in instances if i.visible.any()]
+    amodal = [i.amodal for i in instances if i.visible.any()]
+    record = {**fields,
+              "camera": {"K": K.round(6).tolist(), "cam_to_base": np.round(cam_to_world, 6).tolist()},
+              "target_category": BY_NAME[names[0]].id,
+              "occlusion": occlusion_level(visible, amodal),
+              "oos": {k: round(v, 6) for k, v in oos_all(visible, amodal).items()}}
+    return Sample(image=result.color, instances=instances, channels={"depth": depth_mm},
+                  fields=record, stuff_category_id=BACKGROUND_ID)
+
+
+def add_scene_grasps(sample: Sample, bodies: Sequence[RigidBody], poses: Sequence[np.ndarray],
+                     depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray,
+                     shapes: ShapeCache, config, rng: np.random.Generator) -> None:
+    """Test grasps on the objects of a rendered, settled scene and write each visible
+    instance's successful ones as ``fields["grasps"]``: ``[[cx, cy, w, h, theta_deg], ...]``
+    in pixels (:mod:`clutterkit.sim.rects`' convention), best first, centres inside the image.
+
+    ``sample.instances[k]`` is ``bodies[k]`` at 4×4 mesh-to-world ``poses[k]``; ``depth``
+    (H, W float metres along the optical axis), ``K`` and ``cam_to_world`` are the render's;
+    ``config``: a :class:`~clutterkit.synth.ycb_config.GraspsConfig`; ``rng`` draws the sample
+    points (:func:`clutterkit.sim.labels.scene_grasps`)."""
+    from clutterkit.sim.labels import scene_grasps
+    from clutterkit.sim.rects import grasp_rect, rect_record
+
+    height, width = depth.shape
+    masks = [inst.visible for inst in sample.instances]
+    found = scene_grasps(list(bodies), list(poses), masks, depth, K, cam_to_world, shapes,
+                         config.gripper, config, rng)
+    for inst, grasps in zip(sample.instances, found, strict=True):
+        if not inst.visible.any():
+            continue
+        rects = [rect_record(grasp_rect(g, K, cam_to_world, config.gripper.finger_width))
+                 for g in grasps]
+        inst.fields["grasps"] = [r for r in rects
+                                 if 0 <= r[0] <= width - 1 and 0 <= r[1] <= height - 1]
 
 
 def _fill_table_depth(depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray) -> np.ndarray:
