@@ -24,7 +24,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet
 
 from clutterkit.synth.physics import RigidBody, SettleOptions, ShapeCache, World, make_box_container
 from clutterkit.synth.render import Light, PinholeCamera, RenderObject, SceneRenderer, look_at
@@ -64,23 +63,6 @@ class WorldConfig:
     """Tray wall height."""
     scene: SceneConfig = field(default_factory=SceneConfig)
     """Scenario counts and box sizes, shared with the YCB generator."""
-
-
-def add_static_boxes(world: World, boxes: Sequence[tuple[np.ndarray, np.ndarray]],
-                     offset: Sequence[float] = (0.0, 0.0, 0.0), friction: float = 0.7) -> list[int]:
-    """Add static boxes (half extents (3,), centre (3,), metres) shifted by ``offset`` to
-    ``world`` without making them its container (so ``remove_walls`` leaves them); returns
-    the pybullet ids. (A primitive :class:`World` lacks; it belongs in physics.py.)"""
-    ids = []
-    c = world.client
-    for half, centre in boxes:
-        shape = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=list(half),
-                                              physicsClientId=c)
-        box = pybullet.createMultiBody(0.0, shape, basePosition=list(np.add(centre, offset)),
-                                       physicsClientId=c)
-        pybullet.changeDynamics(box, -1, lateralFriction=friction, physicsClientId=c)
-        ids.append(box)
-    return ids
 
 
 def upright_pose(model: ObjectModel, xy: Sequence[float], yaw: float) -> np.ndarray:
@@ -155,7 +137,7 @@ class GraspWorld:
         else:
             world.add_container(self._table)
         for sign, tray in self._trays.items():
-            add_static_boxes(world, tray.boxes, (sign * self.config.tray_x, 0.0, 0.0))
+            world.add_static_boxes(tray.boxes, (sign * self.config.tray_x, 0.0, 0.0))
         bodies = [self.body(n) for n in self.names]
         if scenario == "isolated":
             sx, sy = sc.spot_spacing[0] / 2, sc.spot_spacing[1] / 2

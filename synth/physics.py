@@ -165,16 +165,29 @@ class World:
 
     def add_container(self, container: Container) -> None:
         """Add ``container``'s floor and walls as static boxes (friction 0.7)."""
+        boxes = self.add_static_boxes(container.boxes)
+        self._walls.extend(boxes[k] for k in container.walls)
+        self.container = container
+
+    def add_static_boxes(self, boxes: Sequence[tuple[np.ndarray, np.ndarray]],
+                         offset: Sequence[float] = (0.0, 0.0, 0.0),
+                         friction: float = 0.7) -> list[int]:
+        """Add static boxes (half extents (3,), centre (3,), metres, world frame) shifted by
+        ``offset`` (3,) metres, each with ``friction``; returns their pybullet ids. Unlike
+        :meth:`add_container` they are not the container, so :meth:`remove_walls` leaves
+        them (the grasping world's trays)."""
+        ids = []
         c = self.client
-        for k, (half, centre) in enumerate(container.boxes):
-            shape = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half.tolist(),
+        for half, centre in boxes:
+            shape = pybullet.createCollisionShape(pybullet.GEOM_BOX,
+                                                  halfExtents=np.asarray(half, float).tolist(),
                                                   physicsClientId=c)
             box = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
-                                           basePosition=centre.tolist(), physicsClientId=c)
-            pybullet.changeDynamics(box, -1, lateralFriction=0.7, physicsClientId=c)
-            if k in container.walls:
-                self._walls.append(box)
-        self.container = container
+                                           basePosition=np.add(centre, offset).tolist(),
+                                           physicsClientId=c)
+            pybullet.changeDynamics(box, -1, lateralFriction=friction, physicsClientId=c)
+            ids.append(box)
+        return ids
 
     def remove_walls(self) -> None:
         """Take the container's walls away (the floor stays)."""
