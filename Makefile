@@ -53,6 +53,7 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/synth_plants.py
 	$(PY) benchmarks/synth_cucumbers.py
 	$(PY) benchmarks/synth_ycb.py
+	$(PY) benchmarks/synth_sim.py
 	$(PY) benchmarks/train_step.py
 	$(PY) benchmarks/infer_fps.py
 	$(PY) benchmarks/adaptis_infer.py --threads 1 --clock cpu
