@@ -18,7 +18,7 @@ summary: >-
 detection_confidence: 0.8
 scale_notes:
   smoke: "Smoke scale: 96x72 px, 3 training images per set, 2 test images, 2 steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: 160 training images per set (10 per object) at 320x240, 48 test images (3 per object), Mask R-CNN tiny (ResNet-18, 256 px) 900 steps each from random weights (the learning benchmark's Mask R-CNN schedule); sized for about 20 min on 2 idle cores. (The first cpu scale trained 300 steps: neither model was usable.)"
+  cpu: "CPU scale: 160 training images per set (10 per object) at 320x240, 48 test images (3 per object), Mask R-CNN tiny (ResNet-18, 256 px) 900 steps each from random weights (the learning benchmark's Mask R-CNN schedule); about 20 min on 2 idle cores (from the measured step rates; 40 min under load 3-5). (The first cpu scale trained 300 steps: neither model was usable.)"
   paper: "Paper scale: 1600 training images per set (100 per object, the thesis's), the 208-image test (16 objects x 13 instances), Mask R-CNN ResNet-50 at 448 px with the thesis's Appendix A.1 settings, 20000 steps each; expected about 3 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
 datasets:
   - name: standard

@@ -11,7 +11,7 @@ summary: >-
   predicted masks (Table 3, Figs 11-12).
 scale_notes:
   smoke: "Smoke scale: 96x72 px, 4 images, 2-3 training steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: 120 piles of 1-12 cucumbers at the seed's 640x480 (96/12/12), YOLACT++ tiny (ResNet-18, 320 px) 300 steps at batch 4 and Mask R-CNN tiny (ResNet-18, 256 px) 600 steps at batch 2, from random weights; sized for about 30 min on 2 idle cores. (The first cpu scale, 160 piles of 1-50 at 320x240 and 300 steps, trained models that found almost nothing: mask AP50 <= 0.03.)"
+  cpu: "CPU scale: 120 piles of 1-12 cucumbers at the seed's 640x480 (96/12/12), YOLACT++ tiny (ResNet-18, 320 px) 300 steps at batch 4 and Mask R-CNN tiny (ResNet-18, 256 px) 600 steps at batch 2, from random weights; about 33 min on 2 idle cores (from the measured step rates; 105 min under load 4-5). (The first cpu scale, 160 piles of 1-50 at 320x240 and 300 steps, trained models that found almost nothing: mask AP50 <= 0.03.)"
   paper: "Paper scale: 600 images at 640x480 (8:1:1, as the seed), YOLACT++ ResNet-50 at 550 px and Mask R-CNN ResNet-50 at 640 px with the seed's anchors, 20000 steps each; expected about 3-4 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
 datasets:
   - name: cucumbers
