@@ -151,7 +151,7 @@ class RunDetector:
         with torch.no_grad():
             output = self.model([to_tensor(array)])[0]
         dets = to_numpy_detections(output, color.shape[:2], array.shape[:2],
-                                    self.label_to_category)
+                                   self.label_to_category)
         return [Detection(self.names[int(c)], float(s), m, b) for b, s, c, m in
                 zip(dets["boxes"], dets["scores"], dets["category_ids"], dets["masks"],
                     strict=True)]

@@ -15,10 +15,10 @@ pose, the gripper comes down, closes, lifts ``lift`` m and shakes; the grasp is 
 both fingers still touch the object and it rose with them.
 
 Labelling a whole rendered scene (:func:`scene_grasps`, what ``synth ycb --set
-grasps.enabled=true`` and ``sim labels`` run): per object, sample points among its visible
+grasps.enabled=true`` and ``synth sim`` run): per object, sample points among its visible
 pixels (:func:`pixel_points`), cast the candidates in a world holding every object at its
 settled pose (so jaws that would hit a neighbour are found), then test the best
-non-colliding ones on the object alone (:func:`object_grasps`).
+non-colliding ones on the object alone (:func:`label_grasps`).
 """
 
 from __future__ import annotations
@@ -194,19 +194,6 @@ def pixel_points(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, cam_to_worl
     d = depth[v, u].astype(float)
     cam = np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], 1)
     return (cam @ cam_to_world[:3, :3].T + cam_to_world[:3, 3])[:, :2]
-
-
-def object_grasps(client: int, handle: int, body: RigidBody, pose: np.ndarray,
-                  points_xy: np.ndarray, com: np.ndarray, shapes: ShapeCache,
-                  gripper: GripperConfig, config: LabelConfig,
-                  ignore: tuple[int, ...] = ()) -> tuple[list[GraspCandidate],
-                                                          list[GraspCandidate]]:
-    """(candidates, labels) of one object: :func:`grasp_candidates` of pybullet body
-    ``handle`` in the scene of ``client`` at ``points_xy`` (P, 2) world metres, then
-    :func:`label_grasps` of ``body`` alone at its 4×4 mesh-to-world ``pose``. ``com`` (3,):
-    the object's centre of mass; ``ignore``: bodies that are not obstacles (a gripper)."""
-    candidates = grasp_candidates(client, handle, points_xy, com, gripper, config, ignore)
-    return candidates, label_grasps(body, pose, candidates, shapes, gripper, config)
 
 
 def scene_grasps(bodies: list[RigidBody], poses: list[np.ndarray], masks: list[np.ndarray],

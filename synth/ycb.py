@@ -62,6 +62,7 @@ from clutterkit.synth.render import Light, RenderObject, SceneRenderer, colored_
 from clutterkit.synth.textures import build_texture_bank
 from clutterkit.synth.ycb_config import (
     CameraConfig,
+    GraspsConfig,
     LightsConfig,
     ObjectsConfig,
     PhysicsConfig,
@@ -460,15 +461,16 @@ def scene_sample(result, names: Sequence[str], poses: Sequence[np.ndarray],
 
 def add_scene_grasps(sample: Sample, bodies: Sequence[RigidBody], poses: Sequence[np.ndarray],
                      depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray,
-                     shapes: ShapeCache, config, rng: np.random.Generator) -> None:
+                     shapes: ShapeCache, config: GraspsConfig,
+                     rng: np.random.Generator) -> None:
     """Test grasps on the objects of a rendered, settled scene and write each visible
     instance's successful ones as ``fields["grasps"]``: ``[[cx, cy, w, h, theta_deg], ...]``
     in pixels (:mod:`clutterkit.sim.rects`' convention), best first, centres inside the image.
 
     ``sample.instances[k]`` is ``bodies[k]`` at 4×4 mesh-to-world ``poses[k]``; ``depth``
     (H, W float metres along the optical axis), ``K`` and ``cam_to_world`` are the render's;
-    ``config``: a :class:`~clutterkit.synth.ycb_config.GraspsConfig`; ``rng`` draws the sample
-    points (:func:`clutterkit.sim.labels.scene_grasps`)."""
+    ``config``: the candidate, test and gripper settings; ``rng`` draws the sample points
+    (:func:`clutterkit.sim.labels.scene_grasps`)."""
     from clutterkit.sim.labels import scene_grasps
     from clutterkit.sim.rects import grasp_rect, rect_record
 

@@ -55,7 +55,7 @@ PREDICTIONS_OWNED = ("results.json", "panoptic", "panoptic.json", "timing.json",
 
 
 def to_numpy_detections(output: dict, orig_hw: tuple[int, int], input_hw: tuple[int, int],
-                         label_to_category: dict[int, int]) -> dict:
+                        label_to_category: dict[int, int]) -> dict:
     """One model output (input pixels) → numpy arrays in stored-image pixels.
 
     Returns ``{"boxes": (N, 4) float32 xyxy, "scores": (N,), "category_ids": (N,) int64,
@@ -112,7 +112,7 @@ def iter_predictions(model: nn.Module, dataset, device: torch.device, *,
         with autocast:
             output = model([image.to(device, non_blocking=True)])[0]
         dets = to_numpy_detections(output, (record["height"], record["width"]),
-                                    tuple(image.shape[-2:]), dataset.label_to_category)
+                                   tuple(image.shape[-2:]), dataset.label_to_category)
         if device.type == "cuda":
             torch.cuda.synchronize(device)
         ms = (time.perf_counter() - start) * 1000.0
