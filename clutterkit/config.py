@@ -11,6 +11,8 @@ A field states its range in the same metadata, checked by :func:`build` (so by
 
 - ``{"min": a}``, ``{"max": b}``: inclusive bounds of a number; on a list or tuple field,
   of each of its numbers (``size: tuple[int, int] = field(..., metadata={"min": 1})``);
+- ``{"above": a}``: an exclusive lower bound, for quantities where ``a`` itself has no
+  meaning (a scale factor or a size: ``metadata={"above": 0.0}``), likewise per item;
 - ``{"choices": ("a", "b")}``: the allowed values (of each item, for a list or tuple).
 
 Every float, anywhere in an override, must be finite: NaN and ±inf are errors. YAML is read
@@ -156,7 +158,7 @@ def _deep_update(base: dict, new: dict) -> None:
 def build(cls: type[T], overrides: dict, prefix: str = "") -> T:
     """Instantiate dataclass ``cls`` with ``overrides`` (nested dicts) checked field by field.
 
-    Checks types, finiteness and every field's range metadata (``min``, ``max``,
+    Checks types, finiteness and every field's range metadata (``min``, ``above``, ``max``,
     ``choices``; module doc), of nested dataclasses too and of defaults as well as
     overrides; then calls the instance's ``check()`` when it has one.
     """
@@ -204,9 +206,10 @@ def _check_ranges(instance: Any, prefix: str, built: Collection[str] = ()) -> No
 
 
 def _check_range(f: dataclasses.Field, value: Any, name: str) -> None:
-    """``value`` (or each item of a list/tuple) within ``f``'s ``min``/``max``/``choices``."""
-    low, high, choices = (f.metadata.get(k) for k in ("min", "max", "choices"))
-    if value is None or (low is None and high is None and choices is None):
+    """``value`` (or each item of a list/tuple) within ``f``'s ``min``/``above``/``max``/
+    ``choices``."""
+    low, above, high, choices = (f.metadata.get(k) for k in ("min", "above", "max", "choices"))
+    if value is None or (low is None and above is None and high is None and choices is None):
         return
     items = list(enumerate(value)) if isinstance(value, (list, tuple)) else [(None, value)]
     for k, item in items:
@@ -218,6 +221,8 @@ def _check_range(f: dataclasses.Field, value: Any, name: str) -> None:
             continue
         if low is not None and item < low:
             raise UserError(f"config key {where!r}: {item} is below its minimum {low}")
+        if above is not None and item <= above:
+            raise UserError(f"config key {where!r}: {item} must be above {above}")
         if high is not None and item > high:
             raise UserError(f"config key {where!r}: {item} is above its maximum {high}")
 

@@ -49,7 +49,7 @@ import numpy as np
 from clutterkit import __version__
 from clutterkit.errors import UserError
 from clutterkit.masks import encode_rle, mask_bbox, rle_areas_and_boxes
-from clutterkit.outdir import atomic_write_bytes, atomic_write_json
+from clutterkit.outdir import atomic_write, atomic_write_bytes, atomic_write_json, write_error
 
 FORMAT_NAME = "clutterkit-dataset"
 FORMAT_VERSION = 1
@@ -176,23 +176,27 @@ def image_stem(index: int) -> str:
     return f"{index:06d}"
 
 
-def write_sample(out: Path, index: int, split: str, sample: Sample) -> dict:
+def write_sample(out: Path, index: int, split: str, sample: Sample, *,
+                 make_root: bool = True) -> dict:
     """Write one sample's PNGs under ``out`` and return its part record (JSON-able).
 
     Instances with no visible pixel are dropped (a fully hidden object has no COCO box).
     The part holds the image record (without id), the annotations (without ids; their
     ``occluded_by`` as indices into the part's own annotation list) and the panoptic
-    segments.
+    segments. ``make_root=False``: ``out`` must exist and is never (re)created (a run's
+    workers: a folder removed while they write stays removed; the write raises
+    :class:`UserError`).
     """
     height, width = sample.image.shape[:2]
     stem = image_stem(index)
-    atomic_write_bytes(out / "images" / f"{stem}.png", encode_png(sample.image))
+    within = None if make_root else Path(out)
+    atomic_write_bytes(out / "images" / f"{stem}.png", encode_png(sample.image), within=within)
     image = {"file_name": f"{stem}.png", "height": int(height), "width": int(width)}
     for name, array in sample.channels.items():
         folder = CHANNEL_DIRS.get(name, name)
         if array.shape[:2] != (height, width):
             raise ValueError(f"channel {name!r} has shape {array.shape}, image is {height}x{width}")
-        atomic_write_bytes(out / folder / f"{stem}.png", encode_png(array))
+        atomic_write_bytes(out / folder / f"{stem}.png", encode_png(array), within=within)
         image[f"{name}_file"] = f"{folder}/{stem}.png"
     image.update(sample.fields)
 
@@ -240,7 +244,8 @@ def write_sample(out: Path, index: int, split: str, sample: Sample) -> dict:
     if stuff_id and n_uncovered:
         segments.append({"id": stuff_id, "category_id": int(sample.stuff_category_id),
                          "area": n_uncovered, "bbox": mask_bbox(uncovered), "iscrowd": 0})
-    atomic_write_bytes(out / "panoptic" / f"{stem}.png", encode_panoptic_png(panoptic_ids))
+    atomic_write_bytes(out / "panoptic" / f"{stem}.png", encode_panoptic_png(panoptic_ids),
+                       within=within)
     return {"index": int(index), "split": split, "image": image, "annotations": annotations,
             "segments_info": segments}
 
@@ -325,7 +330,17 @@ def write_annotations(out: Path, manifest: dict, parts: Iterable[dict]) -> dict[
     """
     out = Path(out)
     ann_dir = out / "annotations"
-    ann_dir.mkdir(parents=True, exist_ok=True)
+    try:  # a full disk while streaming: one line (the readers of parts raise UserError)
+        ann_dir.mkdir(parents=True, exist_ok=True)
+        counts = _stream_annotations(ann_dir, manifest, parts)
+    except OSError as err:
+        raise write_error(ann_dir, err) from None
+    atomic_write_json(out / MANIFEST, manifest)  # last: its presence marks a finished dataset
+    return counts
+
+
+def _stream_annotations(ann_dir: Path, manifest: dict, parts: Iterable[dict]) -> dict[str, int]:
+    """The body of :func:`write_annotations`: temp streams per split, then the files."""
     things = [c for c in manifest["categories"] if c.get("isthing", 1)]
     info = {"description": f"clutterkit {manifest['generator']} dataset",
             "version": manifest.get("clutterkit_version", __version__),
@@ -366,7 +381,6 @@ def write_annotations(out: Path, manifest: dict, parts: Iterable[dict]) -> dict[
                       files["annotations"], things)
             _assemble(ann_dir / f"panoptic_{split}.json", head, files["images"],
                       files["panoptic"], manifest["categories"])
-    atomic_write_json(out / MANIFEST, manifest)  # last: its presence marks a finished dataset
     return counts
 
 
@@ -381,21 +395,22 @@ def _assemble(path: Path, head: dict, images, annotations, categories: list[dict
 
     ``images`` and ``annotations`` are temp files holding comma-separated JSON records.
     """
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as out:
-        out.write("{")
-        for key, value in head.items():
-            out.write(f"{json.dumps(key)}:{json.dumps(value, separators=(',', ':'))},\n")
-        out.write('"images":[\n')
-        images.seek(0)
-        shutil.copyfileobj(images, out)
-        out.write('\n],\n"annotations":[\n')
-        annotations.seek(0)
-        shutil.copyfileobj(annotations, out)
-        out.write("\n],\n\"categories\":")
-        out.write(json.dumps(categories, separators=(",", ":")))
-        out.write("}\n")
-    os.replace(tmp, path)
+    def write(tmp: Path) -> None:
+        with open(tmp, "w") as out:
+            out.write("{")
+            for key, value in head.items():
+                out.write(f"{json.dumps(key)}:{json.dumps(value, separators=(',', ':'))},\n")
+            out.write('"images":[\n')
+            images.seek(0)
+            shutil.copyfileobj(images, out)
+            out.write('\n],\n"annotations":[\n')
+            annotations.seek(0)
+            shutil.copyfileobj(annotations, out)
+            out.write("\n],\n\"categories\":")
+            out.write(json.dumps(categories, separators=(",", ":")))
+            out.write("}\n")
+
+    atomic_write(path, write)
 
 
 # ----------------------------------------------------------------------------- reader
@@ -465,10 +480,50 @@ class Dataset:
         return rgb_to_ids(read_png(self.root / "panoptic" / image["file_name"]))
 
 
+IMAGE_FIELDS = ("id", "file_name", "height", "width")
+"""The fields every image record of ``instances_*.json`` holds (COCO)."""
+ANNOTATION_FIELDS = ("id", "image_id", "category_id", "segmentation", "area", "bbox", "iscrowd")
+"""The fields every annotation of ``instances_*.json`` holds (COCO)."""
+PANOPTIC_FIELDS = ("image_id", "file_name", "segments_info")
+"""The fields every annotation of ``panoptic_*.json`` holds (COCO panoptic)."""
+
+
+def coco_records(data: Any, key: str, path: Path, kind: str,
+                 required: tuple[str, ...]) -> list[dict]:
+    """``data[key]`` of the COCO file ``path``: a list of objects (``kind`` records, e.g.
+    ``"annotation"``), each with every ``required`` field and, among those, integer ``id``
+    and ``image_id`` >= 1. Else a :class:`DatasetError` naming the file, the record and the
+    field. (:mod:`clutterkit.validate` checks the values in full and lists every problem.)
+    """
+    if not isinstance(data, dict):
+        raise DatasetError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    records = data.get(key)
+    if not isinstance(records, list):
+        raise DatasetError(f"{path}: {key!r} is missing or not a list")
+    for k, record in enumerate(records):
+        if not isinstance(record, dict):
+            raise DatasetError(f"{path}: {key}[{k}] is not an object")
+        rid = record.get("id")
+        name = f"{kind} {rid}" if _is_count(rid, 1) else f"{key}[{k}]"
+        missing = [f for f in required if f not in record]
+        if missing:
+            raise DatasetError(f"{path}: {name} has no {missing[0]!r} (a COCO {kind} needs "
+                               f"{', '.join(required)}); `clutterkit validate` lists every "
+                               "problem")
+        for f in ("id", "image_id"):
+            if f in required and not _is_count(record[f], 1):
+                raise DatasetError(f"{path}: {name} {f} {str(record[f])[:30]!r} is not an "
+                                   "integer >= 1")
+    return records
+
+
 def iter_parts(root: Path) -> Iterator[dict]:
     """Re-express a finished dataset as parts (image order), e.g. for merge or re-writing.
 
     Image indices are ``id - 1``; ``occluded_by`` becomes indices into the image's list.
+    Every record is checked for its COCO fields first (:func:`coco_records`): a missing
+    one is a :class:`DatasetError` naming the file and the record, before any part is
+    yielded.
     """
     ds = Dataset(root)
     per_split = []
@@ -476,11 +531,15 @@ def iter_parts(root: Path) -> Iterator[dict]:
         if not ds.instances_path(split).is_file():
             continue
         inst, pan = ds.load(split), ds.load(split, "panoptic")
+        path, pan_path = ds.instances_path(split), ds.panoptic_path(split)
+        images = coco_records(inst, "images", path, "image", IMAGE_FIELDS)
         by_image: dict[int, list] = {}
-        for ann in inst["annotations"]:
+        for ann in coco_records(inst, "annotations", path, "annotation", ANNOTATION_FIELDS):
             by_image.setdefault(ann["image_id"], []).append(ann)
-        segs = {p["image_id"]: p["segments_info"] for p in pan["annotations"]}
-        for image in inst["images"]:
+        segs = {p["image_id"]: p["segments_info"]
+                for p in coco_records(pan, "annotations", pan_path, "panoptic record",
+                                      PANOPTIC_FIELDS)}
+        for image in images:
             per_split.append((image["id"], split, image, by_image.get(image["id"], []),
                               segs.get(image["id"], [])))
     for image_id, split, image, anns, segs in sorted(per_split, key=lambda t: t[0]):
@@ -490,7 +549,9 @@ def iter_parts(root: Path) -> Iterator[dict]:
         for a in anns:
             a = {k: v for k, v in a.items() if k not in ("id", "image_id")}
             if "occluded_by" in a:
-                a["occluded_by"] = [local[i] for i in a["occluded_by"] if i in local]
+                occluders = a["occluded_by"] if isinstance(a["occluded_by"], list) else []
+                a["occluded_by"] = [local[i] for i in occluders
+                                    if isinstance(i, int) and i in local]
             out_anns.append(a)
         image = {k: v for k, v in image.items() if k not in ("id", "license")}
         yield {"index": image_id - 1, "split": split, "image": image,

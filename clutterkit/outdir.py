@@ -18,8 +18,12 @@ command that writes one file claims it through :func:`claim_file`. The rule:
 - A claimed folder is locked (``flock`` on the folder itself) for the life of the process
   and of its forked workers, so a second concurrent run into it fails in one line.
 
-Atomic writes: :func:`atomic_write_bytes` / ``_text`` / ``_json`` write a temp file in the
-same folder and rename it, so a reader never sees half a file.
+Atomic writes: :func:`atomic_write_bytes` / ``_text`` / ``_json`` and :func:`copy_file`
+write a temp file in the same folder and rename it, so a reader never sees half a file. An
+``OSError`` of any write becomes one :class:`UserError` line through :func:`write_error`
+(a full disk: "no space left on the device"); other writers use it too. ``within=ROOT``
+makes the folders between ``ROOT`` and the file but never ``ROOT`` itself, so a worker whose
+output folder was removed meanwhile fails instead of bringing the folder back.
 """
 
 from __future__ import annotations
@@ -54,18 +58,33 @@ def _file_mode() -> int:
 _FILE_MODE = _file_mode()  # read once: os.umask can only be read by setting it
 
 
-def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+def _make_parents(path: Path, within: Path | None) -> None:
+    """Make ``path``'s missing parent folders: all of them, or (``within`` given) only those
+    below ``within``, one level at a time, so a missing ``within`` raises FileNotFoundError."""
+    if within is None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return
+    folder = Path(within)
+    for name in path.parent.relative_to(folder).parts:
+        folder = folder / name
+        folder.mkdir(exist_ok=True)  # never parents=True: a removed `within` stays removed
+
+
+def atomic_write(path: Path, write: Callable[[Path], None], *,
+                 within: Path | None = None) -> None:
     """Call ``write(tmp)`` for a temp path beside ``path``, then rename it onto ``path``.
 
-    The file gets the usual permissions (0666 less the umask), not mkstemp's 0600. A disk
-    that is full or a folder that cannot be written raises :class:`UserError` naming ``path``.
+    The file gets the usual permissions (0666 less the umask), not mkstemp's 0600. Missing
+    parent folders are made; with ``within``, only those below ``within`` (which must exist
+    and is never created). A disk that is full or a folder that cannot be written raises
+    :class:`UserError` naming ``path`` (:func:`write_error`).
     """
     path = Path(path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        _make_parents(path, within)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as err:
-        raise _os_error(path, err) from None
+        raise write_error(path, err) from None
     os.close(fd)
     try:
         write(Path(tmp))
@@ -74,35 +93,58 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     except OSError as err:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        raise _os_error(path, err) from None
+        raise write_error(path, err) from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
+def atomic_write_bytes(path: Path, data: bytes, *, within: Path | None = None) -> None:
     """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
-    atomic_write(path, lambda tmp: tmp.write_bytes(data))
+    atomic_write(path, lambda tmp: tmp.write_bytes(data), within=within)
 
 
-def atomic_write_text(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str, *, within: Path | None = None) -> None:
     """Atomic UTF-8 text write (see :func:`atomic_write`)."""
-    atomic_write_bytes(path, text.encode("utf-8"))
+    atomic_write_bytes(path, text.encode("utf-8"), within=within)
 
 
-def atomic_write_json(path: Path, obj: Any, *, compact: bool = False) -> None:
+def copy_file(src: Path, dst: Path, *, within: Path | None = None) -> None:
+    """Copy the file ``src`` to ``dst`` atomically (see :func:`atomic_write`).
+
+    A source that cannot be read raises :class:`UserError` naming ``src``; a destination
+    that cannot be written (a full disk, a read-only folder) one naming ``dst``.
+    """
+    try:
+        source = open(src, "rb")  # noqa: SIM115  (closed below, after the copy)
+    except OSError as err:
+        raise UserError(f"{src}: cannot read it ({err.strerror or err})") from None
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as target:
+            shutil.copyfileobj(source, target)
+
+    with source:
+        atomic_write(dst, write, within=within)
+
+
+def atomic_write_json(path: Path, obj: Any, *, compact: bool = False,
+                      within: Path | None = None) -> None:
     """Atomic JSON write, keys in insertion order, indented for people (``compact``: for
-    machines, no whitespace). NaN and infinity are refused (they are not JSON)."""
+    machines, no whitespace). NaN and infinity are refused (they are not JSON).
+    ``within``: see :func:`atomic_write`."""
     try:
         text = (json.dumps(obj, separators=(",", ":"), allow_nan=False) if compact
                 else json.dumps(obj, indent=1, allow_nan=False))
     except ValueError as err:
         raise UserError(f"{path}: refusing to write a non-finite number ({err})") from None
-    atomic_write_text(path, text + "\n")
+    atomic_write_text(path, text + "\n", within=within)
 
 
-def _os_error(path: Path, err: OSError) -> UserError:
+def write_error(path: Path, err: OSError) -> UserError:
+    """The one-line :class:`UserError` for ``err``, raised while writing ``path`` (the one
+    place that words a full disk, a read-only folder, a removed parent)."""
     if err.errno == errno.ENOSPC:
         return UserError(f"{path}: no space left on the device")
     if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
@@ -222,7 +264,7 @@ def check_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool 
     try:
         entries = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
     except OSError as err:
-        raise _os_error(out, err) from None
+        raise write_error(out, err) from None
     if not entries:
         if resume:
             raise UserError(f"--resume: {out} holds nothing to resume")
@@ -265,7 +307,7 @@ def claim_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool 
         out.mkdir(parents=True, exist_ok=True)
         fd = os.open(out, os.O_RDONLY)
     except OSError as err:
-        raise _os_error(out, err) from None
+        raise write_error(out, err) from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
@@ -290,7 +332,7 @@ def claim_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool 
         atomic_write_json(out / MARKER, {"kind": kind, "owned": sorted(owned_now)})
     except OSError as err:
         claim.release()
-        raise _os_error(out, err) from None
+        raise write_error(out, err) from None
     except BaseException:
         claim.release()
         raise
@@ -331,5 +373,5 @@ def claim_file(path: Path | str, *, overwrite: bool = False,
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise _os_error(path.parent, err) from None
+        raise write_error(path.parent, err) from None
     return path

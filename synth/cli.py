@@ -170,8 +170,7 @@ def merge_command(
     quiet: bool = QUIET,
 ) -> None:
     """Merge datasets (e.g. the shards of one run): ids renumbered, card rewritten, validated."""
-    from clutterkit.dataset import read_manifest
-    from clutterkit.merge import merge
+    from clutterkit.merge import read_inputs, write_merged
     from clutterkit.outdir import check_dir, claim_dir
     from clutterkit.progress import ProgressBar
     from clutterkit.synth.card import write_card
@@ -187,12 +186,11 @@ def merge_command(
     claim = {"owned": DATASET_OUTPUTS, "overwrite": overwrite, "inputs": inputs,
              "legacy": dataset_legacy(out)}
     check_dir(out, DATASET_KIND, **claim)  # --out vs the inputs, before reading anything
-    total = sum(sum(read_manifest(dataset)["splits"].values())  # each input is a dataset:
-                for dataset in inputs)                            # one line naming it if not
+    read = read_inputs(list(inputs))  # every input and each file it names, before --out
     folder = claim_dir(out, DATASET_KIND, **claim)
     try:
-        with ProgressBar("merging", total, enabled=not quiet) as bar:
-            counts = merge(list(inputs), out, on_image=bar.advance)
+        with ProgressBar("merging", read.num_images, enabled=not quiet) as bar:
+            counts = write_merged(read, out, on_image=bar.advance)
         write_card(out)
         with ProgressBar("validating", 0, enabled=not quiet) as bar:
             validate(out, progress=bar.update)

@@ -22,8 +22,9 @@ import numpy as np
 class GraspConfig:
     """Ground-truth stem grasps (seed 002 section 3.4), pixels at 640 px."""
 
-    finger_height_px: float = field(default=10.0, metadata={"min": 0.0})
-    """Finger thickness h of the oriented rectangle (constant, seed Eq. 2)."""
+    finger_height_px: float = field(default=10.0, metadata={"above": 0.0})
+    """Finger thickness h of the oriented rectangle (constant, seed Eq. 2); above 0 (a
+    rectangle of height 0 is no grasp)."""
     clearance_px: float = field(default=6.0, metadata={"min": 0.0})
     """Free space beside the stem on each side for the open gripper."""
     margin: float = field(default=0.1, metadata={"min": 0.0, "max": 0.5})

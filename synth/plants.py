@@ -110,8 +110,10 @@ class PlantsConfig:
     complex_fraction: float = field(default=0.30, metadata={"min": 0.0, "max": 1.0})
     """Share of complex-occlusion images, met exactly over the dataset (seed 3.2: 30 %)."""
     oos: OosConfig = field(default_factory=OosConfig)
-    scale: tuple[float, float] = (0.8, 1.2)
-    """Random scale range of pasted instances."""
+    scale: tuple[float, float] = field(default=(0.8, 1.2), metadata={"above": 0.0, "max": 10.0})
+    """Random scale range of pasted instances, each factor > 0. At most 10: a cutting ten
+    times its seed size already spans the image, and larger ones only slow the compositor
+    (seconds per image at 20)."""
     back_side_rate: float = field(default=0.5, metadata={"min": 0.0, "max": 1.0})
     """Probability of showing a cutting's (lighter, mirrored) back side (seed 3.1)."""
     min_visible_fraction: float = field(default=0.2, metadata={"min": 0.0, "max": 1.0})
@@ -131,8 +133,9 @@ class PlantsConfig:
     """Labels to cut out; None = every label (``__ignore__`` aside), except that with
     ``roles`` a source using the seed's class names gives only its complete classes
     (Singularized and Target Cutting, seed 3.2)."""
-    source_scale: float = field(default=1.0, metadata={"min": 0.0})
-    """Scale from the user's images to ours (e.g. 640/1536 for the seed's 1536 px crops)."""
+    source_scale: float = field(default=1.0, metadata={"above": 0.0})
+    """Scale from the user's images to ours (e.g. 640/1536 for the seed's 1536 px crops);
+    above 0."""
     backgrounds: str | None = None
     """Folder of empty flat-surface images; None = procedural belt/table surfaces."""
     blend: BlendConfig = field(default_factory=BlendConfig)

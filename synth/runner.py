@@ -295,15 +295,27 @@ def _init_pool_worker(parent_pid: int, *args: Any) -> None:
     _init_worker(*args)
 
 
+def _out_gone(out: Path) -> UserError:
+    return UserError(f"--out {out}: removed or emptied while the run was writing it "
+                     f"({RUN_STATE} is gone); start again")
+
+
 def _generate_one(index: int) -> tuple[int, int, list[str]]:
     w = _WORKER
     out = w["out"]
     if not os.path.exists(out / RUN_STATE):  # one stat per image; the run state lives until the end
-        raise UserError(f"--out {out}: removed or emptied while the run was writing it "
-                        f"({RUN_STATE} is gone); start again")
+        raise _out_gone(out)
     sample = w["generator"].generate(index, image_rng(w["seed"], index), w["plan"][index])
-    part = write_sample(out, index, w["splits"][index], sample)
-    atomic_write_json(out / PARTS / f"{image_stem(index)}.json", part, compact=True)
+    # Writes never (re)create `out` or its .parts/: an image in flight when the folder was
+    # removed fails here instead of bringing the folder back.
+    try:
+        part = write_sample(out, index, w["splits"][index], sample, make_root=False)
+        atomic_write_json(out / PARTS / f"{image_stem(index)}.json", part, compact=True,
+                          within=out / PARTS)
+    except UserError:
+        if not os.path.exists(out / RUN_STATE):
+            raise _out_gone(out) from None
+        raise
     flags = [f"{image_stem(index)}: {f}" for f in sample.fields.get("flags", [])]
     return index, len(part["annotations"]), flags
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -220,6 +221,8 @@ def _coco_pending(path: Path, skipped: dict[str, int]):
     pending: list[_Pending] = []
     for k, ann in enumerate(_need(data, "annotations", where)):
         here = f"{where}: annotations[{k}]"
+        if not isinstance(ann, dict):
+            raise UserError(f"{here}: not an object")
         if ann.get("iscrowd", 0):
             _count(skipped, "iscrowd")
             continue
@@ -263,11 +266,7 @@ def _coco_mask(seg, shape: tuple[int, int], where: str) -> np.ndarray:
     """A COCO ``segmentation`` (polygons, uncompressed or compressed RLE) as bool (H, W)."""
     height, width = shape
     if isinstance(seg, list):
-        polygons = [p for p in seg if isinstance(p, list) and len(p) >= 6 and len(p) % 2 == 0]
-        if len(polygons) != len(seg):
-            raise UserError(f"{where}: field 'segmentation' polygons need an even number "
-                            "(>= 6) of coordinates each")
-        rles = mask_utils.frPyObjects([[float(v) for v in p] for p in polygons], height, width)
+        rles = mask_utils.frPyObjects(_polygons(seg, where), height, width)
         return mask_utils.decode(mask_utils.merge(rles)).astype(bool)
     if isinstance(seg, dict) and "counts" in seg and "size" in seg:
         if list(seg["size"]) != [height, width]:
@@ -282,6 +281,34 @@ def _coco_mask(seg, shape: tuple[int, int], where: str) -> np.ndarray:
                             f"{sum(seg['counts'])} pixels, not {height}x{width}")
         return decode_rle(seg)
     raise UserError(f"{where}: field 'segmentation' is neither polygons nor RLE")
+
+
+def _polygons(seg: list, where: str) -> list[list[float]]:
+    """COCO polygons ``[[x1, y1, x2, y2, …], …]`` as floats; :class:`UserError` naming the
+    polygon and coordinate unless each is a list of an even number (>= 6) of finite numbers
+    (a string such as ``"12"`` is not one: COCO writes numbers)."""
+    polygons = []
+    for k, polygon in enumerate(seg):
+        if not isinstance(polygon, list) or len(polygon) < 6 or len(polygon) % 2:
+            raise UserError(f"{where}: field 'segmentation' polygons need an even number "
+                            "(>= 6) of coordinates each")
+        for j, value in enumerate(polygon):
+            if not _is_coordinate(value):
+                raise UserError(f"{where}: field 'segmentation' polygon {k} coordinate {j} is "
+                                f"{str(value)[:30]!r}, not a finite number (polygons are "
+                                "[x1, y1, x2, y2, ...] in pixels)")
+        polygons.append([float(v) for v in polygon])
+    return polygons
+
+
+def _is_coordinate(value: object) -> bool:
+    """A finite int or float (not a bool, not a str), small enough to be a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int past the float range
+        return False
 
 
 # ----------------------------------------------------------------------------- LabelMe

@@ -14,7 +14,13 @@ import numpy as np
 import pytest
 
 from clutterkit.config import load_config
-from clutterkit.dataset import DatasetError, encode_png
+from clutterkit.dataset import (
+    ANNOTATION_FIELDS,
+    IMAGE_FIELDS,
+    DatasetError,
+    encode_png,
+    iter_parts,
+)
 from clutterkit.errors import UserError
 from clutterkit.validate import check, summarize, validate
 
@@ -257,6 +263,33 @@ def test_any_field_replaced_by_junk_gives_lines_not_a_traceback(make_toy_dataset
         shutil.rmtree(root)
 
 
+READER_CASES = {
+    **{f"annotation without {f}": ("annotations", f) for f in ANNOTATION_FIELDS if f != "id"},
+    **{f"image without {f}": ("images", f) for f in IMAGE_FIELDS if f != "id"},
+}
+
+
+@pytest.mark.parametrize("case", list(READER_CASES))
+def test_the_reader_names_the_file_and_record_of_a_missing_coco_field(case, toy_dataset,
+                                                                       snapshot_tree):
+    key, name = READER_CASES[case]
+    _edit("instances_train.json", lambda d: d[key][0].pop(name))(toy_dataset)
+    before = snapshot_tree(toy_dataset)
+    with pytest.raises(DatasetError) as raised:
+        list(iter_parts(toy_dataset))
+    kind = "annotation" if key == "annotations" else "image"
+    path = toy_dataset / "annotations" / "instances_train.json"
+    assert str(raised.value).startswith(f"{path}: {kind} 1 has no {name!r} (a COCO {kind} "
+                                        "needs ")
+    assert snapshot_tree(toy_dataset) == before
+
+
+def test_the_reader_names_a_record_without_an_id_by_its_position(toy_dataset):
+    _edit("instances_train.json", lambda d: d["annotations"][1].pop("id"))(toy_dataset)
+    with pytest.raises(DatasetError, match=r"instances_train.json: annotations\[1\] has no 'id'"):
+        list(iter_parts(toy_dataset))
+
+
 # ----------------------------------------------------------------------------- config
 
 
@@ -264,6 +297,23 @@ def test_any_field_replaced_by_junk_gives_lines_not_a_traceback(make_toy_dataset
 class Augment:
     blend: str = field(default="none", metadata={"choices": ("none", "gaussian")})
     sigma: tuple[float, float] = field(default=(0.5, 1.0), metadata={"min": 0.0, "max": 3.0})
+
+
+@dataclass
+class Paste:
+    scale: tuple[float, float] = field(default=(0.8, 1.2), metadata={"above": 0.0, "max": 10.0})
+
+
+@pytest.mark.parametrize("value, expected", [
+    ("[-1, -0.5]", "config key 'scale[0]': -1.0 must be above 0.0"),
+    ("[0, 1]", "config key 'scale[0]': 0.0 must be above 0.0"),
+    ("[1, 11]", "config key 'scale[1]': 11.0 is above its maximum 10.0"),
+])
+def test_an_exclusive_minimum_refuses_the_bound_itself(value, expected):
+    assert load_config(Paste, None, ["scale=[1e-3, 10]"]).scale == (1e-3, 10.0)
+    with pytest.raises(UserError) as raised:
+        load_config(Paste, None, [f"scale={value}"])
+    assert str(raised.value) == expected
 
 
 @dataclass

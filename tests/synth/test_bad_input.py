@@ -1,7 +1,9 @@
 """Bad input and data-loss cases of the synth commands: exit code 2, one `error:` line, and the
 folder tree exactly as it was (every path and every file's bytes)."""
 
+import errno
 import hashlib
+import json
 import os
 import shutil
 import signal
@@ -17,6 +19,7 @@ import pytest
 from typer.testing import CliRunner
 
 from clutterkit.cli import app
+from clutterkit.errors import UserError
 from clutterkit.synth.plants import build_generator
 from clutterkit.synth.runner import RunOptions, run
 
@@ -95,6 +98,64 @@ def test_merge_refused_half_way_leaves_no_half_dataset(work):
     assert tree(work) == before
 
 
+def test_merge_of_an_input_missing_an_image_file_names_it_and_writes_nothing(work):
+    (work / "s1" / "images" / "000001.png").unlink()
+    before = tree(work)
+    refused(invoke("synth", "merge", work / "s1", work / "s2", "--out", work / "m"),
+            str(work / "s1" / "images" / "000001.png"), "missing")
+    assert tree(work) == before  # checked before --out was made
+
+
+def _full_disk(monkeypatch, hit) -> None:
+    """Make ``os.replace`` (every atomic write's last step) fail with ENOSPC for the targets
+    ``hit(name)`` picks, as a full disk would."""
+    replace = os.replace
+
+    def full(src, dst, *args, **kwargs):
+        if hit(Path(dst).name):
+            raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+        return replace(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(os, "replace", full)
+
+
+@pytest.mark.parametrize("stage", ["images", "annotations"])
+def test_merge_onto_a_full_disk_is_one_line_and_leaves_no_half_dataset(work, monkeypatch,
+                                                                       stage):
+    def hit(name):
+        return name.endswith(".png") if stage == "images" else name.startswith("instances_")
+
+    _full_disk(monkeypatch, hit)
+    before = tree(work)
+    line = refused(invoke("synth", "merge", work / "s1", work / "s2", "--out", work / "m"),
+                   "no space left on the device")
+    assert str(work / "m" / ("images" if stage == "images" else "annotations")) in line
+    assert tree(work) == before
+
+
+def test_a_full_disk_is_the_same_line_for_synth_and_merge(work, monkeypatch):
+    monkeypatch.setattr(shutil, "copyfileobj", lambda *a, **k: (_ for _ in ()).throw(
+        OSError(errno.ENOSPC, "No space left on device")))
+    merged = refused(invoke("synth", "merge", work / "s1", work / "s2", "--out", work / "m"))
+    monkeypatch.undo()
+    _full_disk(monkeypatch, lambda name: name.endswith(".png"))
+    made = refused(invoke("synth", "plants", "--out", work / "d", "--num", 2, *CLI_SETS))
+    assert merged == f"error: {work / 'm' / 'images' / '000000.png'}: no space left on the device"
+    assert made == f"error: {work / 'd' / 'images' / '000000.png'}: no space left on the device"
+
+
+def test_card_refuses_an_annotation_without_area(work):
+    path = next(p for p in sorted((work / "s1" / "annotations").glob("instances_*.json"))
+                if json.loads(p.read_text())["annotations"])
+    data = json.loads(path.read_text())
+    first = data["annotations"][0]
+    del first["area"]
+    path.write_text(json.dumps(data))
+    before = tree(work)
+    refused(invoke("card", work / "s1"), f"{path}: annotation {first['id']} has no 'area'")
+    assert tree(work) == before
+
+
 def user_folder(root: Path) -> Path:
     """``root/mine``: a folder of the user's, holding one file of theirs."""
     mine = root / "mine"
@@ -168,6 +229,11 @@ def test_synth_overwrite_keeps_a_users_file_in_a_dataset_folder(work):
     (["--bogus"], ["No such option"]),
     (["--resume", "--overwrite"], ["exclude each other"]),
     (["--set", "size=[60000,60000]"], ["size[0]", "above its maximum 8192"]),
+    (["--set", "scale=[-1,-0.5]"], ["config key 'scale[0]': -1.0 must be above 0.0"]),
+    (["--set", "scale=[0,1]"], ["config key 'scale[0]': 0.0 must be above 0.0"]),
+    (["--set", "scale=[1,50]"], ["config key 'scale[1]': 50.0 is above its maximum 10.0"]),
+    (["--set", "source_scale=0"], ["config key 'source_scale': 0.0 must be above 0.0"]),
+    (["--set", "grasp.finger_height_px=-2"], ["'grasp.finger_height_px'", "above 0.0"]),
 ])
 def test_bad_flags_are_one_line_and_touch_nothing(tmp_path, flags, words):
     out = tmp_path / "d"
@@ -218,6 +284,48 @@ class Interrupted:
         if index == self.stop:
             raise KeyboardInterrupt
         return self.inner.generate(index, rng, plan)
+
+
+def test_coco_polygon_of_strings_is_one_line_naming_file_and_field(tmp_path):
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((64, 64, 3), 120, np.uint8))
+    source = tmp_path / "strings.json"
+    for polygon, shown in (([1, 2, 40, 2, 40, 40, "2", 40], "coordinate 6 is '2'"),
+                           (["a", "b", "c", "d", "e", "f"], "coordinate 0 is 'a'")):
+        source.write_text(json.dumps({
+            "images": [{"id": 1, "file_name": "a.png", "height": 64, "width": 64}],
+            "categories": [{"id": 1, "name": "Singularized Cutting"}],
+            "annotations": [{"id": 5, "image_id": 1, "category_id": 1, "iscrowd": 0,
+                             "segmentation": [polygon]}]}))
+        refused(invoke("synth", "plants", "--source", f"coco:{source}", "--out",
+                       tmp_path / "d", *CLI_SETS),
+                f"{source}: annotations[0]: field 'segmentation' polygon 0 {shown}, not a "
+                "finite number")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "strings.json"]
+
+
+class RemovesOut(Interrupted):
+    """The plant generator that deletes the dataset folder while it makes image ``stop``
+    (as a user's ``rm -r`` does while the image is in flight), then finishes the image."""
+
+    def __init__(self, stop: int, out: Path):
+        super().__init__(stop)
+        self.out = out
+
+    def generate(self, index, rng, plan):
+        for _ in range(50 if index == self.stop else 0):  # another worker may write meanwhile
+            shutil.rmtree(self.out, ignore_errors=True)
+            if not self.out.exists():
+                break
+        return self.inner.generate(index, rng, plan)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_out_removed_mid_image_is_not_recreated(tmp_path, workers):
+    out = tmp_path / "d"
+    with pytest.raises(UserError, match="removed or emptied while the run was writing it"):
+        run(RemovesOut(1, out), RunOptions(out=out, num=6, seed=0, workers=workers,
+                                           progress=False))
+    assert not out.exists()  # neither the image in flight nor another worker made it again
 
 
 def test_a_stray_file_in_parts_is_one_line_and_kept(tmp_path):
