@@ -268,13 +268,28 @@ def gt_grab_line(cuc: Cucumber, pose: np.ndarray, cam_to_box: np.ndarray, K: np.
     to_base = lambda p: (box_to_base[:3, :3] @ p + box_to_base[:3, 3])  # noqa: E731
     P1, P2, P0 = to_base(ends_3d[0]), to_base(ends_3d[1]), to_base(centre3)
     width_mm = float(np.linalg.norm(P1 - P2) * 1000)
-    return {"points": [list(map(float, p1)), list(map(float, p2))],
-            "center": [(p1[0] + p2[0]) / 2, (p1[1] + p2[1]) / 2],
-            "angle_deg": image_angle_deg(p1, p2),
-            "width_px": float(math.hypot(p1[0] - p2[0], p1[1] - p2[1])),
-            "width_mm": width_mm, "gripper_opening_mm": width_mm + GRIPPER_EXTRA_MM,
-            "points_base": [P1.tolist(), P2.tolist()], "center_base": P0.tolist(),
-            "theta_deg": theta_deg(P1, P2), "clipped": bool(a > 0 or b < len(lam) - 1)}
+    # Stored rounded (pixels, degrees, mm to 1e-3; metres to 1e-6): numpy's and BLAS's SIMD
+    # paths differ in the last bits of these (1e-7 px), so unrounded they changed a
+    # dataset's bytes from one CPU to another.
+    return _rounded({
+        "points": [list(map(float, p1)), list(map(float, p2))],
+        "center": [(p1[0] + p2[0]) / 2, (p1[1] + p2[1]) / 2],
+        "angle_deg": image_angle_deg(p1, p2),
+        "width_px": float(math.hypot(p1[0] - p2[0], p1[1] - p2[1])),
+        "width_mm": width_mm, "gripper_opening_mm": width_mm + GRIPPER_EXTRA_MM,
+        "theta_deg": theta_deg(P1, P2)}, 3) | _rounded({
+        "points_base": [P1.tolist(), P2.tolist()], "center_base": P0.tolist()}, 6) | {
+        "clipped": bool(a > 0 or b < len(lam) - 1)}
+
+
+def _rounded(value, digits: int):
+    """``value`` (a float, or dicts and lists of them) with every float rounded to
+    ``digits`` decimals."""
+    if isinstance(value, dict):
+        return {k: _rounded(v, digits) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_rounded(v, digits) for v in value]
+    return round(float(value), digits)
 
 
 def has_clearance(grasp: dict, k: int, ids: np.ndarray, depth: np.ndarray, K: np.ndarray,

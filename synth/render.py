@@ -326,7 +326,7 @@ class SceneRenderer:
         return x0, y0, x1, y1
 
     @staticmethod
-    def _light_node(light: Light) -> pyrender.Node:
+    def _light_node(light: Light, order: int) -> pyrender.Node:
         color = np.asarray(light.color, dtype=np.float64)
         pose = np.eye(4)
         if light.kind in ("directional", "spot"):
@@ -348,7 +348,7 @@ class SceneRenderer:
                                     outerConeAngle=np.radians(light.spot_angle_deg))
         else:
             raise ValueError(f"light kind {light.kind!r}: expected directional, point or spot")
-        return pyrender.Node(light=pl, matrix=pose)
+        return _OrderedNode(order, light=pl, matrix=pose)
 
     # ------------------------------------------------------------------ rendering
     def render_bare(self, objects: Sequence[RenderObject], cam_to_world: np.ndarray,
@@ -366,8 +366,8 @@ class SceneRenderer:
         scenery_nodes = [scene.add(self.pyrender_mesh(o), pose=np.asarray(o.pose, float))
                          for o in scenery]
         scene.add(self.camera(), pose=np.asarray(cam_to_world, float) @ CV_TO_GL)
-        for light in lights:
-            scene.add_node(self._light_node(light))
+        for order, light in enumerate(lights):
+            scene.add_node(self._light_node(light, order))
         return scene, object_nodes, scenery_nodes
 
     def render(self, objects: Sequence[RenderObject], cam_to_world: np.ndarray,
@@ -454,6 +454,22 @@ class SceneRenderer:
             cam_node.camera = self.camera()
             r.viewport_width, r.viewport_height = self.width, self.height
         return masks, depths
+
+
+class _OrderedNode(pyrender.Node):
+    """A pyrender node whose hash is its position in our light list.
+
+    pyrender keeps a scene's lights in sets and hands them to the shader in set order, which
+    for plain nodes follows their memory addresses: the lights were summed in another order
+    on every run, and a few pixels of an image came out one level apart. Equal hashes never
+    meet: each scene's lights are numbered 0, 1, … (equality stays identity)."""
+
+    def __init__(self, order: int, **kwargs):
+        super().__init__(**kwargs)
+        self._order = order
+
+    def __hash__(self) -> int:
+        return self._order
 
 
 def colored_mesh(mesh: trimesh.Trimesh, rgb: Sequence[int] | np.ndarray) -> trimesh.Trimesh:

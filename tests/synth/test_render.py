@@ -102,3 +102,17 @@ def test_one_pinhole_camera_with_opencv_pixel_centres():
         assert isinstance(camera, PinholeCamera)
         assert np.array_equal(camera.intrinsics(), PinholeCamera().intrinsics())
         assert camera.intrinsics()[0, 2] == (camera.width - 1) / 2
+
+
+def test_lights_reach_the_shader_in_the_order_given(renderer):
+    """pyrender hands a scene's lights to the shader in set order; ours follow the list, so
+    the lights are summed in one order on every run (by memory address, a YCB image differed
+    by one level in a few pixels from run to run)."""
+    kinds = ["point", "directional", "spot", "directional", "point", "directional", "point"]
+    lights = [Light(kind, intensity=1.0 + k, direction=(0.1 * k, 0, 1), position=(0, 0, -0.5))
+              for k, kind in enumerate(kinds)]
+    for _ in range(5):
+        scene, _, _ = renderer._scene([], [], np.eye(4), lights, 0.3, (0, 0, 0))
+        for nodes in (scene.directional_light_nodes, scene.point_light_nodes, scene.light_nodes):
+            given = [n.light.intensity for n in nodes]
+            assert given == sorted(given)
