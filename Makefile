@@ -8,7 +8,7 @@ CLI    := $(VENV)/bin/clutterkit
 DEMO   := demo_out
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench cards install install-dev clean
+.PHONY: demo test test-matrix lint bench cards install install-dev clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -35,8 +35,8 @@ demo: $(VENV)/.installed
 	@echo "== 3/6 cucumber piles: 80 piles of up to 12, RGB-D + F-RGBD (seed 000)"
 	$(CLI) synth cucumbers --out $(DEMO)/cucumbers --num 80 --workers 2 --set pile.max=12 --overwrite
 	$(CLI) show $(DEMO)/cucumbers --num 9 --out $(DEMO)/cucumbers_sheet.png --overwrite
-	@echo "== 4/6 train the tiny Mask R-CNN on the cucumber piles (CPU, random weights, 500 steps: a few minutes)"
-	$(CLI) train maskrcnn --data $(DEMO)/cucumbers --out $(DEMO)/run_maskrcnn --config configs/train/tiny.yaml --device cpu --overwrite --set max_steps=500
+	@echo "== 4/6 train the tiny Mask R-CNN on the cucumber piles (CPU, random weights, 600 steps with flips: about 5 min)"
+	$(CLI) train maskrcnn --data $(DEMO)/cucumbers --out $(DEMO)/run_maskrcnn --config configs/train/tiny.yaml --device cpu --overwrite --set max_steps=600 --set augment=flip
 	@echo "== 5/6 predict the test split (8 piles) and print its AP table"
 	$(CLI) predict $(DEMO)/run_maskrcnn --split test --out $(DEMO)/pred_maskrcnn --device cpu --overwrite --ap
 	@echo "== 6/6 evaluate: metrics.json, report.md, report.html"
@@ -45,6 +45,13 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed-dev
 	$(PY) -m pytest
+
+# Not part of `make test`: the learning tests on other CPU kernel paths, thread counts and
+# seeds, once with a model that cannot learn, and the generators' bytes under the same
+# settings (about 12 min on 2 idle cores). See tests/cpu_matrix.py.
+test-matrix: $(VENV)/.installed-dev
+	$(PY) tests/cpu_matrix.py learning --jobs 2
+	$(PY) tests/cpu_matrix.py datasets --jobs 2
 
 lint: $(VENV)/.installed-dev
 	$(VENV)/bin/ruff check clutterkit synth train evaluate grasp experiment sim benchmarks tests

@@ -14,10 +14,25 @@
   (RGB) channels. ``TOY_CATEGORIES`` are its categories.
 - ``snapshot_tree(root)``: ``{relative path: bytes}`` of every file under ``root``, to
   assert a command changed nothing.
+
+Learning tests (``@pytest.mark.learning``: they assert what training reaches) assert through
+``expect(name, value, above=…)`` / ``below=…``, seed the model from ``learning_seed`` and use
+``TEST_THREADS`` torch threads. ``tests/learning_matrix.py`` (``make test-matrix``) runs them
+under other CPU kernel paths, thread counts and seeds, and once with a model that cannot learn.
+The environment it sets, read here:
+
+- ``CLUTTERKIT_TEST_SEED`` (default 0): added to every learning test's model seed;
+- ``CLUTTERKIT_TEST_THREADS`` (default 1): torch threads of the training tests;
+- ``CLUTTERKIT_LEARNING_LOG``: a JSONL file each ``expect`` appends its record to;
+- ``CLUTTERKIT_NULL_LEARNING=1``: ``Tensor.backward`` does nothing, so no parameter moves
+  (every learning assertion must then fail); ``expect`` records without raising, so each
+  quantity is measured.
 """
 
 from __future__ import annotations
 
+import json
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -122,3 +137,62 @@ def toy_categories() -> list[dict]:
 def snapshot_tree() -> Callable[[Path], dict[str, bytes]]:
     """``snapshot_tree(root)`` → ``{relative path: bytes}`` of every file under ``root``."""
     return _snapshot_tree
+
+
+LEARNING_SEED = int(os.environ.get("CLUTTERKIT_TEST_SEED", "0"))
+"""Added to the model seed of every learning test (the matrix varies it)."""
+TEST_THREADS = int(os.environ.get("CLUTTERKIT_TEST_THREADS", "1"))
+"""Torch threads of the training tests (1 unless the matrix asks for more)."""
+NULL_LEARNING = os.environ.get("CLUTTERKIT_NULL_LEARNING") == "1"
+"""True in the matrix's null cell: gradients are never computed, so nothing learns."""
+
+
+@pytest.fixture(scope="session", autouse=NULL_LEARNING)
+def _null_learning():
+    """In the null cell, make ``Tensor.backward`` a no-op for the whole session: losses are
+    computed, no gradient reaches a parameter, every optimizer step leaves it where it was."""
+    import torch
+
+    original = torch.Tensor.backward
+    torch.Tensor.backward = lambda self, *args, **kwargs: None
+    yield
+    torch.Tensor.backward = original
+
+
+@pytest.fixture(scope="session")
+def test_threads() -> int:
+    """Torch threads for training tests (``CLUTTERKIT_TEST_THREADS``, default 1)."""
+    return TEST_THREADS
+
+
+@pytest.fixture(scope="session")
+def learning_seed() -> int:
+    """The seed offset of this run's learning tests (``CLUTTERKIT_TEST_SEED``, default 0)."""
+    return LEARNING_SEED
+
+
+def _expect(nodeid: str, name: str, value: float, *, above: float | None = None,
+            below: float | None = None) -> None:
+    __tracebackhide__ = True
+    if (above is None) == (below is None):
+        raise TypeError("expect needs exactly one of above= or below=")
+    value = float(value)
+    passed = value > above if above is not None else value < below
+    log = os.environ.get("CLUTTERKIT_LEARNING_LOG")
+    if log:
+        record = {"test": nodeid, "name": name, "value": value, "passed": passed,
+                  "op": ">" if above is not None else "<",
+                  "threshold": above if above is not None else below}
+        with open(log, "a") as f:
+            f.write(json.dumps(record) + "\n")
+    if not passed and not NULL_LEARNING:
+        bound = f"> {above}" if above is not None else f"< {below}"
+        raise AssertionError(f"{name} = {value:.4g}, expected {bound}")
+
+
+@pytest.fixture
+def expect(request) -> Callable[..., None]:
+    """``expect(name, value, above=t)`` (or ``below=t``): assert ``value > t`` (``< t``) and,
+    under the matrix, record the value. ``name`` says what the quantity is, e.g.
+    ``"segm AP50"`` or ``"loss last/first"``."""
+    return lambda name, value, **bound: _expect(request.node.nodeid, name, value, **bound)

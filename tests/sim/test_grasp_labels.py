@@ -56,8 +56,10 @@ def test_maps_fill_the_middle_third_with_angle_and_width():
     assert q[int(round(end[1])), int(round(end[0]))] == 0.0
 
 
-def test_grconvnet_shapes_and_loss_decrease():
-    torch.manual_seed(0)
+@pytest.mark.learning
+def test_grconvnet_shapes_and_loss_decrease(expect, learning_seed, test_threads):
+    torch.set_num_threads(test_threads)
+    torch.manual_seed(learning_seed)
     model = GRConvNet(4, Config(channels=4, dropout=0.0))
     x = torch.randn(2, 4, 16, 20)
     out = model(x)
@@ -73,7 +75,7 @@ def test_grconvnet_shapes_and_loss_decrease():
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
-    assert float(loss.detach()) < first
+    expect("loss last/first", float(loss.detach()) / first, below=1.0)
     with pytest.raises(UserError, match="chanels"):
         build(1, "rgbd", {"chanels": 4})
     wrapped = build(1, "rgbd", {"channels": 4}).eval()  # any size: padded to multiples of 4

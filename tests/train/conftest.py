@@ -82,8 +82,8 @@ def build_dataset(root: Path, *, num_train: int = 8, num_val: int = 2, num_test:
 
 
 @pytest.fixture(autouse=True)
-def _one_thread():
-    torch.set_num_threads(1)
+def _threads(test_threads):
+    torch.set_num_threads(test_threads)
 
 
 @pytest.fixture(scope="session")
@@ -124,23 +124,24 @@ TINY_RUN_STEPS = 20
 
 
 @pytest.fixture(scope="session")
-def tiny_run(shapes_dataset, tmp_path_factory) -> Path:
+def tiny_run(shapes_dataset, tmp_path_factory, test_threads, learning_seed) -> Path:
     """A Mask R-CNN run trained through the CLI with configs/train/tiny.yaml at 64 px.
 
     ``TINY_RUN_STEPS`` steps, a loss logged every step, validation and both checkpoints at
-    the end. Raises when the command fails.
+    the end; run seed ``learning_seed``. Raises when the command fails.
     """
     from typer.testing import CliRunner
 
     from clutterkit.cli import app
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(test_threads)
     run = tmp_path_factory.mktemp("runs") / "tiny"
     repo = Path(__file__).resolve().parents[2]
     result = CliRunner().invoke(app, [
         "train", "maskrcnn", "--data", str(shapes_dataset), "--out", str(run), "--quiet",
         "--config", str(repo / "configs/train/tiny.yaml"), "--device", "cpu", "--workers", "0",
-        "--set", "input_size=64", "--set", f"max_steps={TINY_RUN_STEPS}", "--set", "log_every=1",
+        "--seed", str(learning_seed), "--set", "input_size=64",
+        "--set", f"max_steps={TINY_RUN_STEPS}", "--set", "log_every=1",
         "--set", "warmup_steps=3", "--set", f"val_every={TINY_RUN_STEPS}",
         "--set", "ckpt_every=10", "--set", "schedule=constant", "--set", "lr=0.03",
         "--set", "model.rpn_batch_size_per_image=64", "--set", "model.box_batch_size_per_image=32",

@@ -26,8 +26,6 @@ from clutterkit.train.models.adaptis_layers import (
 )
 from clutterkit.validate import check
 
-torch.set_num_threads(1)
-
 SIZE = 64
 NUM_CLASSES = 3  # two thing classes + background
 TINY = dict(backbone="unet", unet_width=8, unet_depth=3, feature_channels=16, head_channels=16,
@@ -82,8 +80,9 @@ def data():
 
 
 @pytest.fixture(scope="module")
-def stage1(data):
-    torch.manual_seed(0)
+def stage1(data, test_threads, learning_seed):
+    torch.set_num_threads(test_threads)
+    torch.manual_seed(learning_seed)
     model = build_adaptis(NUM_CLASSES, 3, TINY)
     history = train_steps(model, data, steps=60, lr=5e-3)
     return model.eval(), history
@@ -96,28 +95,42 @@ def stage1_weights(stage1, tmp_path_factory):
     return weights
 
 
+def proposal_loss(model, data) -> float:
+    """Stage 2's loss on all of ``data`` at once, with the points drawn from one fixed seed
+    (the global torch RNG is left as it was), so two calls differ only by the weights."""
+    with torch.random.fork_rng(), torch.no_grad():
+        torch.manual_seed(123)
+        model.train()
+        return float(model([d[0] for d in data], [d[1] for d in data])["loss_proposal"])
+
+
 @pytest.fixture(scope="module")
-def stage2(stage1_weights, data):
+def stage2(stage1_weights, data, learning_seed):
     weights = stage1_weights
-    torch.manual_seed(1)
+    torch.manual_seed(1 + learning_seed)
     model = build_adaptis(NUM_CLASSES, 3, {**TINY, "stage": "proposals", "weights": str(weights)})
     before = {k: v.clone() for k, v in model.state_dict().items()}
+    loss_before = proposal_loss(model, data)
     history = train_steps(model, data, steps=24, lr=5e-3)
+    history["fixed_points"] = [loss_before, proposal_loss(model, data)]
     return model.eval(), history, before
 
 
-def falls(values: list[float], head: int, tail: int, factor: float) -> bool:
-    return float(np.mean(values[-tail:])) < factor * float(np.mean(values[:head]))
+def fall(values: list[float], head: int, tail: int) -> float:
+    """Mean of the last ``tail`` values over the mean of the first ``head``."""
+    return float(np.mean(values[-tail:])) / float(np.mean(values[:head]))
 
 
-def test_stage1_losses_fall(stage1):
+@pytest.mark.learning
+def test_stage1_losses_fall(stage1, expect):
     _, history = stage1
     assert set(history) == {"loss_mask", "loss_semantic"}
-    assert falls(history["loss_mask"], 5, 10, 0.75), history["loss_mask"]
-    assert falls(history["loss_semantic"], 5, 10, 0.5), history["loss_semantic"]
+    expect("mask loss last10/first5", fall(history["loss_mask"], 5, 10), below=0.75)
+    expect("semantic loss last10/first5", fall(history["loss_semantic"], 5, 10), below=0.5)
 
 
-def test_masks_at_gt_points_overlap_their_objects(stage1, data):
+@pytest.mark.learning
+def test_masks_at_gt_points_overlap_their_objects(stage1, data, expect):
     """Masks predicted at a GT object's central pixel match that object, far better than the
     'all things' mask a point-blind model would give (the chance level of this test)."""
     model, _ = stage1
@@ -135,14 +148,20 @@ def test_masks_at_gt_points_overlap_their_objects(stage1, data):
                 pred = torch.sigmoid(model.instance_logits(features, point))[0, :SIZE, :SIZE] > 0.5
                 ious.append(float((pred & mask).sum() / (pred | mask).sum()))
                 blind.append(float((union & mask).sum() / union.sum()))
-    assert np.mean(ious) > 0.5, ious
-    assert np.mean(ious) > np.mean(blind) + 0.15, (np.mean(ious), np.mean(blind))
+    expect("mean IoU at GT points", np.mean(ious), above=0.5)
+    expect("mean IoU minus point-blind IoU", np.mean(ious) - np.mean(blind), above=0.15)
 
 
-def test_stage2_trains_only_the_proposal_head(stage2):
+@pytest.mark.learning
+def test_stage2_trains_only_the_proposal_head(stage2, expect):
+    """The proposal loss on fixed points falls. It is measured on all 6 images at points drawn
+    from one seed, before and after: the training loss of 2-image batches at fresh random
+    points swung from 0.58 to 0.91 of its start with the kernel path and seed. From a start
+    near the labels' prior (loss 0.72), the head ends near 0.59 on this toy set."""
     model, history, before = stage2
-    assert set(history) == {"loss_proposal"}
-    assert falls(history["loss_proposal"], 3, 8, 0.8), history["loss_proposal"]
+    assert set(history) == {"loss_proposal", "fixed_points"}
+    start, end = history["fixed_points"]
+    expect("proposal loss after/before (fixed points)", end / start, below=0.9)
     after = model.state_dict()
     changed = {k for k in after if not torch.equal(after[k], before[k])}
     assert changed, "the proposal head did not move"

@@ -61,13 +61,14 @@ def _cfg(**overrides) -> TrainConfig:
     return build(TrainConfig, {**base, **overrides})
 
 
-def test_cli_training_loss_falls_and_writes_the_run(tiny_run, shapes_dataset):
+@pytest.mark.learning
+def test_cli_training_loss_falls_and_writes_the_run(tiny_run, shapes_dataset, expect):
     run = tiny_run
     log = read_log(run / "log.jsonl")
     losses = [r["loss"] for r in log if r["kind"] == "train"]
     assert len(losses) == 20
     first, last = sum(losses[:4]) / 4, sum(losses[-4:]) / 4
-    assert last < 0.5 * first, losses
+    expect("loss last4/first4", last / first, below=0.5)
     val = [r for r in log if r["kind"] == "val"]
     assert len(val) == 1 and set(val[0]["segm"]["AP_by_iou"]) >= {"0.50", "0.95"}
     assert {"loss_mask", "loss_classifier", "loss_objectness"} <= set(log[0]["losses"])

@@ -83,19 +83,22 @@ def test_panoptic_segments_paint_by_score_without_overlap():
 
 
 @pytest.fixture(scope="module")
-def fitted_run(tmp_path_factory, dataset_builder) -> tuple[Path, Path]:
-    """(run, data): configs/train/tiny.yaml's Mask R-CNN fitted for 20 steps at 64 px to 2
-    images and validated on them (``val_split=train``), so its logged AP is well above 0."""
-    torch.set_num_threads(1)
+def fitted_run(tmp_path_factory, dataset_builder, test_threads,
+               learning_seed) -> tuple[Path, Path]:
+    """(run, data): configs/train/tiny.yaml's Mask R-CNN fitted for 60 cosine-scheduled steps at
+    64 px to 3 images and validated on them (``val_split=train``), so its logged AP is well
+    above 0 on every kernel path (segm AP50 0.53–1.0 over 3 seeds × 2 paths; the earlier 20
+    constant-lr steps gave 0.0–0.25)."""
+    torch.set_num_threads(test_threads)
     root = tmp_path_factory.mktemp("fitted")
     data = dataset_builder(root / "data", num_train=3, num_val=1, num_test=1, seed=3)
     repo = Path(__file__).resolve().parents[2]
     args = ["train", "maskrcnn", "--data", str(data), "--out", str(root / "run"), "--quiet",
             "--config", str(repo / "configs/train/tiny.yaml"), "--device", "cpu",
-            "--workers", "0"]
-    for key, value in {"input_size": 64, "max_steps": 20, "log_every": 10, "warmup_steps": 3,
-                       "schedule": "constant", "lr": 0.03, "val_every": 20, "val_split": "train",
-                       "ckpt_every": 20, "model.rpn_batch_size_per_image": 64,
+            "--workers", "0", "--seed", str(learning_seed)]
+    for key, value in {"input_size": 64, "max_steps": 60, "log_every": 10, "warmup_steps": 3,
+                       "schedule": "cosine", "lr": 0.03, "val_every": 60, "val_split": "train",
+                       "ckpt_every": 60, "model.rpn_batch_size_per_image": 64,
                        "model.box_batch_size_per_image": 32,
                        "model.anchor_sizes": [8, 16, 32, 64, 128],
                        "model.box_score_thresh": 0.0}.items():
@@ -105,7 +108,8 @@ def fitted_run(tmp_path_factory, dataset_builder) -> tuple[Path, Path]:
     return root / "run", data
 
 
-def test_predict_ap_reproduces_the_ap_train_logged(fitted_run, tmp_path):
+@pytest.mark.learning
+def test_predict_ap_reproduces_the_ap_train_logged(fitted_run, tmp_path, expect):
     """One scoring rule: `predict --ap` on a split and the checkpoint of a validation gives
     exactly the AP `train` logged there, with predict's default threshold."""
     from clutterkit.train.engine import load_checkpoint, read_log
@@ -113,8 +117,9 @@ def test_predict_ap_reproduces_the_ap_train_logged(fitted_run, tmp_path):
 
     run, data = fitted_run
     logged = [r for r in read_log(run / "log.jsonl") if r["kind"] == "val"][-1]
-    assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == logged["step"] == 20
-    assert logged["segm"]["AP50"] > 0.2 and logged["bbox"]["AP50"] > 0.2  # a test that can fail
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == logged["step"] == 60
+    expect("logged segm AP50", logged["segm"]["AP50"], above=0.2)  # a test that can fail
+    expect("logged bbox AP50", logged["bbox"]["AP50"], above=0.2)
     summary = predict_run(run, data, "train", tmp_path / "p", checkpoint="last", device="cpu",
                           ap=True)
     for iou_type in ("segm", "bbox"):

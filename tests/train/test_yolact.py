@@ -31,8 +31,8 @@ TINY = dict(backbone="resnet18", fpn_channels=64, num_prototypes=8, input_size=S
 
 
 @pytest.fixture(autouse=True)
-def _one_thread():
-    torch.set_num_threads(1)
+def _threads(test_threads):
+    torch.set_num_threads(test_threads)
 
 
 def shapes(num_images: int, seed: int) -> tuple[list[torch.Tensor], list[dict]]:
@@ -88,13 +88,13 @@ def best_match_iou(outputs: list[dict], targets: list[dict], min_score: float) -
 
 
 @pytest.fixture(scope="module")
-def trained():
+def trained(test_threads, learning_seed):
     """A tiny YOLACT++ (re-scoring on) trained 45 SGD steps on 4 images; its loss history.
 
     Our own loop (SGD lr 0.01, momentum 0.9, weight decay 5e-4, clip 10), not the engine's: the
     engine gets its own short run below."""
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
+    torch.set_num_threads(test_threads)
+    torch.manual_seed(learning_seed)
     images, targets = shapes(4, seed=1)
     model = build_yolact(3, 3, YolactConfig(**TINY))
     optimizer = torch.optim.SGD(model.parameters(), lr=0.01, momentum=0.9, weight_decay=5e-4)
@@ -112,18 +112,20 @@ def trained():
     return model, images, targets, history
 
 
-def test_loss_falls_and_masks_overlap_gt(trained):
+@pytest.mark.learning
+def test_loss_falls_and_masks_overlap_gt(trained, expect):
     model, images, targets, history = trained
     assert set(history[0]) == {"loss_class", "loss_box", "loss_mask", "loss_semantic",
                                "loss_mask_iou"}
     first = np.mean([sum(h.values()) for h in history[:3]])
     last = np.mean([sum(h.values()) for h in history[-3:]])
-    assert last < 0.25 * first
-    assert np.mean([h["loss_mask"] for h in history[-3:]]) < 0.5 * history[0]["loss_mask"]
+    expect("loss last3/first3", last / first, below=0.25)
+    expect("mask loss last3/first",
+           np.mean([h["loss_mask"] for h in history[-3:]]) / history[0]["loss_mask"], below=0.5)
     with torch.no_grad():
         outputs = model(images)
     # a random box-cropped mask of a detection overlaps an object by IoU ≈ 0.05 at best
-    assert best_match_iou(outputs, targets, min_score=0.3) > 0.5
+    expect("best-match mask IoU", best_match_iou(outputs, targets, min_score=0.3), above=0.5)
     for out, image in zip(outputs, images, strict=True):
         assert out["masks"].shape[1:] == (1, *image.shape[-2:])
         assert out["masks"].min() >= 0 and out["masks"].max() <= 1
@@ -158,7 +160,8 @@ def test_rescoring_scales_class_scores_by_predicted_iou(trained):
     assert torch.equal(plain["scores"], plain["class_scores"])
 
 
-def test_predictions_load_with_coco_loadres(trained):
+@pytest.mark.learning
+def test_predictions_load_with_coco_loadres(trained, expect):
     model, images, targets, _ = trained
     gt = {"images": [], "annotations": [], "categories": [{"id": 7, "name": "ellipse"},
                                                            {"id": 9, "name": "rectangle"}],
@@ -194,7 +197,7 @@ def test_predictions_load_with_coco_loadres(trained):
     from clutterkit.evaluate.coco import coco_eval
 
     metrics = coco_eval(gt, results, "segm")
-    assert metrics["AP50"] > 0.3
+    expect("segm AP50 (train images)", metrics["AP50"], above=0.3)
 
 
 def test_empty_images_train_and_predict():
@@ -471,17 +474,24 @@ def detection_ious(model, images, targets) -> tuple[np.ndarray, np.ndarray]:
     return np.array(predicted), np.array(true)
 
 
-def test_mask_iou_head_learns_the_iou_of_the_masks_it_scores(trained):
+@pytest.mark.learning
+def test_mask_iou_head_learns_the_iou_of_the_masks_it_scores(trained, expect):
     """Issue 20: the re-scoring head's loss falls and its IoU follows the true IoU.
 
     Whole-model training (the fixture) moves the masks under the head; here the masks stay
     fixed and only the head trains, so its target is stationary. YOLACT's ReLU output stuck
-    at 0 in training (loss_mask_iou grew with the true IoUs); the sigmoid head must not."""
+    at 0 in training (loss_mask_iou grew with the true IoUs); the sigmoid head must not.
+
+    The head trains and is scored on 8 images the fixture never saw: its masks there range
+    from good to junk, and the correlation is taken over ~250 detections (on the fixture's 4
+    training images, ~50 mostly good masks, it swung from 0.07 to 0.6 with the kernel path)."""
     import copy
 
-    model, images, targets, history = trained
+    model, _, _, history = trained
+    images, targets = shapes(8, seed=11)
     ious = [h["loss_mask_iou"] for h in history]
-    assert np.isfinite(ious).all() and np.mean(ious[-5:]) < 25 * 0.5 * 0.5 ** 2
+    assert np.isfinite(ious).all()
+    expect("mask-IoU loss, last 5 of the fixture", np.mean(ious[-5:]), below=25 * 0.5 * 0.5 ** 2)
     model = copy.deepcopy(model)
     optimizer = torch.optim.Adam(model.mask_iou.parameters(), lr=3e-3)
     losses = []
@@ -493,7 +503,7 @@ def test_mask_iou_head_learns_the_iou_of_the_masks_it_scores(trained):
         optimizer.step()
         losses.append(float(loss.detach()))
     model.eval()
-    assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5]), losses
+    expect("head loss last5/first5", np.mean(losses[-5:]) / np.mean(losses[:5]), below=0.5)
     predicted, true = detection_ious(model, images, targets)
     assert len(predicted) >= 10 and predicted.std() > 0.01  # not one constant (a dead head)
-    assert np.corrcoef(predicted, true)[0, 1] > 0.5, (predicted, true)
+    expect("corr(predicted IoU, true IoU)", np.corrcoef(predicted, true)[0, 1], above=0.5)
