@@ -48,7 +48,7 @@ test: $(VENV)/.installed-dev
 
 # Not part of `make test`: the learning tests on other CPU kernel paths, thread counts and
 # seeds, once with a model that cannot learn, and the generators' bytes under the same
-# settings (about 12 min on 2 idle cores). See tests/cpu_matrix.py.
+# settings (30-60 min on 2 cores, mostly the ATen default cells). See tests/cpu_matrix.py.
 test-matrix: $(VENV)/.installed-dev
 	$(PY) tests/cpu_matrix.py learning --jobs 2
 	$(PY) tests/cpu_matrix.py datasets --jobs 2

@@ -26,8 +26,9 @@ Usage (``make test-matrix`` runs both)::
     python tests/cpu_matrix.py datasets [--jobs 2] [--cells 0,1] [--out DIR]
 
 Exit status 0 when every cell passes and the null cell fails every learning test (datasets:
-every cell's bytes equal cell 0's), 1 when not. A learning cell takes about a minute at one
-thread on an idle core; ``--jobs 2`` runs two at once.
+every cell's bytes equal cell 0's), 1 when not. A learning cell on a SIMD path takes a
+few minutes at one thread; the ATen ``default`` cells (no SIMD) take several times that.
+``--jobs 2`` runs two one-thread cells at once; a two-thread cell runs alone.
 """
 
 from __future__ import annotations
@@ -275,13 +276,19 @@ def main(argv: list[str] | None = None) -> int:
         chosen = [c for c in chosen if c.name in wanted]
     print(f"{args.what} matrix: {len(chosen)} cells, native ATen path {native}, files in {out}",
           flush=True)
+    if args.what == "datasets":
+        with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+            digests = list(pool.map(lambda c: generate_cell(c, out), chosen))
+        return 0 if report_datasets(chosen, digests) else 1
+    pytest_args = ["-k", args.k] if args.k else []
+    # One-thread cells run --jobs at a time; a multi-thread cell runs alone: torch's OpenMP
+    # threads spin while they wait, and beside another cell they took 10-50 times as long.
+    single = [c for c in chosen if c.threads == 1]
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        if args.what == "datasets":
-            return 0 if report_datasets(chosen, list(pool.map(
-                lambda c: generate_cell(c, out), chosen))) else 1
-        pytest_args = ["-k", args.k] if args.k else []
-        results = list(pool.map(lambda c: run_cell(c, out, pytest_args), chosen))
-    return 0 if report(results) else 1
+        done = dict(zip(single, pool.map(lambda c: run_cell(c, out, pytest_args), single),
+                        strict=True))
+    done.update({c: run_cell(c, out, pytest_args) for c in chosen if c.threads > 1})
+    return 0 if report([done[c] for c in chosen]) else 1
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ occluding earlier ones) made here as tensors; a width-8 U-Net; a few dozen Adam 
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 
@@ -79,12 +80,28 @@ def data():
     return [make_scene(rng) for _ in range(6)]
 
 
+def fixed_losses(model, data) -> dict[str, float]:
+    """The model's training losses on all of ``data`` at once, with any points drawn from one
+    fixed seed, measured on a copy (BatchNorm statistics and the global torch RNG stay as
+    they were): two calls differ only by the weights."""
+    probe = copy.deepcopy(model)
+    with torch.random.fork_rng(), torch.no_grad():
+        torch.manual_seed(123)
+        probe.train()
+        losses = probe([d[0] for d in data], [d[1] for d in data])
+    return {key: float(value) for key, value in losses.items()}
+
+
 @pytest.fixture(scope="module")
 def stage1(data, test_threads, learning_seed):
+    """(model, history): 60 Adam steps; ``history`` holds each step's losses and, under
+    ``"fixed"``, :func:`fixed_losses` before and after training."""
     torch.set_num_threads(test_threads)
     torch.manual_seed(learning_seed)
     model = build_adaptis(NUM_CLASSES, 3, TINY)
+    before = fixed_losses(model, data)
     history = train_steps(model, data, steps=60, lr=5e-3)
+    history["fixed"] = [before, fixed_losses(model, data)]
     return model.eval(), history
 
 
@@ -95,38 +112,30 @@ def stage1_weights(stage1, tmp_path_factory):
     return weights
 
 
-def proposal_loss(model, data) -> float:
-    """Stage 2's loss on all of ``data`` at once, with the points drawn from one fixed seed
-    (the global torch RNG is left as it was), so two calls differ only by the weights."""
-    with torch.random.fork_rng(), torch.no_grad():
-        torch.manual_seed(123)
-        model.train()
-        return float(model([d[0] for d in data], [d[1] for d in data])["loss_proposal"])
-
-
 @pytest.fixture(scope="module")
 def stage2(stage1_weights, data, learning_seed):
     weights = stage1_weights
     torch.manual_seed(1 + learning_seed)
     model = build_adaptis(NUM_CLASSES, 3, {**TINY, "stage": "proposals", "weights": str(weights)})
     before = {k: v.clone() for k, v in model.state_dict().items()}
-    loss_before = proposal_loss(model, data)
+    loss_before = fixed_losses(model, data)["loss_proposal"]
     history = train_steps(model, data, steps=24, lr=5e-3)
-    history["fixed_points"] = [loss_before, proposal_loss(model, data)]
+    history["fixed_points"] = [loss_before, fixed_losses(model, data)["loss_proposal"]]
     return model.eval(), history, before
-
-
-def fall(values: list[float], head: int, tail: int) -> float:
-    """Mean of the last ``tail`` values over the mean of the first ``head``."""
-    return float(np.mean(values[-tail:])) / float(np.mean(values[:head]))
 
 
 @pytest.mark.learning
 def test_stage1_losses_fall(stage1, expect):
+    """Both losses fall on all 6 images at fixed points, after/before training. The training
+    losses of 2-image batches (last 10 steps over first 5) swung from 0.23 to 0.49 of their
+    start with the kernel path and seed (semantic loss); on fixed data they do not."""
     _, history = stage1
-    assert set(history) == {"loss_mask", "loss_semantic"}
-    expect("mask loss last10/first5", fall(history["loss_mask"], 5, 10), below=0.75)
-    expect("semantic loss last10/first5", fall(history["loss_semantic"], 5, 10), below=0.5)
+    assert set(history) == {"loss_mask", "loss_semantic", "fixed"}
+    before, after = history["fixed"]
+    expect("mask loss after/before (fixed points)",
+           after["loss_mask"] / before["loss_mask"], below=0.75)
+    expect("semantic loss after/before (fixed points)",
+           after["loss_semantic"] / before["loss_semantic"], below=0.5)
 
 
 @pytest.mark.learning

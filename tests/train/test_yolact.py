@@ -482,9 +482,10 @@ def test_mask_iou_head_learns_the_iou_of_the_masks_it_scores(trained, expect):
     fixed and only the head trains, so its target is stationary. YOLACT's ReLU output stuck
     at 0 in training (loss_mask_iou grew with the true IoUs); the sigmoid head must not.
 
-    The head trains and is scored on 8 images the fixture never saw: its masks there range
-    from good to junk, and the correlation is taken over ~250 detections (on the fixture's 4
-    training images, ~50 mostly good masks, it swung from 0.07 to 0.6 with the kernel path)."""
+    The head trains for 80 steps and is scored on 8 images the fixture never saw: its masks
+    there range from good to junk, and the correlation is taken over ~200-400 detections. On
+    the fixture's 4 training images (~50 mostly good masks) it swung from 0.07 to 0.6 with
+    the kernel path, and after 40 steps on these 8 from 0.46 to 0.83."""
     import copy
 
     model, _, _, history = trained
@@ -495,7 +496,7 @@ def test_mask_iou_head_learns_the_iou_of_the_masks_it_scores(trained, expect):
     model = copy.deepcopy(model)
     optimizer = torch.optim.Adam(model.mask_iou.parameters(), lr=3e-3)
     losses = []
-    for _ in range(40):
+    for _ in range(80):
         model.train()
         loss = model(images, targets)["loss_mask_iou"]
         optimizer.zero_grad()
