@@ -110,14 +110,14 @@ def atomic_write_text(path: Path, text: str, *, within: Path | None = None) -> N
     atomic_write_bytes(path, text.encode("utf-8"), within=within)
 
 
-def copy_file(src: Path, dst: Path, *, within: Path | None = None) -> None:
+def copy_file(src: Path, dst: Path) -> None:
     """Copy the file ``src`` to ``dst`` atomically (see :func:`atomic_write`).
 
     A source that cannot be read raises :class:`UserError` naming ``src``; a destination
     that cannot be written (a full disk, a read-only folder) one naming ``dst``.
     """
     try:
-        source = open(src, "rb")  # noqa: SIM115  (closed below, after the copy)
+        source = open(src, "rb")  # closed below, after the copy
     except OSError as err:
         raise UserError(f"{src}: cannot read it ({err.strerror or err})") from None
 
@@ -126,7 +126,7 @@ def copy_file(src: Path, dst: Path, *, within: Path | None = None) -> None:
             shutil.copyfileobj(source, target)
 
     with source:
-        atomic_write(dst, write, within=within)
+        atomic_write(dst, write)
 
 
 def atomic_write_json(path: Path, obj: Any, *, compact: bool = False,

@@ -132,12 +132,18 @@ def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+def is_number(value: Any) -> bool:
+    """A finite int or float: not a bool, not a str, not an int past the float range."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _is_box(value: Any) -> bool:
-    return isinstance(value, list) and len(value) == 4 and all(map(_is_number, value))
+    return isinstance(value, list) and len(value) == 4 and all(map(is_number, value))
 
 
 def _short(value: Any, limit: int = 40) -> str:
@@ -150,7 +156,7 @@ def grasp_rect_problem(rect: Any, width: int | None, height: int | None) -> str 
     """What is wrong with one ``grasps`` rectangle ``[cx, cy, w, h, theta_deg]`` (pixels of a
     ``width`` × ``height`` image; None: size unknown, the centre is not checked), or None
     when it is valid (module doc, *grasps*)."""
-    if not (isinstance(rect, list) and len(rect) == 5 and all(map(_is_number, rect))):
+    if not (isinstance(rect, list) and len(rect) == 5 and all(map(is_number, rect))):
         return "is not a list of 5 finite numbers [cx, cy, w, h, theta_deg]"
     cx, cy, w, h, theta = rect
     if not (w > 0 and h > 0):
@@ -289,7 +295,7 @@ def _check_split(root: Path, split: str, manifest: dict, categories: dict[int, d
             problems.append(f"{name}: annotation {aid} category_id "
                             f"{_short(ann.get('category_id'))} is not a thing category of "
                             f"{MANIFEST} ({sorted(things)})")
-        if not _is_number(ann.get("area")):
+        if not is_number(ann.get("area")):
             problems.append(f"{name}: annotation {aid} area {_short(ann.get('area'))} is not "
                             "a number")
         if not _is_box(ann.get("bbox")):
@@ -500,7 +506,7 @@ def _check_image(root: Path, split: str, image: dict, anns: list[dict], pan: dic
     visible_areas, boxes = rle_areas_and_boxes(rles)
     for ann, area, box in zip(checked, visible_areas, boxes, strict=True):
         # (an area or bbox of the wrong type is reported by the structure checks)
-        if _is_number(ann.get("area")) and ann["area"] != area:
+        if is_number(ann.get("area")) and ann["area"] != area:
             problems.append(f"{where}: annotation {ann['id']} area {_short(ann.get('area'))} "
                             f"!= mask area {area}")
         if _is_box(ann.get("bbox")) and [round(v) for v in box] != [round(v) for v in ann["bbox"]]:

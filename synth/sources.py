@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import base64
 import binascii
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +48,7 @@ from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle, rle_problem
 from clutterkit.synth.backgrounds import read_rgb
 from clutterkit.synth.cuttings import Cutout
+from clutterkit.validate import is_number
 
 SOURCE_FORMATS = ("coco", "labelme")
 IGNORE_LABEL = "__ignore__"
@@ -293,22 +293,12 @@ def _polygons(seg: list, where: str) -> list[list[float]]:
             raise UserError(f"{where}: field 'segmentation' polygons need an even number "
                             "(>= 6) of coordinates each")
         for j, value in enumerate(polygon):
-            if not _is_coordinate(value):
+            if not is_number(value):
                 raise UserError(f"{where}: field 'segmentation' polygon {k} coordinate {j} is "
                                 f"{str(value)[:30]!r}, not a finite number (polygons are "
                                 "[x1, y1, x2, y2, ...] in pixels)")
         polygons.append([float(v) for v in polygon])
     return polygons
-
-
-def _is_coordinate(value: object) -> bool:
-    """A finite int or float (not a bool, not a str), small enough to be a float."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return False
-    try:
-        return math.isfinite(value)
-    except OverflowError:  # an int past the float range
-        return False
 
 
 # ----------------------------------------------------------------------------- LabelMe

@@ -156,15 +156,22 @@ def _test_key(test: str) -> str:
     return test.split("::")[-1]
 
 
+def _failed(result: dict) -> set[str]:
+    """The tests of a cell that failed: by pytest and, in the null cell (where ``expect``
+    records without raising), by any assertion that did not hold."""
+    failed = {t for t, o in result["outcomes"].items() if o == "failed"}
+    if result["cell"].null:
+        failed |= {rec["test"] for rec in result["records"] if not rec["passed"]}
+    return failed
+
+
 def report(results: list[dict]) -> bool:
     """Print the per-quantity table and the per-cell lines; True when the matrix holds."""
     normal = [r for r in results if not r["cell"].null]
     null = next((r for r in results if r["cell"].null), None)
     print("cells:")
     for r in results:
-        failed = {t for t, o in r["outcomes"].items() if o == "failed"}
-        if r["cell"].null:  # expect() records without raising there
-            failed |= {rec["test"] for rec in r["records"] if not rec["passed"]}
+        failed = _failed(r)
         names = sorted(_test_key(t) for t in failed)
         print(f"  {r['cell'].label():28s} ATen {r['capability']:8s} {r['seconds']:5.0f} s  "
               f"{len(r['outcomes']) - len(failed)} passed, {len(failed)} failed"
@@ -195,10 +202,8 @@ def report(results: list[dict]) -> bool:
             print(f"FAIL: cell {r['cell'].label()} exit {r['rc']} "
                   f"(see cell_{r['cell'].name}.out)")
     if null is not None:
-        failing = {rec["test"] for rec in null["records"] if not rec["passed"]}
-        failing |= {t for t, o in null["outcomes"].items() if o == "failed"}
         tests = set(null["outcomes"]) or {rec["test"] for rec in null["records"]}
-        meets = sorted(_test_key(t) for t in tests - failing)
+        meets = sorted(_test_key(t) for t in tests - _failed(null))
         if meets:
             ok = False
             print(f"FAIL: a model that cannot learn passes {', '.join(meets)}")

@@ -30,11 +30,6 @@ TINY = dict(backbone="resnet18", fpn_channels=64, num_prototypes=8, input_size=S
 """A YOLACT small enough to train on CPU in seconds (ResNet-18, 64-ch FPN, k = 8, 96 px)."""
 
 
-@pytest.fixture(autouse=True)
-def _threads(test_threads):
-    torch.set_num_threads(test_threads)
-
-
 def shapes(num_images: int, seed: int) -> tuple[list[torch.Tensor], list[dict]]:
     """Images 3×96×96 in [0, 1] of noise with 3 non-overlapping shapes each: red ellipses
     (label 1) and blue rectangles (label 2); targets in torchvision's format."""
