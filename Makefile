@@ -8,7 +8,7 @@ CLI    := $(VENV)/bin/clutterkit
 DEMO   := demo_out
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-matrix lint bench cards install install-dev clean
+.PHONY: demo test test-matrix gpu-bundle gpu-dry-run lint bench cards install install-dev clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -53,6 +53,15 @@ test-matrix: $(VENV)/.installed-dev
 	$(PY) tests/cpu_matrix.py learning --jobs 2
 	$(PY) tests/cpu_matrix.py datasets --jobs 2
 
+# The GPU check's bundle (.gpu/: small datasets and the wheels a GPU machine without network
+# lacks) and the check's dry run on this CPU in a venv with only that machine's packages
+# (README, "On a GPU machine without network"). .ci/run runs gpu-dry-run after test.
+gpu-bundle: $(VENV)/.installed
+	$(PY) benchmarks/gpu_bundle.py build
+
+gpu-dry-run: gpu-bundle
+	$(PY) benchmarks/gpu_bundle.py dry-run
+
 lint: $(VENV)/.installed-dev
 	$(VENV)/bin/ruff check clutterkit synth train evaluate grasp experiment sim benchmarks tests
 
@@ -75,4 +84,4 @@ cards: $(VENV)/.installed
 	@echo "wrote data_cards/plants.md"
 
 clean:
-	rm -rf $(DEMO) .pytest_cache .ruff_cache
+	rm -rf $(DEMO) .pytest_cache .ruff_cache .gpu-dry

@@ -17,12 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import platform
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+from machine import cpu_name
 
 from clutterkit.config import load_config
 from clutterkit.dataset import Dataset
@@ -44,16 +44,6 @@ VARIANTS = {
                                                      "leaf_kernel_px=11"],
     "seed CIR, tie-break by CIR centre only": ["tie_break=centre"],
 }
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def ensure_dataset(root: Path, num: int) -> None:

@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from machine import cpu_name
 
 from clutterkit.train.models import maskrcnn
 from clutterkit.train.models.yolact import YolactConfig, build_yolact
@@ -129,7 +129,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     where = (torch.cuda.get_device_name(device) if device.type == "cuda"
-             else f"{platform.processor() or platform.machine()} CPU, {args.threads} threads")
+             else f"{cpu_name()} CPU, {args.threads} threads")
     print(f"YOLACT++ vs Mask R-CNN inference, {args.backbone}-FPN, batch 1, random weights, "
           f"{args.classes} classes, {args.iters} timed calls after {args.warmup} warm-up, "
           f"on {where} (torch {torch.__version__})")

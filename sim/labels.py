@@ -29,20 +29,8 @@ import numpy as np
 import pybullet
 
 from clutterkit.sim.gripper import Gripper, GripperConfig
+from clutterkit.sim.rects import GraspCandidate
 from clutterkit.synth.physics import RigidBody, ShapeCache, World, make_box_container
-
-
-@dataclass
-class GraspCandidate:
-    """A top-down grasp (module doc): ``centre`` (3,) m, ``yaw`` rad, ``width`` m (contact
-    to contact), ``score`` (antipodal quality minus off-centre penalty, higher is better),
-    ``collides`` (a jaw or finger path meets another body first)."""
-
-    centre: np.ndarray
-    yaw: float
-    width: float
-    score: float
-    collides: bool = False
 
 
 @dataclass

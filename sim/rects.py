@@ -17,12 +17,29 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from clutterkit.evaluate.grasps import rect_corners
-from clutterkit.sim.labels import GraspCandidate
+
+
+@dataclass
+class GraspCandidate:
+    """A top-down parallel-jaw grasp: tool point ``centre`` (3,) world metres, ``yaw`` rad
+    about z (the jaws close along (−sin yaw, cos yaw)), ``width`` m (contact to contact),
+    ``score`` (antipodal quality minus off-centre penalty, higher is better; 1 for a grasp
+    read back from a rectangle), ``collides`` (a jaw or finger path meets another body first).
+    Plain geometry, here rather than in :mod:`clutterkit.sim.labels` (which imports
+    pybullet), so GR-ConvNet's training imports no physics."""
+
+    centre: np.ndarray
+    yaw: float
+    width: float
+    score: float
+    collides: bool = False
+
 
 MAX_WIDTH_PX = 112.0
 """Width normalisation of the width map at a 224-px input (GR-ConvNet's Cornell setting)."""

@@ -51,13 +51,13 @@ import numpy as np
 
 from clutterkit.sim.gripper import Gripper, GripperConfig
 from clutterkit.sim.labels import (
-    GraspCandidate,
     LabelConfig,
     execute_grasp,
     grasp_candidates,
     label_grasps,
     pixel_points,
 )
+from clutterkit.sim.rects import GraspCandidate
 from clutterkit.sim.world import GraspWorld, WorldConfig
 
 FAILURES = (

@@ -12,8 +12,14 @@ import torch
 
 from clutterkit.errors import UserError
 from clutterkit.evaluate.grasps import rect_corners
-from clutterkit.sim.labels import GraspCandidate
-from clutterkit.sim.rects import MAX_WIDTH_PX, grasp_maps, grasp_rect, rect_grasp, rect_record
+from clutterkit.sim.rects import (
+    MAX_WIDTH_PX,
+    GraspCandidate,
+    grasp_maps,
+    grasp_rect,
+    rect_grasp,
+    rect_record,
+)
 from clutterkit.synth.render import look_at
 from clutterkit.train.models.grconvnet import Config, GRConvNet, build, grasp_loss
 
