@@ -124,6 +124,14 @@ class ArmScale:
     preset: str | None = None
     """This scale's training config YAML in place of the arm's ``preset`` (e.g. the plant
     presets that train at native resolution at the cpu scale only); None = the arm's."""
+    weights: str | None = None
+    """``model.weights`` at this scale: where the whole model starts (Mask R-CNN's
+    ``COCO_V1``, torchvision's MS-COCO model, or a checkpoint FILE); None = the preset's.
+    Downloaded into torch's cache before any stage runs; the recipe's ``pretrained: false``
+    ignores it."""
+    backbone_weights: str | None = None
+    """``model.backbone_weights`` at this scale: a torchvision enum name of the backbone's
+    weights (``IMAGENET1K_V1``) or a FILE; None = the preset's. As ``weights``."""
 
 
 @dataclass
@@ -272,6 +280,10 @@ class Recipe:
     summary: str = ""
     """What the experiment measures, in a few sentences (goes into the report)."""
     device: str = field(default="auto", metadata={"choices": ("auto", "cpu", "cuda")})
+    pretrained: bool = True
+    """Start arms from the ``weights`` / ``backbone_weights`` their scale names (the seeds'
+    starting points, at the paper scale); ``--set pretrained=false``: every arm from random
+    weights (a machine without a network)."""
     detection_confidence: float = field(default=0.8, metadata={"min": 0.0, "max": 1.0})
     """Confidence a detection needs in the ``detection`` metric (001 §4.6: 0.8)."""
     scale_notes: dict = field(default_factory=dict)

@@ -33,6 +33,7 @@ from clutterkit.experiment.stages import (
     SCORES_DIR,
     STAGES_DIR,
     Context,
+    fetch_pretrained,
     plan_stages,
     run_stage,
 )
@@ -134,6 +135,7 @@ def run_experiment(name_or_file: str, out: Path, *, scale: str = "smoke",
                 raise
             raise UserError(f"{err} ({out} was started reading these stages from there; "
                             "restore that folder, or start afresh with --overwrite)") from None
+    fetch_pretrained(ctx, resume=resume)  # offline, a pretrained start fails here, before X is touched
     claim = claim_dir(out, KIND, owned=OWNED, resume=resume, overwrite=overwrite,
                       inputs=[*inputs, *ctx.sources.values()], legacy="experiment.json")
     try:

@@ -135,7 +135,9 @@ def _dataset_stage(spec: DatasetSpec) -> Stage:
 
 def train_config(ctx: Context, arm: ArmSpec):
     """The resolved TrainConfig of ``arm`` at the context's scale (the scale's preset, else
-    the arm's ← overrides ← scale overrides ← steps, input, device)."""
+    the arm's ← overrides ← scale overrides ← the scale's ``weights`` / ``backbone_weights``
+    (both null when the recipe's ``pretrained`` is false) ← steps, input, device; an arm
+    that starts from another's last checkpoint, ``weights_from``, loads that after all)."""
     from clutterkit.config import build, load_config, to_dict
     from clutterkit.train.engine import train_config_class
 
@@ -143,7 +145,13 @@ def train_config(ctx: Context, arm: ArmSpec):
     cls = train_config_class(arm.model)
     cfg = load_config(cls, resolve_file(scale.preset or arm.preset, ctx.recipe_file),
                       [*arm.overrides, *scale.overrides])
-    cfg = build(cls, {**to_dict(cfg), "max_steps": scale.steps, "input": arm.input,
+    tree = to_dict(cfg)
+    for key in ("weights", "backbone_weights"):  # the scale's starting point, or none at all
+        if not ctx.recipe.pretrained:
+            tree["model"][key] = None
+        elif getattr(scale, key) is not None:
+            tree["model"][key] = getattr(scale, key)
+    cfg = build(cls, {**tree, "max_steps": scale.steps, "input": arm.input,
                       "device": ctx.device})
     if arm.weights_from is not None:
         cfg.model.weights = str(ctx.run_dir(arm.weights_from) / "checkpoints" / "last.pt")
@@ -273,6 +281,35 @@ def plan_stages(recipe: Recipe) -> list[Stage]:
             stages += [_predict_stage(arm), _evaluate_stage(arm)]
     stages += [_grasps_stage(g) for g in recipe.grasps]
     return stages
+
+
+def fetch_pretrained(ctx: Context, *, resume: bool = False) -> list[str]:
+    """Download into torch's cache every torchvision weights file that an arm trained here
+    (not read through ``--reuse``, nor finished before when ``resume``) starts from, before
+    any stage runs.
+    Returns the cache files; UserError in one line naming every file that cannot be fetched,
+    the cache folder, and ``--set pretrained=false``."""
+    from clutterkit.errors import UserError
+    from clutterkit.train.models import pretrained_weights
+    from clutterkit.train.models.backbone import fetch_weights, weights_cache_file
+
+    files, missing = [], {}
+    for arm in ctx.recipe.arms:
+        stage_id = f"runs/{arm.name}"
+        if stage_id in ctx.sources or (resume and done_file(ctx, stage_id).is_file()):
+            continue
+        for setting, weights in pretrained_weights(arm.model, train_config(ctx, arm).model):
+            try:
+                files.append(str(fetch_weights(weights, what=setting)))
+            except UserError:
+                missing.setdefault(weights_cache_file(weights), []).append(arm.name)
+    if missing:
+        named = ", ".join(f"{path.name} ({'/'.join(arms)})" for path, arms in missing.items())
+        raise UserError(f"scale {ctx.scale} starts from pretrained weights that cannot be "
+                        f"downloaded here: {named}; put the files into "
+                        f"{next(iter(missing)).parent}, or --set pretrained=false to train "
+                        "every arm from random weights")
+    return sorted(set(files))
 
 
 def run_stage(ctx: Context, stage: Stage, echo: Callable[[str], None]) -> dict:

@@ -19,7 +19,14 @@ detection_confidence: 0.8
 scale_notes:
   smoke: "Smoke scale: 96x72 px, 3 training images per set, 2 test images, 2 steps; the numbers only prove the pipeline runs."
   cpu: "CPU scale: 160 training images per set (10 per object) at 320x240, 48 test images (3 per object), Mask R-CNN tiny (ResNet-18, 256 px) 900 steps each from random weights (the learning benchmark's Mask R-CNN schedule); about 20 min on 2 idle cores (from the measured step rates; 40 min under load 3-5). (The first cpu scale trained 300 steps: neither model was usable.)"
-  paper: "Paper scale: 1600 training images per set (100 per object, the thesis's), the 208-image test (16 objects x 13 instances), Mask R-CNN ResNet-50 at 448 px with the thesis's Appendix A.1 settings, 20000 steps each; expected about 3 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
+  paper: "Paper scale: 1600 training images per set (100 per object, the thesis's), the 208-image test (16 objects x 13 instances), Mask R-CNN ResNet-50 at 448 px with the thesis's Appendix A.1 settings, 20000 steps each, the heads and FPN fine-tuned from torchvision's MS-COCO model; expected about 3 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
+# Starting weights at the paper scale: Appendix A.1 does not name them, but §3.1.2 says the
+# training "consists of retraining the network heads on the custom data in order to finetune
+# the network" (Matterport's Mask R-CNN, whose heads-only training starts from its MS-COCO
+# weights). So both arms start from torchvision's MS-COCO Mask R-CNN (weights: COCO_V1; R50-FPN,
+# torchvision has no COCO R101) and train the heads and FPN only (model.trainable_layers=0;
+# TRAIN_BN False: BN frozen). Offline, the run stops before any stage with the files to put
+# into torch's cache; --set pretrained=false trains from random weights instead.
 datasets:
   - name: standard
     generator: ycb
@@ -53,7 +60,7 @@ arms:
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
     cpu: {steps: 900, overrides: [workers=1, val_every=0]}
-    paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=448, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4, augment=thesis]}
+    paper: {steps: 20000, weights: COCO_V1, overrides: [model.backbone=resnet50, model.trainable_layers=0, input_size=448, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4, augment=thesis]}
   - name: DomainRandomized
     model: maskrcnn
     data: randomized
@@ -61,7 +68,7 @@ arms:
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
     cpu: {steps: 900, overrides: [workers=1, val_every=0]}
-    paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=448, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4, augment=thesis]}
+    paper: {steps: 20000, weights: COCO_V1, overrides: [model.backbone=resnet50, model.trainable_layers=0, input_size=448, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4, augment=thesis]}
 claims:
   - id: dr_beats_standard
     statement: "Domain randomisation beats standard data on held-out scenes (detection performance at confidence 0.8)"

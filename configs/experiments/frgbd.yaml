@@ -12,7 +12,15 @@ summary: >-
 scale_notes:
   smoke: "Smoke scale: 96x72 px, 4 images, 2-3 training steps; the numbers only prove the pipeline runs."
   cpu: "CPU scale: 120 piles of 1-12 cucumbers at the seed's 640x480 (96/12/12), YOLACT++ tiny (ResNet-18, 320 px) 300 steps at batch 4 and Mask R-CNN tiny (ResNet-18, 256 px) 600 steps at batch 2, from random weights; about 33 min on 2 idle cores (from the measured step rates; 105 min under load 4-5). (The first cpu scale, 160 piles of 1-50 at 320x240 and 300 steps, trained models that found almost nothing: mask AP50 <= 0.03.)"
-  paper: "Paper scale: 600 images at 640x480 (8:1:1, as the seed), YOLACT++ ResNet-50 at 550 px and Mask R-CNN ResNet-50 at 640 px with the seed's anchors, 20000 steps each; expected about 3-4 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
+  paper: "Paper scale: 600 images at 640x480 (8:1:1, as the seed), YOLACT++ ResNet-50 at 550 px and Mask R-CNN ResNet-50 at 640 px with the seed's anchors, 20000 steps each, Mask R-CNN from torchvision's MS-COCO model and YOLACT++ from an ImageNet ResNet-50 (torchvision has no MS-COCO YOLACT++); expected about 3-4 GPU hours per arm on one A100/H100-class GPU (an estimate, not measured)."
+# Starting weights at the paper scale (§2.6.2: "a pre-trained model trained by the MSCOCO
+# dataset was introduced ... all layers are set as trainable"): the Mask R-CNN arms start from
+# torchvision's MS-COCO Mask R-CNN R50-FPN (weights: COCO_V1; every layer trains, BN frozen);
+# the RPN and class heads whose shapes differ (the seed's 5 anchor ratios, 1 class) start
+# fresh. torchvision has no MS-COCO YOLACT++, so the YOLACT++ arms start from its ImageNet
+# ResNet-50 (backbone_weights: IMAGENET1K_V1), YOLACT's own starting point. Offline, the run
+# stops before any stage with the files to put into torch's cache; --set pretrained=false
+# trains every arm from random weights instead.
 datasets:
   - name: cucumbers
     generator: cucumbers
@@ -34,7 +42,7 @@ arms:
     preset: configs/train/yolact_tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, model.input_size=64, "model.anchor_sizes=[4,8,16,32,64]", workers=0, val_every=0, warmup_steps=1, batch_size=1]}
     cpu: {steps: 300, overrides: [workers=1, val_every=0]}
-    paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=550, model.input_size=550, model.fpn_channels=256, model.num_prototypes=32, "model.anchor_sizes=[24,48,96,192,384]", model.dcn=true, lr=0.001, batch_size=8]}
+    paper: {steps: 20000, backbone_weights: IMAGENET1K_V1, overrides: [model.backbone=resnet50, input_size=550, model.input_size=550, model.fpn_channels=256, model.num_prototypes=32, "model.anchor_sizes=[24,48,96,192,384]", model.dcn=true, lr=0.001, batch_size=8]}
   - name: YRGB
     model: yolact
     data: cucumbers
@@ -42,7 +50,7 @@ arms:
     preset: configs/train/yolact_tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, model.input_size=64, "model.anchor_sizes=[4,8,16,32,64]", workers=0, val_every=0, warmup_steps=1, batch_size=1]}
     cpu: {steps: 300, overrides: [workers=1, val_every=0]}
-    paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=550, model.input_size=550, model.fpn_channels=256, model.num_prototypes=32, "model.anchor_sizes=[24,48,96,192,384]", model.dcn=true, lr=0.001, batch_size=8]}
+    paper: {steps: 20000, backbone_weights: IMAGENET1K_V1, overrides: [model.backbone=resnet50, input_size=550, model.input_size=550, model.fpn_channels=256, model.num_prototypes=32, "model.anchor_sizes=[24,48,96,192,384]", model.dcn=true, lr=0.001, batch_size=8]}
   - name: MRGBD
     model: maskrcnn
     data: cucumbers
@@ -50,7 +58,7 @@ arms:
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
     cpu: {steps: 600, overrides: [workers=1, val_every=0]}
-    paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, "model.anchor_sizes=[48,96,192,384,768]", "model.aspect_ratios=[0.333,0.5,1.0,2.0,3.0]", model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
+    paper: {steps: 20000, weights: COCO_V1, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, "model.anchor_sizes=[48,96,192,384,768]", "model.aspect_ratios=[0.333,0.5,1.0,2.0,3.0]", model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
   - name: MRGB
     model: maskrcnn
     data: cucumbers
@@ -58,7 +66,7 @@ arms:
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
     cpu: {steps: 600, overrides: [workers=1, val_every=0]}
-    paper: {steps: 20000, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, "model.anchor_sizes=[48,96,192,384,768]", "model.aspect_ratios=[0.333,0.5,1.0,2.0,3.0]", model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
+    paper: {steps: 20000, weights: COCO_V1, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, "model.anchor_sizes=[48,96,192,384,768]", "model.aspect_ratios=[0.333,0.5,1.0,2.0,3.0]", model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
 claims:
   - id: frgbd_beats_rgb_yolact
     statement: "F-RGBD beats RGB for YOLACT++ (mask Mean@0.50)"

@@ -443,3 +443,53 @@ def test_claim_rules(claim, targets, ours, reproduced):
     assert (record["ours"] is None) if ours is None else record["ours"] == pytest.approx(ours)
     assert record["sentence"].startswith({True: "Reproduced", False: "Not reproduced",
                                           None: "Not decided"}[reproduced])
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_every_paper_arm_starts_from_the_seeds_pretrained_weights(name, tmp_path):
+    """Mask R-CNN arms from torchvision's MS-COCO model, YOLACT++ and AdaptIS from an ImageNet
+    backbone (an arm that continues another's run, AdaptIS stage 2, from that run);
+    ``pretrained=false`` turns every one back to random weights. The smaller scales keep
+    random weights (nothing is downloaded in tests)."""
+    from clutterkit.experiment.stages import Context, train_config
+    from clutterkit.train.models import pretrained_weights
+
+    recipe, path = load_recipe(name)
+    expected = {"maskrcnn": ("model.weights", "COCO_V1"),
+                "yolact": ("model.backbone_weights", "IMAGENET1K_V1"),
+                "adaptis": ("model.backbone_weights", "IMAGENET1K_V1")}
+    for arm in recipe.arms:
+        paper = train_config(Context(recipe, path, tmp_path, "paper"), arm).model
+        named = [(setting, w.name) for setting, w in pretrained_weights(arm.model, paper)]
+        if arm.weights_from is not None:
+            assert named == [] and paper.weights.endswith("last.pt"), arm.name
+        else:
+            assert named == [expected[arm.model]], arm.name
+        for scale in ("smoke", "cpu"):
+            cfg = train_config(Context(recipe, path, tmp_path, scale), arm).model
+            assert pretrained_weights(arm.model, cfg) == [], (arm.name, scale)
+    random, _ = load_recipe(name, ["pretrained=false"])
+    for arm in random.arms:
+        paper = train_config(Context(random, path, tmp_path, "paper"), arm).model
+        assert pretrained_weights(arm.model, paper) == [] and paper.backbone_weights is None
+
+
+def test_offline_the_paper_scale_stops_before_any_stage(tmp_path, monkeypatch):
+    import urllib.error
+
+    import torch
+
+    def offline(*args, **kwargs):
+        raise urllib.error.URLError("no network")
+
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    monkeypatch.setattr(torch.hub, "download_url_to_file", offline)
+    result = CliRunner().invoke(app, ["experiment", "run", "frgbd", "--scale", "paper",
+                                      "--out", str(tmp_path / "X")])
+    assert result.exit_code == 2, result.output
+    line = _one_error_line(result)
+    assert "maskrcnn_resnet50_fpn_coco-bf2d0c1e.pth (MRGBD/MRGB)" in line
+    assert "resnet50-0676ba61.pth (YRGBD/YRGB)" in line
+    assert str(tmp_path / "torch" / "hub" / "checkpoints") in line
+    assert "--set pretrained=false" in line
+    assert not (tmp_path / "X").exists()

@@ -44,7 +44,7 @@ from clutterkit.train.models import adaptis, grconvnet, maskrcnn, yolact
 from clutterkit.train.models.common import load_torch_file, model_config, read_state_dict
 
 __all__ = ["BUILDERS", "MODELS", "ModelInfo", "load_torch_file", "model_config", "model_info",
-           "model_module", "read_state_dict"]
+           "model_module", "pretrained_weights", "read_state_dict"]
 
 
 @dataclass(frozen=True)
@@ -89,3 +89,22 @@ def model_info(name: str) -> ModelInfo:
 def model_module(name: str) -> ModuleType:
     """The module of model ``name`` (its ``Config``); UserError naming the known models."""
     return model_info(name).module
+
+
+def pretrained_weights(name: str, config) -> list[tuple[str, object]]:
+    """The torchvision weights that model ``name``'s ``config`` (its ``Config``) names by enum:
+    ``[(setting, weights enum member)]`` for ``model.weights`` (Mask R-CNN's ``COCO_V1``…)
+    and ``model.backbone_weights`` (``IMAGENET1K_V1``…). FILE sources are left out (they are
+    read when the model is built). UserError for a name the enum lacks."""
+    from clutterkit.train.models.backbone import is_file_source, weights_enum
+
+    found = []
+    weights = getattr(config, "weights", None)
+    if name == "maskrcnn" and weights and not is_file_source(weights):
+        network = maskrcnn.COCO_MODELS[config.variant]
+        found.append(("model.weights", weights_enum(network, weights, what="model.weights")))
+    backbone = getattr(config, "backbone_weights", None)
+    if backbone and not is_file_source(backbone):
+        found.append(("model.backbone_weights",
+                      weights_enum(config.backbone, backbone, what="model.backbone_weights")))
+    return found

@@ -73,22 +73,36 @@ def weights_enum(model_name: str, name: str, *, what: str):
                         f"(valid: {valid})") from None
 
 
-def cached_state_dict(weights, *, what: str) -> dict[str, Tensor]:
-    """State dict of torchvision weights ``weights`` (an enum member) through its
-    ``get_state_dict`` (downloads into ``torch.hub.get_dir()/checkpoints`` when the file is not
-    there yet). UserError with the file name and the cache folder when it cannot be fetched."""
-    filename = os.path.basename(urlparse(weights.url).path)
-    cache = Path(torch.hub.get_dir()) / "checkpoints"
-    cached = cache / filename
+def weights_cache_file(weights) -> Path:
+    """Where torch's cache keeps torchvision weights ``weights`` (an enum member):
+    ``torch.hub.get_dir()/checkpoints/<the URL's file name>``."""
+    return Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(urlparse(weights.url).path)
+
+
+def fetch_weights(weights, *, what: str) -> Path:
+    """The cache file of torchvision weights ``weights``, downloaded first (hash checked, as
+    torch.hub does) when it is not there. UserError with the file name and the cache folder
+    when it cannot be fetched; ``what`` names the setting (``model.backbone_weights``)."""
+    cached = weights_cache_file(weights)
     if cached.is_file():
-        return load_torch_file(cached, what, weights_only=True)
+        return cached
     try:
-        return weights.get_state_dict(progress=False, check_hash=True)
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        digest = torch.hub.HASH_REGEX.search(cached.name)
+        torch.hub.download_url_to_file(weights.url, str(cached),
+                                       digest.group(1) if digest else None, progress=False)
     except Exception as err:  # urllib raises URLError/HTTPError/OSError/timeouts offline
         reason = str(getattr(err, "reason", err)).splitlines()[0]
         raise UserError(f"{what}={weights.__class__.__name__}.{weights.name}: cannot download "
-                        f"{weights.url} ({reason}); without a network put the file {filename} "
-                        f"into {cache}") from None
+                        f"{weights.url} ({reason}); without a network put the file "
+                        f"{cached.name} into {cached.parent}") from None
+    return cached
+
+
+def cached_state_dict(weights, *, what: str) -> dict[str, Tensor]:
+    """State dict of torchvision weights ``weights`` (an enum member), read from torch's cache
+    (:func:`fetch_weights` downloads it there first when needed)."""
+    return load_torch_file(fetch_weights(weights, what=what), what, weights_only=True)
 
 
 def pretrained_state_dict(model_name: str, source: str, *, what: str) -> dict[str, Tensor]:
