@@ -34,7 +34,7 @@ from clutterkit.evaluate.grasps import (
     rectangle_metric_grid,
 )
 from clutterkit.grasp.cip_config import CIPConfig
-from clutterkit.grasp.cli import grasps_on_ground_truth
+from clutterkit.grasp.plants import grasps_on_ground_truth
 
 VARIANTS = {
     "seed (CIR 0.5 x 0.9, clearance tie-break)": [],

@@ -113,8 +113,8 @@ def bare_pycocotools(gt_file: Path, results_file: Path) -> float:
 
 def ours_ap(data: Path, pred: Path) -> float:
     from clutterkit.dataset import Dataset
-    from clutterkit.evaluate.coco import read_results
     from clutterkit.evaluate.quality import APConfig, ap_tables
+    from clutterkit.results import read_results
 
     gt = Dataset(data).load("test")
     results = read_results(pred / "results.json", gt)

@@ -109,7 +109,7 @@ def train_one(model: str, data: Path, out: Path, steps: int, batch: int | None,
            "train_peak_mib": peak_mib(device)}
     pred = out.parent / f"{out.name}_pred"
     if model == "grconvnet":
-        from clutterkit.sim.grconv import evaluate_run
+        from clutterkit.train.grconv import evaluate_run
 
         result = evaluate_run(out, data, "test", "last", device, out=pred,
                               overwrite=pred.exists())

@@ -54,7 +54,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 SIM_CAMERA = ["--set", "camera.width=320", "--set", "camera.height=240", "--set",
               "camera.fx=307.5", "--set", "camera.fy=307.5"]
-"""The grasping simulation's overhead camera (``clutterkit.sim.world.SimConfig``), so the YCB
+"""The grasping simulation's overhead camera (``clutterkit.synth.grasp_world.SimConfig``), so the YCB
 row's Mask R-CNN run can serve as ``sim grasp --detector``."""
 
 

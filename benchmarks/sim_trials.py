@@ -23,7 +23,7 @@ import time
 
 from clutterkit.sim.batch import plan, run_jobs
 from clutterkit.sim.trial import TrialConfig
-from clutterkit.sim.world import SCENARIOS
+from clutterkit.synth.grasp_world import SCENARIOS
 
 
 def peak_rss_mb(who: int) -> float:

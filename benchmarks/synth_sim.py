@@ -26,7 +26,7 @@ from pathlib import Path
 PROBE = """
 import json, sys, time
 from pathlib import Path
-from clutterkit.sim.dataset import build_generator
+from clutterkit.synth.sim_frames import build_generator
 from clutterkit.synth.runner import RunOptions, run
 num, grasps, objects, out = int(sys.argv[1]), sys.argv[2], sys.argv[3], Path(sys.argv[4])
 sets = [f"grasps.enabled={grasps}"] + ([f"objects_root={objects}"] if objects else [])

@@ -26,7 +26,6 @@ wrote.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 import typer
@@ -34,13 +33,8 @@ from typer.core import TyperGroup
 
 from clutterkit import options
 from clutterkit.errors import UserError, handle_user_errors
-from clutterkit.outdir import check_dir, claim_dir, claim_file
+from clutterkit.outdir import claim_file
 from clutterkit.progress import ProgressBar
-
-KIND = "evaluation"
-"""The outdir kind of every folder ``clutterkit evaluate`` writes."""
-LEGACY_FILE = "metrics.json"
-"""What marks an evaluation folder written before outdir markers existed."""
 
 
 class EvaluateGroup(TyperGroup):
@@ -60,23 +54,6 @@ evaluate_app = typer.Typer(
     context_settings={"ignore_unknown_options": True},
     help="Score predictions the way the source works do (metrics.json, report.md, report.html). "
          "`clutterkit evaluate P --data D --out E` is short for `evaluate predictions P ...`.")
-
-
-def _report_into(out: Path, inputs: list[Path], overwrite: bool, make_report: Callable):
-    """Check ``out`` (nothing touched), run ``make_report()``, then claim ``out`` (kind
-    :data:`KIND`) and write the report there. Returns the report."""
-    from clutterkit.evaluate.render import REPORT_FILES, write_report
-
-    claim_args = {"owned": REPORT_FILES, "overwrite": overwrite, "inputs": inputs,
-                  "legacy": LEGACY_FILE}
-    check_dir(out, KIND, **claim_args)
-    report = make_report()
-    claim = claim_dir(out, KIND, **claim_args)
-    try:
-        write_report(report, claim.path)
-    finally:
-        claim.release()
-    return report
 
 
 @evaluate_app.command("predictions")
@@ -114,8 +91,10 @@ def predictions_command(
             return evaluate_predictions(pred_dir, data, split, cfg, run_dir=run, grasps=grasps,
                                         progress=lambda stage: bar.advance())
 
+    from clutterkit.evaluate.render import report_into
+
     inputs = [p for p in (pred_dir, data, run, grasps) if p is not None]
-    report = _report_into(out, inputs, overwrite, make_report)
+    report = report_into(out, inputs, overwrite, make_report)
     segm = report.metrics["ap"].get("segm", {}).get("overall", {})
     pq = report.metrics["panoptic"]
     pq_text = (f", PQ(things) {100 * pq['overall']['things']['pq']:.1f}"
@@ -137,9 +116,10 @@ def compare_command(
 ) -> None:
     """Several evaluations side by side, in the seeds' table layouts."""
     from clutterkit.evaluate.compare import compare_evaluations
+    from clutterkit.evaluate.render import report_into
 
     labels = [n.strip() for n in names.split(",")] if names else None
-    _report_into(out, list(dirs), overwrite, lambda: compare_evaluations(dirs, labels))
+    report_into(out, list(dirs), overwrite, lambda: compare_evaluations(dirs, labels))
     typer.echo(f"compared {len(dirs)} evaluations → {Path(out) / 'report.html'}")
 
 
@@ -152,9 +132,10 @@ def run_command(
     overwrite: bool = options.OVERWRITE,
 ) -> None:
     """Training curves (val mask AP and losses against iteration, seed 000 Fig. 7a)."""
+    from clutterkit.evaluate.render import report_into
     from clutterkit.evaluate.training import training_report
 
-    report = _report_into(out, [run_dir], overwrite, lambda: training_report(run_dir))
+    report = report_into(out, [run_dir], overwrite, lambda: training_report(run_dir))
     typer.echo(f"{report.metrics['curves']['num_records']} log records → "
                f"{Path(out) / 'report.html'}")
 
@@ -176,11 +157,11 @@ def show_command(
                                    "file (never one inside a dataset or another output)."),
 ) -> None:
     """Predicted masks and scores beside the GT for a few images (a PNG)."""
-    from clutterkit.evaluate.coco import read_results
     from clutterkit.evaluate.panel import draw_panel, image_mean_iou, pick_images
     from clutterkit.evaluate.quality import QualityConfig, match_predictions
     from clutterkit.evaluate.report import check_inputs
     from clutterkit.outdir import atomic_write_bytes
+    from clutterkit.results import read_results
 
     dataset = check_inputs(pred_dir, data, split)
     gt = dataset.load(split)

@@ -1,7 +1,7 @@
 """The grasp rectangle metric (Jiang et al. 2011; the plant seed ``002_5fee67a01e17e683.txt`` §4.2).
 
-Rectangle convention (shared with :mod:`clutterkit.grasp.cip` and the plant generator's
-``grasp["rect"]``): ``[cx, cy, w, h, theta_deg]`` in image pixels, image coordinates (x to
+Rectangle convention (:mod:`clutterkit.grasp.rects`, which holds the geometry; shared with
+:mod:`clutterkit.grasp.cip` and the plant generator's ``grasp["rect"]``): ``[cx, cy, w, h, theta_deg]`` in image pixels, image coordinates (x to
 the right, y down). ``w`` is the distance between the two fingertip points (the opening,
 across the stem), ``h`` the finger thickness, ``theta_deg`` the angle of the ``w`` axis (the
 finger-to-finger direction) from the image x axis, in degrees, measured in image coordinates
@@ -26,11 +26,12 @@ the highest ``score`` (the first one when there is no score).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 
 import cv2
 import numpy as np
+
+from clutterkit.grasp.rects import rect_corners
 
 IOU_THRESHOLDS: tuple[float, ...] = (0.25, 0.50, 0.75)
 """IoU criteria of the seed's Table 3 (§4.2)."""
@@ -43,20 +44,6 @@ SEED_TABLE_3: dict[float, dict[float, float]] = {
 }
 """The seed's Table 3 (CIP on ~250 Target/Singularized instances of 100 real test images),
 as fractions: ``SEED_TABLE_3[iou][angle]``."""
-
-
-def rect_corners(rect: Sequence[float]) -> np.ndarray:
-    """The 4 corners (4, 2) float64 ``(x, y)`` of ``[cx, cy, w, h, theta_deg]``, in order.
-
-    Corners go around the rectangle: ``c ∓ w/2·u ∓ h/2·v`` with ``u = (cos θ, sin θ)`` and
-    ``v = (-sin θ, cos θ)`` (image coordinates, y down).
-    """
-    cx, cy, w, h, theta = (float(v) for v in rect[:5])
-    t = math.radians(theta)
-    u = np.array([math.cos(t), math.sin(t)]) * (w / 2.0)
-    v = np.array([-math.sin(t), math.cos(t)]) * (h / 2.0)
-    c = np.array([cx, cy])
-    return np.stack([c - u - v, c + u - v, c + u + v, c - u + v])
 
 
 def rect_area(rect: Sequence[float]) -> float:

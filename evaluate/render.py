@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import base64
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,8 +21,18 @@ from typing import Any
 import jinja2
 import numpy as np
 
-from clutterkit.outdir import atomic_write_bytes, atomic_write_json, atomic_write_text
+from clutterkit.outdir import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    check_dir,
+    claim_dir,
+)
 
+KIND = "evaluation"
+"""The outdir kind of every folder ``clutterkit evaluate`` writes."""
+LEGACY_FILE = "metrics.json"
+"""What marks an evaluation folder written before outdir markers existed."""
 REPORT_FILES = ("metrics.json", "report.md", "report.html", "figures")
 """The top-level names :func:`write_report` writes in an evaluation folder."""
 
@@ -197,3 +208,21 @@ def write_report(report: Report, out: Path) -> None:
     atomic_write_json(out / "metrics.json", jsonable(report.metrics))
     atomic_write_text(out / "report.md", render_markdown(report))
     atomic_write_text(out / "report.html", render_html(report))
+
+
+def report_into(out: Path, inputs: list[Path], overwrite: bool,
+                make_report: Callable[[], Report]) -> Report:
+    """Every ``clutterkit evaluate`` command's sequence, and the experiment's evaluate stage:
+    check ``out`` (nothing touched; an ``out`` that is or holds an input is refused), run
+    ``make_report()``, then claim ``out`` (kind :data:`KIND`), :func:`write_report` into it
+    and release the claim whatever happens. Returns the report."""
+    claim_args = {"owned": REPORT_FILES, "overwrite": overwrite, "inputs": inputs,
+                  "legacy": LEGACY_FILE}
+    check_dir(out, KIND, **claim_args)
+    report = make_report()
+    claim = claim_dir(out, KIND, **claim_args)
+    try:
+        write_report(report, claim.path)
+    finally:
+        claim.release()
+    return report

@@ -24,7 +24,6 @@ from clutterkit import __version__
 from clutterkit.config import to_dict
 from clutterkit.dataset import Dataset, read_json, utc_now
 from clutterkit.errors import UserError
-from clutterkit.evaluate.coco import read_results
 from clutterkit.evaluate.grablines import GrabLineConfig, grab_line_accuracy
 from clutterkit.evaluate.occlusion import occlusion_statistics
 from clutterkit.evaluate.panel import draw_panel, image_mean_iou, pick_images
@@ -47,6 +46,7 @@ from clutterkit.evaluate.sections import (
     quality_section,
 )
 from clutterkit.evaluate.training import read_run_config
+from clutterkit.results import read_results
 
 STAGES = ("results", "AP", "mask quality", "panel", "grab lines", "panoptic quality",
           "grasps", "occlusion", "figures")

@@ -6,7 +6,7 @@ Layout of the experiment folder ``X``::
     X/runs/<arm>         clutterkit.train.engine.run_training       (kind run)
     X/pred/<arm>         clutterkit.train.predict.predict_run       (kind predictions)
     X/eval/<arm>         clutterkit.evaluate.report.evaluate_predictions + render.write_report
-    X/grasps/<name>      clutterkit.grasp.cli.grasps_on_ground_truth / _on_predictions
+    X/grasps/<name>      clutterkit.grasp.plants.grasp_plants (GT or an arm's predicted masks)
     X/scores/<target>.json   detection score (arms) or rectangle-metric grid (grasps)
     X/.stages/<stage>.json   written when a stage has finished: the stage is then reused
 
@@ -191,23 +191,15 @@ def _predict_stage(arm: ArmSpec) -> Stage:
 def _evaluate_stage(arm: ArmSpec) -> Stage:
     def run(ctx: Context) -> dict:
         from clutterkit.dataset import Dataset
-        from clutterkit.evaluate.cli import KIND, LEGACY_FILE
-        from clutterkit.evaluate.coco import read_results
-        from clutterkit.evaluate.render import REPORT_FILES, write_report
+        from clutterkit.evaluate.render import report_into
         from clutterkit.evaluate.report import EvaluateConfig, evaluate_predictions
         from clutterkit.experiment.metrics import detection_score
-        from clutterkit.outdir import claim_dir
+        from clutterkit.results import read_results
 
         out, pred = ctx.eval_dir(arm.name), ctx.pred_dir(arm.name)
         data = ctx.data_dir(arm.test or arm.data)
-        report = evaluate_predictions(pred, data, arm.split, EvaluateConfig(),
-                                      run_dir=ctx.run_dir(arm.name))
-        claim = claim_dir(out, KIND, owned=REPORT_FILES, overwrite=out.exists(),
-                          inputs=[pred, data], legacy=LEGACY_FILE)
-        try:
-            write_report(report, claim.path)
-        finally:
-            claim.release()
+        report = report_into(out, [pred, data], out.exists(), lambda: evaluate_predictions(
+            pred, data, arm.split, EvaluateConfig(), run_dir=ctx.run_dir(arm.name)))
         gt = Dataset(data).load(arm.split)
         score = detection_score(gt, read_results(pred / "results.json", gt),
                                 ctx.recipe.detection_confidence)
@@ -229,40 +221,15 @@ def cip_config(ctx: Context, spec: GraspSpec):
 
 def _grasps_stage(spec: GraspSpec) -> Stage:
     def run(ctx: Context) -> dict:
-        import yaml
-
-        from clutterkit.config import to_dict
-        from clutterkit.dataset import Dataset
-        from clutterkit.evaluate.coco import read_results
         from clutterkit.evaluate.grasps import ground_truth_rects, rectangle_metric_grid
-        from clutterkit.grasp.cli import (
-            KIND,
-            OWNED,
-            grasps_on_ground_truth,
-            grasps_on_predictions,
-        )
-        from clutterkit.outdir import atomic_write_text, claim_dir
+        from clutterkit.grasp.plants import grasp_plants
 
-        out, data = ctx.grasps_dir(spec.name), ctx.data_dir(spec.data)
-        config = cip_config(ctx, spec)
-        instances = Dataset(data).load(spec.split)
-        inputs = [data]
-        if spec.masks == "gt":
-            records, timing = grasps_on_ground_truth(instances, config)
-        else:
-            pred = ctx.pred_dir(spec.masks)
-            inputs.append(pred)
-            results = read_results(pred / "results.json", instances, need_masks=True)
-            records, timing = grasps_on_predictions(instances, results, config, spec.match_iou)
-        claim = claim_dir(out, KIND, owned=OWNED, overwrite=out.exists(), inputs=inputs,
-                          legacy="grasps.json")
-        try:
-            atomic_write_json(claim.path / "grasps.json", records)
-            atomic_write_json(claim.path / "timing.json", timing)
-            atomic_write_text(claim.path / "config.yaml",
-                              yaml.safe_dump(to_dict(config), sort_keys=False))
-        finally:
-            claim.release()
+        out = ctx.grasps_dir(spec.name)
+        pred = None if spec.masks == "gt" else ctx.pred_dir(spec.masks)
+        done = grasp_plants(ctx.data_dir(spec.data), out, split=spec.split, pred=pred,
+                            cip_config=cip_config(ctx, spec), match_iou=spec.match_iou,
+                            overwrite=out.exists())
+        records, timing, instances = done["records"], done["timing"], done["instances"]
         grid = rectangle_metric_grid(records, ground_truth_rects(instances))
         atomic_write_json(ctx.score_file(spec.name), {"grid": grid, "timing": timing})
         return {"instances": grid["num_instances"], "ms_per_image": timing["ms_per_image"]}

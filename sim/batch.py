@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from clutterkit.sim.trial import TrialConfig, TrialResult, run_trial
-from clutterkit.sim.world import ALL_NAMES, SCENARIOS, TARGETS, GraspWorld, make_renderer
+from clutterkit.synth.grasp_world import ALL_NAMES, SCENARIOS, TARGETS, GraspWorld, make_renderer
 
 
 @dataclass(frozen=True)

@@ -66,7 +66,7 @@ def grasp_command(
     scenarios = list(dict.fromkeys(scenario))
     checkpoint = None if detector in MODES else _check_detector(Path(detector), scenarios)
     if grasper not in MODES:
-        from clutterkit.sim.grconv import is_grasp_run
+        from clutterkit.train.grconv import is_grasp_run
 
         if not is_grasp_run(grasper):
             raise UserError(f"--grasper {grasper}: neither gt nor a GR-ConvNet run folder "
@@ -132,7 +132,7 @@ def _check_detector(run: Path, scenarios: list[str]) -> dict:
     objects and the scenarios' targets (before anything is written or simulated); returns
     its checkpoint's ``{"path", "step"}``."""
     from clutterkit.sim.detector import check_categories, read_run
-    from clutterkit.sim.world import TARGETS
+    from clutterkit.synth.grasp_world import TARGETS
 
     path, ckpt = read_run(run)
     check_categories(run, ckpt, sorted({t for s in scenarios for t in TARGETS[s]}))
@@ -140,7 +140,7 @@ def _check_detector(run: Path, scenarios: list[str]) -> dict:
 
 
 def _check_scenarios(scenarios: list[str]) -> None:
-    from clutterkit.sim.world import SCENARIOS
+    from clutterkit.synth.grasp_world import SCENARIOS
 
     for s in scenarios:
         if s not in SCENARIOS:

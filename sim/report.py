@@ -29,7 +29,7 @@ from collections import Counter
 from clutterkit.evaluate.figures import new_figure, png_bytes
 from clutterkit.evaluate.render import Figure, Report, Section, Table, fmt
 from clutterkit.sim.trial import FAILURES
-from clutterkit.sim.world import SCENARIOS
+from clutterkit.synth.grasp_world import SCENARIOS
 
 THESIS_SUCCESS = {"isolated": 0.94, "packed": 0.89, "piled": 0.85, "cluttered": 0.80}
 """Table 4.3 of seed 001: success rate per scenario."""

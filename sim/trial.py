@@ -3,7 +3,7 @@
 Each iteration: *recognition* (render the camera; the ``gt`` detector sees object k where at
 least ``min_pixels`` of it are visible, with confidence 1), then *grasping* (the ``gt``
 grasper: antipodal candidates inside the chosen object's visible mask, each tested on a copy
-of the object alone, :mod:`clutterkit.sim.labels`; the tested ones are the grasp set), then
+of the object alone, :mod:`clutterkit.synth.grasp_labels`; the tested ones are the grasp set), then
 *analysis* (what reached which tray). States as Table 3.2: TargetGrasp when the target is
 seen; NonTargetGrasp otherwise, aimed at the seen non-target that hides most of the
 target's silhouette (the largest seen one when none does), placed in the non-target tray.
@@ -49,16 +49,16 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from clutterkit.sim.gripper import Gripper, GripperConfig
-from clutterkit.sim.labels import (
+from clutterkit.synth.gripper import Gripper, GripperConfig
+from clutterkit.synth.grasp_labels import (
     LabelConfig,
     execute_grasp,
     grasp_candidates,
     label_grasps,
     pixel_points,
 )
-from clutterkit.sim.rects import GraspCandidate
-from clutterkit.sim.world import GraspWorld, WorldConfig
+from clutterkit.grasp.rects import GraspCandidate
+from clutterkit.synth.grasp_world import GraspWorld, WorldConfig
 
 FAILURES = (
     "Target in NonTargetTray",
@@ -185,14 +185,14 @@ def mask_points(world: GraspWorld, seen: Seen, mask: np.ndarray, count: int,
                 rng: np.random.Generator) -> np.ndarray:
     """World x, y (P, 2) of up to ``count`` pixels of ``mask`` (H, W bool; drawn from
     ``rng``), back-projected with the depth image through ``world``'s camera
-    (:func:`clutterkit.sim.labels.pixel_points`)."""
+    (:func:`clutterkit.synth.grasp_labels.pixel_points`)."""
     return pixel_points(mask, seen.depth, world.K, world.cam_to_world, count, rng)
 
 
 def load_grasper(run: str):
     """This worker's GR-ConvNet grasper of run folder ``run`` (loaded once). Load it before
     the first render: importing torch after the EGL context exists crashes the process."""
-    from clutterkit.sim.grconv import GRConvGrasper
+    from clutterkit.train.grconv import GRConvGrasper
 
     if _GRASPERS.get("run") != run:
         _GRASPERS.update(run=run, model=GRConvGrasper(run))
@@ -287,7 +287,7 @@ class Trial:
         return labels, any(c.collides for c in candidates)
 
     def _network_grasps(self, mask: np.ndarray, seen: Seen) -> list[GraspCandidate]:
-        from clutterkit.sim.rects import rect_grasp
+        from clutterkit.grasp.rects import rect_grasp
 
         w, cfg = self.world, self.config
         found = load_grasper(cfg.grasper).rects(seen.color, seen.depth, mask, w.K[0, 0])

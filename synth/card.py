@@ -369,7 +369,7 @@ def _sim_grasps(manifest: dict, stats: CardStats) -> str:
             f"({counts['rects'] / counts['annotations']:.2f} per instance). Each is a top-down "
             "parallel-jaw grasp that held the object, alone on a table at its settled pose, "
             "through close, lift and shake in pybullet (Jacquard's labels from simulated "
-            f"trials; `clutterkit.sim.labels`): {how}. Rectangles `[cx, cy, w, h, theta_deg]` "
+            f"trials; `clutterkit.synth.grasp_labels`): {how}. Rectangles `[cx, cy, w, h, theta_deg]` "
             "are in pixels of the image: centre, opening w (contact to contact) and jaw size "
             "h projected at the grasp height, theta of the w axis from the image x axis in "
             "[0, 180) with y down; only centres inside the image are kept. Grasps are not "

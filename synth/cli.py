@@ -59,9 +59,9 @@ def build_ycb(config: Path | None, sets: list[str]):
 
 
 def build_sim(config: Path | None, sets: list[str]):
-    """The grasping world's frames (``sim/dataset.py``)."""
+    """The grasping world's frames (``synth/sim_frames.py``)."""
     with c_output_silenced():  # pybullet prints its build time from C when imported
-        from clutterkit.sim.dataset import build_generator
+        from clutterkit.synth.sim_frames import build_generator
     return build_generator(config, sets)
 
 

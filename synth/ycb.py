@@ -24,9 +24,9 @@ The recipe, per image (:meth:`YcbGenerator.generate`)::
     grasps           ← with ``grasps.enabled``: each visible object's antipodal top-down
                        candidates (sample points among its visible pixels, from a stream
                        seeded by the image rng's next draw) tested in pybullet (close, lift,
-                       shake; :func:`clutterkit.sim.labels.scene_grasps`), the successful
+                       shake; :func:`clutterkit.synth.grasp_labels.scene_grasps`), the successful
                        ones written in its annotation as ``grasps``: ``[[cx, cy, w, h,
-                       theta_deg], ...]`` in pixels of the image (:mod:`clutterkit.sim.rects`'
+                       theta_deg], ...]`` in pixels of the image (:mod:`clutterkit.grasp.rects`'
                        convention), best first, centres inside the image
 
 Objects: :mod:`clutterkit.synth.ycb_objects` (Table 4.1, the built-in stand-ins) and, with
@@ -465,14 +465,14 @@ def add_scene_grasps(sample: Sample, bodies: Sequence[RigidBody], poses: Sequenc
                      rng: np.random.Generator) -> None:
     """Test grasps on the objects of a rendered, settled scene and write each visible
     instance's successful ones as ``fields["grasps"]``: ``[[cx, cy, w, h, theta_deg], ...]``
-    in pixels (:mod:`clutterkit.sim.rects`' convention), best first, centres inside the image.
+    in pixels (:mod:`clutterkit.grasp.rects`' convention), best first, centres inside the image.
 
     ``sample.instances[k]`` is ``bodies[k]`` at 4×4 mesh-to-world ``poses[k]``; ``depth``
     (H, W float metres along the optical axis), ``K`` and ``cam_to_world`` are the render's;
     ``config``: the candidate, test and gripper settings; ``rng`` draws the sample points
-    (:func:`clutterkit.sim.labels.scene_grasps`)."""
-    from clutterkit.sim.labels import scene_grasps
-    from clutterkit.sim.rects import grasp_rect, rect_record
+    (:func:`clutterkit.synth.grasp_labels.scene_grasps`)."""
+    from clutterkit.synth.grasp_labels import scene_grasps
+    from clutterkit.grasp.rects import grasp_rect, rect_record
 
     height, width = depth.shape
     masks = [inst.visible for inst in sample.instances]

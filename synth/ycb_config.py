@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from clutterkit.errors import UserError
-from clutterkit.sim.gripper import GripperConfig
-from clutterkit.sim.labels import LabelConfig
+from clutterkit.synth.gripper import GripperConfig
+from clutterkit.synth.grasp_labels import LabelConfig
 from clutterkit.synth.render import PinholeCamera
 from clutterkit.synth.textures import THESIS_TEXTURE_COUNT
 from clutterkit.synth.ycb_objects import BY_NAME, OBJECT_NAMES
@@ -128,10 +128,10 @@ class PhysicsConfig:
 
 @dataclass
 class GraspsConfig(LabelConfig):
-    """Grasp labels from simulated trials (:func:`clutterkit.sim.labels.scene_grasps`), written
+    """Grasp labels from simulated trials (:func:`clutterkit.synth.grasp_labels.scene_grasps`), written
     per annotation as ``grasps`` (``[[cx, cy, w, h, theta_deg], ...]``, pixels of the image,
-    :mod:`clutterkit.sim.rects`' convention). The candidate and test settings are
-    :class:`~clutterkit.sim.labels.LabelConfig`'s: ``samples`` points per object, ``yaws``
+    :mod:`clutterkit.grasp.rects`' convention). The candidate and test settings are
+    :class:`~clutterkit.synth.grasp_labels.LabelConfig`'s: ``samples`` points per object, ``yaws``
     closing directions per point, at most ``tests`` candidates tested per object."""
 
     enabled: bool = False

@@ -171,7 +171,7 @@ def predict_command(
     """Predict a split: COCO results.json, panoptic/ + panoptic.json, timing.json. For a
     GR-ConvNet run: grasps.json (top-1 rectangle per labelled instance) and metrics.json
     (the rectangle metric)."""
-    from clutterkit.sim.grconv import is_grasp_run
+    from clutterkit.train.grconv import is_grasp_run
     from clutterkit.train.predict import predict_run
 
     if is_grasp_run(run):
@@ -206,9 +206,9 @@ def predict_command(
 
 def _predict_grasps(run: Path, data: Path | None, split: str, out: Path, checkpoint: str,
                     device: str, num: int, overwrite: bool) -> None:
-    """``clutterkit predict`` of a GR-ConvNet run (:func:`clutterkit.sim.grconv.evaluate_run`)."""
+    """``clutterkit predict`` of a GR-ConvNet run (:func:`clutterkit.train.grconv.evaluate_run`)."""
     from clutterkit.evaluate.grasps import grid_markdown
-    from clutterkit.sim.grconv import evaluate_run
+    from clutterkit.train.grconv import evaluate_run
 
     if num < 0:
         raise UserError(f"--num {num}: expected ≥ 0 (0 = the whole split)")

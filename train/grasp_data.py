@@ -7,11 +7,11 @@ A sample is a dict the engine's collate takes (:func:`clutterkit.train.data.coll
               :func:`clutterkit.train.data.to_input` makes them; the model normalises with
               the kind's :class:`~clutterkit.train.data.InputSpec`),
      "target": {"maps": float32 (4, H, W): quality, cos 2θ, sin 2θ, width
-                        (:func:`clutterkit.sim.rects.grasp_maps` of every rectangle of the
+                        (:func:`clutterkit.grasp.rects.grasp_maps` of every rectangle of the
                         image, width ÷ ``width_scale`` px, clipped to [0, 1]),
                 "image_id": int64 scalar}}
 
-Rectangles are ``[cx, cy, w, h, theta_deg]`` in pixels (:mod:`clutterkit.sim.rects`).
+Rectangles are ``[cx, cy, w, h, theta_deg]`` in pixels (:mod:`clutterkit.grasp.rects`).
 Only images with at least one rectangle are samples.
 
 Training (``crop`` S > 0): a square S × S window around one of the image's rectangles
@@ -128,7 +128,7 @@ class GraspDataset(torch.utils.data.Dataset):
         return to_input(colour, depth), image_rects(self.anns[image["id"]]), image
 
     def __getitem__(self, index: int) -> dict:
-        from clutterkit.sim.rects import grasp_maps
+        from clutterkit.grasp.rects import grasp_maps
 
         array, rects, image = self.read(index)
         if self.crop:
@@ -190,7 +190,7 @@ def validator(model, dataset: GraspDataset, device: torch.device, cfg) -> tuple[
     """The engine's validation of a grasp model: (the ``log.jsonl`` record's fields, the
     score best.pt keeps: top-1 rectangle accuracy at IoU > 0.25 and angle < 30°) on the first
     ``cfg.val_max_images`` images of ``dataset`` (0: all)."""
-    from clutterkit.sim.grconv import accuracy_at, score_grasps
+    from clutterkit.train.grconv import accuracy_at, score_grasps
 
     grid = score_grasps(model, dataset, device, max_images=cfg.val_max_images)
     accuracy = accuracy_at(grid)

@@ -42,7 +42,7 @@ def test_training_predict_and_evaluate_import_without_the_generators(gpu_bundle,
                "clutterkit.train.data", "clutterkit.train.grasp_data",
                "clutterkit.train.models.maskrcnn", "clutterkit.train.models.yolact",
                "clutterkit.train.models.adaptis", "clutterkit.train.models.grconvnet",
-               "clutterkit.sim.grconv", "clutterkit.sim.rects", "clutterkit.synth.augment",
+               "clutterkit.train.grconv", "clutterkit.grasp.rects", "clutterkit.synth.augment",
                "clutterkit.evaluate.cli", "clutterkit.evaluate.report"]
     script = ("import importlib, importlib.util, sys\n"
               f"for name in {modules!r}: importlib.import_module(name)\n"

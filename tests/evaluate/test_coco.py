@@ -10,14 +10,9 @@ import numpy as np
 import pytest
 
 from clutterkit.errors import UserError
-from clutterkit.evaluate.coco import (
-    IOU_THRESHOLDS,
-    check_results,
-    coco_eval,
-    format_ap_table,
-    read_results,
-)
+from clutterkit.evaluate.coco import IOU_THRESHOLDS, coco_eval, format_ap_table
 from clutterkit.masks import encode_rle, mask_bbox
+from clutterkit.results import check_results, read_results
 
 
 def _gt_dict() -> dict:

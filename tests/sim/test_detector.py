@@ -16,7 +16,7 @@ import clutterkit.train.models  # noqa: F401  (torch and torchvision before EGL,
 from clutterkit.sim import detector as detector_module
 from clutterkit.sim.detector import Detection, category_names
 from clutterkit.sim.trial import FAILURES, TrialConfig, run_trial
-from clutterkit.sim.world import GraspWorld, make_renderer
+from clutterkit.synth.grasp_world import GraspWorld, make_renderer
 from clutterkit.synth.physics import ShapeCache
 from clutterkit.synth.ycb_meshes import load_models
 
@@ -126,7 +126,7 @@ def ycb_run(tmp_path_factory):
 
 
 def test_sim_grasp_with_an_untrained_run_records_its_failures(ycb_run, tmp_path, monkeypatch):
-    import clutterkit.sim.world as w
+    import clutterkit.synth.grasp_world as w
 
     monkeypatch.setattr(w, "TARGETS", {**w.TARGETS, "isolated": ("FoamBrick", "TennisBall")})
     out = tmp_path / "X"

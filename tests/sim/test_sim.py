@@ -11,11 +11,11 @@ import trimesh
 import typer
 from typer.testing import CliRunner
 
-from clutterkit.sim.gripper import GripperConfig
-from clutterkit.sim.labels import LabelConfig, grasp_candidates, label_grasps
 from clutterkit.sim.report import summarise
 from clutterkit.sim.trial import FAILURES, TrialConfig, run_trial
-from clutterkit.sim.world import GraspWorld, make_renderer
+from clutterkit.synth.grasp_labels import LabelConfig, grasp_candidates, label_grasps
+from clutterkit.synth.grasp_world import GraspWorld, make_renderer
+from clutterkit.synth.gripper import GripperConfig
 from clutterkit.synth.physics import RigidBody, ShapeCache, World, make_box_container
 from clutterkit.synth.ycb_meshes import load_models
 
@@ -142,7 +142,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, words):
 
 
 def test_command_writes_metrics_and_report(tmp_path, monkeypatch):
-    import clutterkit.sim.world as w
+    import clutterkit.synth.grasp_world as w
 
     monkeypatch.setattr(w, "TARGETS", {**w.TARGETS, "isolated": ("TennisBall", "FoamBrick")})
     out = tmp_path / "X"

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from clutterkit.cli import app
 from clutterkit.dataset import Instance, Sample, make_manifest, write_annotations, write_sample
-from clutterkit.sim.rects import grasp_maps
+from clutterkit.grasp.rects import grasp_maps
 from clutterkit.train.grasp_data import GraspDataset, move_rects
 from clutterkit.train.models.grconvnet import build, grasp_loss
 
@@ -101,7 +101,7 @@ def test_samples_are_crops_with_their_maps(grasp_set):
 
 @pytest.mark.parametrize("kind", ["rgb", "depth", "rgbd"])
 def test_the_engine_trains_grconvnet_and_scores_it(grasp_set, tmp_path, kind):
-    from clutterkit.sim.grconv import evaluate_run
+    from clutterkit.train.grconv import evaluate_run
 
     run = tmp_path / "R"
     args = ["train", "grconvnet", "--data", str(grasp_set), "--out", str(run), "--config",
@@ -140,7 +140,7 @@ def test_the_engine_trains_grconvnet_and_scores_it(grasp_set, tmp_path, kind):
 def test_an_exact_prediction_scores_one_and_a_collapsed_width_zero(grasp_set):
     """The scorer reads the rectangle at the quality peak: right width → correct; the
     collapsed width map of a paper-loss run (widths near 0) → rectangles too narrow."""
-    from clutterkit.sim.grconv import score_grasps
+    from clutterkit.train.grconv import score_grasps
 
     test = GraspDataset(grasp_set, "test", input_kind="rgb", width_scale=24.0)
 

@@ -1,7 +1,7 @@
 """GR-ConvNet (Kumra, Joshi and Sahin, IROS 2020): a generative residual grasp network.
 
 It maps an n-channel image to four pixel maps (quality, cos 2θ, sin 2θ, width;
-:func:`clutterkit.sim.rects.grasp_maps` makes the targets) and is one of
+:func:`clutterkit.grasp.rects.grasp_maps` makes the targets) and is one of
 :data:`clutterkit.train.models.MODELS` (task ``grasp``): ``clutterkit train grconvnet`` trains
 it on the engine with the dense targets of :mod:`clutterkit.train.grasp_data`.
 

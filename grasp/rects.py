@@ -1,7 +1,8 @@
-"""Simulated grasps as image grasp rectangles, and GR-ConvNet's pixel maps.
+"""Grasp rectangle geometry: corners, simulated top-down grasps as image rectangles and back,
+and GR-ConvNet's pixel maps. Below ``evaluate`` (its rectangle metric), ``synth`` (the grasp
+labels) and ``train`` (GR-ConvNet's samples and scoring), which all use it.
 
-Rectangle convention: the project's (:mod:`clutterkit.evaluate.grasps`), ``[cx, cy, w, h,
-theta_deg]`` in image pixels (x right, y down, OpenCV pixel centres): ``w`` the opening
+Rectangle convention, the project's one: ``[cx, cy, w, h, theta_deg]`` in image pixels (x right, y down, OpenCV pixel centres): ``w`` the opening
 (contact to contact, projected at the grasp height), ``h`` the jaw size (finger width,
 projected), ``theta_deg`` the angle of the finger-to-finger axis from the image x axis in
 [0, 180), positive turning x towards +y.
@@ -22,8 +23,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from clutterkit.evaluate.grasps import rect_corners
-
 
 @dataclass
 class GraspCandidate:
@@ -31,7 +30,7 @@ class GraspCandidate:
     about z (the jaws close along (−sin yaw, cos yaw)), ``width`` m (contact to contact),
     ``score`` (antipodal quality minus off-centre penalty, higher is better; 1 for a grasp
     read back from a rectangle), ``collides`` (a jaw or finger path meets another body first).
-    Plain geometry, here rather than in :mod:`clutterkit.sim.labels` (which imports
+    Plain geometry, here rather than in :mod:`clutterkit.synth.grasp_labels` (which imports
     pybullet), so GR-ConvNet's training imports no physics."""
 
     centre: np.ndarray
@@ -39,6 +38,20 @@ class GraspCandidate:
     width: float
     score: float
     collides: bool = False
+
+
+def rect_corners(rect: Sequence[float]) -> np.ndarray:
+    """The 4 corners (4, 2) float64 ``(x, y)`` of ``[cx, cy, w, h, theta_deg]``, in order.
+
+    Corners go around the rectangle: ``c ∓ w/2·u ∓ h/2·v`` with ``u = (cos θ, sin θ)`` and
+    ``v = (-sin θ, cos θ)`` (image coordinates, y down).
+    """
+    cx, cy, w, h, theta = (float(v) for v in rect[:5])
+    t = math.radians(theta)
+    u = np.array([math.cos(t), math.sin(t)]) * (w / 2.0)
+    v = np.array([-math.sin(t), math.cos(t)]) * (h / 2.0)
+    c = np.array([cx, cy])
+    return np.stack([c - u - v, c + u - v, c + u + v, c - u + v])
 
 
 MAX_WIDTH_PX = 112.0

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 
 from clutterkit.dataset import Dataset
 from clutterkit.errors import UserError
-from clutterkit.sim.dataset import build_generator
-from clutterkit.sim.world import SCENARIOS, TARGETS
+from clutterkit.synth.grasp_world import SCENARIOS, TARGETS
+from clutterkit.synth.sim_frames import build_generator
 from clutterkit.validate import validate
 
 FAST = ["grasps.tests=1", "grasps.samples=8", "grasps.yaws=4"]

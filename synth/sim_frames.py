@@ -1,7 +1,7 @@
 """The grasping world's own camera frames as a clutterkit dataset: ``clutterkit synth sim``.
 
 The sim's detector and grasper should learn from what the sim's camera sees: its table,
-trays, light and camera (:class:`~clutterkit.sim.world.GraspWorld`), not the YCB
+trays, light and camera (:class:`~clutterkit.synth.grasp_world.GraspWorld`), not the YCB
 generator's randomised scenes (a Mask R-CNN trained on those found nothing in the sim's
 frames). This generator builds the §4.4 scenarios exactly as a trial does
 (:meth:`GraspWorld.build`), renders the overhead camera and writes the standard dataset
@@ -14,13 +14,13 @@ close, lift, shake in pybullet). So one folder trains both ``clutterkit train ma
 
 Per image (``default_rng([seed, i])``, the runner's): the plan gives the scenario (exact
 shares of ``scenarios``, a permutation of the plan stream) and the target (each scenario's
-:data:`~clutterkit.sim.world.TARGETS` in turn); the world draws which other objects and their
+:data:`~clutterkit.synth.grasp_world.TARGETS` in turn); the world draws which other objects and their
 placements; the grasp tests draw their sample points from a stream seeded by the image rng's
 next draw. Trials (``sim grasp``) seed from ``default_rng([seed, scenario, i])``, so a trial
 never replays a training scene.
 
 Coordinates as :mod:`clutterkit.synth.ycb`: world = table frame (z up, metres), camera =
-OpenCV frame looking straight down (:class:`~clutterkit.sim.world.WorldConfig`: 320×240,
+OpenCV frame looking straight down (:class:`~clutterkit.synth.grasp_world.WorldConfig`: 320×240,
 f 307.5 px by default); depth uint16 mm along the optical axis.
 """
 
@@ -36,7 +36,7 @@ from clutterkit.config import load_config
 from clutterkit.dataset import Sample
 from clutterkit.errors import UserError
 from clutterkit.rng import assign_exact
-from clutterkit.sim.world import SCENARIOS, TARGETS, GraspWorld, WorldConfig, make_renderer
+from clutterkit.synth.grasp_world import SCENARIOS, TARGETS, GraspWorld, WorldConfig, make_renderer
 from clutterkit.synth.ycb import add_scene_grasps, scene_sample
 from clutterkit.synth.ycb_config import GraspsConfig
 from clutterkit.synth.ycb_meshes import describe_models, load_models

@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet
 
-from clutterkit.sim.gripper import Gripper, GripperConfig
-from clutterkit.sim.rects import GraspCandidate
+from clutterkit.synth.gripper import Gripper, GripperConfig
+from clutterkit.grasp.rects import GraspCandidate
 from clutterkit.synth.physics import RigidBody, ShapeCache, World, make_box_container
 
 

@@ -8,7 +8,7 @@ grasps.enabled=true``); ``R`` is an engine run folder (``checkpoints/{best,last}
 
 Prediction for one object (the thesis's gating): the quality map, Gaussian-smoothed (σ 2 px),
 kept only inside the object's visible mask; its highest peaks (at least 6 px apart) give
-rectangles ``[cx, cy, w, h, theta_deg]`` (:mod:`clutterkit.sim.rects`): centre at the peak,
+rectangles ``[cx, cy, w, h, theta_deg]`` (:mod:`clutterkit.grasp.rects`): centre at the peak,
 θ = atan2(sin, cos)/2, w = width × ``width_scale`` px (the run's ``model.width_scale``), h =
 the jaw size projected at the peak's depth (w / 2, GG-CNN's convention, without depth or
 intrinsics). The rectangle metric (IoU > 0.25, angle < 30°, and the full grid) is
