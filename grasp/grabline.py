@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from clutterkit.camera import back_project
+
 GRIPPER_EXTRA_MM = 10.0  # §2.7.2: opening = grab-line width + 10 mm
 
 
@@ -175,8 +177,7 @@ def _crossing(profile: np.ndarray, row: int, step: int) -> float:
 
 def pixel_to_camera(u: float, v: float, z: float, K: np.ndarray) -> np.ndarray:
     """Eq. 6: pixel (u, v) at depth ``z`` metres → (x_c, y_c, z_c) metres, OpenCV frame."""
-    K = np.asarray(K, float)
-    return np.array([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z])
+    return back_project(u, v, z, np.asarray(K, float))[0]
 
 
 def camera_to_base(point_c: np.ndarray, cam_to_base: np.ndarray) -> np.ndarray:

@@ -23,6 +23,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from clutterkit.camera import (
+    back_project,
+    camera_to_world,
+    pixels_at_depth,
+    project,
+    world_to_camera,
+)
+
 
 @dataclass
 class GraspCandidate:
@@ -65,12 +73,11 @@ def grasp_rect(grasp: GraspCandidate, K: np.ndarray, cam_to_world: np.ndarray,
     axis = np.array([-math.sin(grasp.yaw), math.cos(grasp.yaw), 0.0])
     ends = np.stack([grasp.centre - axis * grasp.width / 2, grasp.centre + axis * grasp.width / 2,
                      grasp.centre])
-    world_to_cam = np.linalg.inv(cam_to_world)
-    cam = ends @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
-    uv = cam[:, :2] / cam[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    cam = world_to_camera(ends, cam_to_world)
+    uv = project(cam, K)
     d = uv[1] - uv[0]
     theta = math.degrees(math.atan2(d[1], d[0])) % 180.0
-    h = jaw_size * K[0, 0] / cam[2, 2]
+    h = pixels_at_depth(jaw_size, cam[2, 2], K)
     return [float(uv[2, 0]), float(uv[2, 1]), float(np.hypot(*d)), float(h), float(theta)]
 
 
@@ -93,9 +100,7 @@ def rect_grasp(rect: Sequence[float], depth: np.ndarray, K: np.ndarray, cam_to_w
     t = math.radians(theta)
     pix = np.array([[cx, cy], [cx - w / 2 * math.cos(t), cy - w / 2 * math.sin(t)],
                     [cx + w / 2 * math.cos(t), cy + w / 2 * math.sin(t)]])
-    cam = np.c_[(pix[:, 0] - K[0, 2]) / K[0, 0] * d, (pix[:, 1] - K[1, 2]) / K[1, 1] * d,
-                np.full(3, d)]
-    world = cam @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
+    world = camera_to_world(back_project(pix[:, 0], pix[:, 1], d, K), cam_to_world)
     axis = world[2] - world[1]
     centre = world[0].copy()
     centre[2] = max(centre[2] - grasp_depth, min_height)

@@ -49,7 +49,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from clutterkit.synth.gripper import Gripper, GripperConfig
+from clutterkit.grasp.rects import GraspCandidate
 from clutterkit.synth.grasp_labels import (
     LabelConfig,
     execute_grasp,
@@ -57,8 +57,8 @@ from clutterkit.synth.grasp_labels import (
     label_grasps,
     pixel_points,
 )
-from clutterkit.grasp.rects import GraspCandidate
 from clutterkit.synth.grasp_world import GraspWorld, WorldConfig
+from clutterkit.synth.gripper import Gripper, GripperConfig
 
 FAILURES = (
     "Target in NonTargetTray",
@@ -163,6 +163,9 @@ class Seen:
     amodal: list[np.ndarray]
     depth: np.ndarray
     color: np.ndarray
+    fractions: list[float]
+    """Visible fraction of each object's own silhouette
+    (:meth:`~clutterkit.synth.render.RenderResult.visible_fractions`)."""
 
 
 def detect(world: GraspWorld, config: TrialConfig) -> Seen:
@@ -172,13 +175,14 @@ def detect(world: GraspWorld, config: TrialConfig) -> Seen:
     visible = [result.instance_ids == k + 1 for k in range(n)]
     pixels = np.array([int(m.sum()) if world.in_area(k) else 0 for k, m in enumerate(visible)])
     pixels[pixels < config.min_pixels] = 0
-    return Seen(pixels, visible, result.amodal, result.depth, result.color)
+    return Seen(pixels, visible, result.amodal, result.depth, result.color,
+                result.visible_fractions())
 
 
 def visibility(seen: Seen, k: int) -> float:
-    """Visible fraction of object ``k``'s own silhouette (0 when unseen)."""
-    full = int(seen.amodal[k].sum())
-    return float(seen.pixels[k] / full) if full else 0.0
+    """Visible fraction of object ``k``'s own silhouette (0 when unseen: outside the area or
+    under ``min_pixels``)."""
+    return seen.fractions[k] if seen.pixels[k] else 0.0
 
 
 def mask_points(world: GraspWorld, seen: Seen, mask: np.ndarray, count: int,

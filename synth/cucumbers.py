@@ -36,6 +36,7 @@ from typing import Literal
 
 import numpy as np
 
+from clutterkit.camera import PinholeCamera, pixels_at_depth, project, world_to_camera
 from clutterkit.config import load_config
 from clutterkit.dataset import Instance, Sample
 from clutterkit.errors import UserError
@@ -50,7 +51,6 @@ from clutterkit.synth.physics import (
     drop_and_settle,
     make_box_container,
 )
-from clutterkit.synth.render import PinholeCamera
 
 CATEGORIES = [
     {"id": 1, "name": "cucumber", "supercategory": "cucumber", "isthing": 1},
@@ -88,7 +88,7 @@ class BoxConfig:
 class CameraConfig(PinholeCamera):
     """Eye-in-hand camera above the box (RealSense D435 colour stream at 640×480, §2.2).
 
-    Image size and intrinsics as :class:`~clutterkit.synth.render.PinholeCamera` (defaults
+    Image size and intrinsics as :class:`~clutterkit.camera.PinholeCamera` (defaults
     640×480, f = 615 px, principal point at the image centre (W − 1) / 2, (H − 1) / 2)."""
 
     height_m: tuple[float, float] = field(default=(0.60, 0.68), metadata={"min": 0.0})
@@ -247,9 +247,7 @@ def gt_grab_line(cuc: Cucumber, pose: np.ndarray, cam_to_box: np.ndarray, K: np.
     lam = np.linspace(-1.0, 1.0, 81)
     pts = (c[None] + cuc.mid_radius * (lam[:, None] * w[None]
                                        + np.sqrt(1 - lam ** 2)[:, None] * up[None]))
-    world_to_cam = np.linalg.inv(cam_to_box)
-    pc = pts @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
-    uv = pc[:, :2] / pc[:, 2:3] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    uv = project(world_to_camera(pts, cam_to_box), K)
     h, wid = visible.shape
     ui, vi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
     inside = (ui >= 0) & (ui < wid) & (vi >= 0) & (vi < h)
@@ -306,7 +304,7 @@ def has_clearance(grasp: dict, k: int, ids: np.ndarray, depth: np.ndarray, K: np
     if not (0 <= cu < w and 0 <= cv < h) or depth[cv, cu] <= 0:
         return False
     z = float(depth[cv, cu])
-    reach_px = clearance_mm / 1000.0 * K[0, 0] / z
+    reach_px = pixels_at_depth(clearance_mm / 1000.0, z, K)
     steps = np.linspace(0.5, reach_px, max(int(reach_px * 2), 2))
     for end, direction in ((p1, d), (p2, -d)):
         pts = end[None] + steps[:, None] * direction[None]

@@ -28,8 +28,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet
 
-from clutterkit.synth.gripper import Gripper, GripperConfig
+from clutterkit.camera import back_project, camera_to_world
 from clutterkit.grasp.rects import GraspCandidate
+from clutterkit.synth.gripper import Gripper, GripperConfig
 from clutterkit.synth.physics import RigidBody, ShapeCache, World, make_box_container
 
 
@@ -180,8 +181,7 @@ def pixel_points(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, cam_to_worl
         pick = np.sort(rng.choice(len(u), count, replace=False))
         u, v = u[pick], v[pick]
     d = depth[v, u].astype(float)
-    cam = np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], 1)
-    return (cam @ cam_to_world[:3, :3].T + cam_to_world[:3, 3])[:, :2]
+    return camera_to_world(back_project(u, v, d, K), cam_to_world)[:, :2]
 
 
 def scene_grasps(bodies: list[RigidBody], poses: list[np.ndarray], masks: list[np.ndarray],

@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from clutterkit.camera import PinholeCamera, back_project, look_at
 from clutterkit.synth.physics import RigidBody, SettleOptions, ShapeCache, World, make_box_container
-from clutterkit.synth.render import Light, PinholeCamera, RenderObject, SceneRenderer, look_at
+from clutterkit.synth.render import Light, RenderObject, SceneRenderer
 from clutterkit.synth.ycb_config import SceneConfig
 from clutterkit.synth.ycb_objects import OBJECTS, ObjectModel
 
@@ -219,8 +220,7 @@ class GraspWorld:
         the horizontal plane at height ``z`` (metres)."""
         u, v = np.atleast_1d(u).astype(float), np.atleast_1d(v).astype(float)
         K, pose = self.K, self.cam_to_world
-        rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], 1)
-        rays = rays @ pose[:3, :3].T
+        rays = back_project(u, v, 1.0, K) @ pose[:3, :3].T
         t = (z - pose[2, 3]) / rays[:, 2]
         return pose[:3, 3] + rays * t[:, None]
 

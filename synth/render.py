@@ -1,7 +1,8 @@
-"""Offscreen RGB-D rendering, the pinhole camera, and visibility (pyrender, EGL).
+"""Offscreen RGB-D rendering and visibility (pyrender, EGL).
 
-The one home of the camera model and of visibility/depth order for every generator
-(cucumbers, YCB); nothing here is domain-specific.
+The one home of visibility/depth order for every generator (cucumbers, YCB); the camera
+model (:class:`~clutterkit.camera.PinholeCamera`, projection, ``look_at``) is
+:mod:`clutterkit.camera`'s, imported here. Nothing here is domain-specific.
 
 Usage (one renderer per worker process, created in the generator's ``setup()``)::
 
@@ -16,12 +17,9 @@ Usage (one renderer per worker process, created in the generator's ``setup()``):
     result.amodal[k]      # (H, W) bool, objects[k] rendered alone (full silhouette)
     result.occluded_by(), result.depth_ranks(), result.visible_fractions()
 
-Conventions. ``K`` is the 3×3 pinhole intrinsics in pixels, OpenCV convention: u right,
-v down, pixel (0, 0) is the *centre* of the top-left pixel, so the image centre is
-``((W − 1) / 2, (H − 1) / 2)`` (:class:`PinholeCamera`'s default principal point). Poses are
-4×4 homogeneous, metres. The camera pose ``cam_to_world`` uses the OpenCV camera frame (x
-right, y down, z forward along the optical axis); it is converted to pyrender's OpenGL frame
-internally. ``scenery`` objects (a box, a table, distractors) render and occlude but get id
+Conventions: :mod:`clutterkit.camera`'s (``K`` 3×3 pixels, OpenCV pixel centres, poses 4×4
+metres, ``cam_to_world`` in the OpenCV camera frame); the pose is converted to pyrender's
+OpenGL frame internally. ``scenery`` objects (a box, a table, distractors) render and occlude but get id
 0 and no amodal mask.
 
 Visibility. Every object is rendered alone (flat, single-sampled at pixel centres, on a
@@ -50,38 +48,11 @@ import numpy as np  # noqa: E402
 import pyrender  # noqa: E402
 import trimesh  # noqa: E402
 
+from clutterkit.camera import intrinsic_values, project, world_to_camera  # noqa: E402
+
 # OpenCV camera frame (x right, y down, z forward) → OpenGL camera frame (y up, z backward).
 CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 WHITE = np.array([255, 255, 255], dtype=np.uint8)
-
-
-@dataclass
-class PinholeCamera:
-    """A pinhole camera's image size and intrinsics (pixels, OpenCV pixel centres).
-
-    ``cx``/``cy`` None: the image centre ``(width − 1) / 2``, ``(height − 1) / 2`` (pixel
-    (0, 0) is the centre of the top-left pixel). Generators' camera configs extend this
-    class with where the camera goes.
-    """
-
-    width: int = field(default=640, metadata={"min": 8, "max": 8192})
-    """Image width in pixels (at most 8192)."""
-    height: int = field(default=480, metadata={"min": 8, "max": 8192})
-    """Image height in pixels (at most 8192)."""
-    fx: float = field(default=615.0, metadata={"min": 1e-3})
-    """Focal length along x in pixels (RealSense D435 colour at 640×480 ≈ 615)."""
-    fy: float = field(default=615.0, metadata={"min": 1e-3})
-    """Focal length along y in pixels."""
-    cx: float | None = None
-    """Principal point x in pixels; None: (width − 1) / 2."""
-    cy: float | None = None
-    """Principal point y in pixels; None: (height − 1) / 2."""
-
-    def intrinsics(self) -> np.ndarray:
-        """The 3×3 pinhole matrix K (float64, pixels)."""
-        cx = (self.width - 1) / 2 if self.cx is None else self.cx
-        cy = (self.height - 1) / 2 if self.cy is None else self.cy
-        return np.array([[self.fx, 0.0, cx], [0.0, self.fy, cy], [0.0, 0.0, 1.0]])
 
 
 # The EGL contexts of this process by (pid, width, height). pyrender's OffscreenRenderer
@@ -273,7 +244,7 @@ class SceneRenderer:
 
     def camera(self, x0: int = 0, y0: int = 0) -> pyrender.IntrinsicsCamera:
         """A pyrender camera of ``K`` whose image starts at pixel (x0, y0) (a crop)."""
-        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
+        fx, fy, cx, cy = intrinsic_values(self.K)
         # pyrender puts pixel centres at +0.5 (pixel edges at integers); OpenCV at integers.
         return pyrender.IntrinsicsCamera(fx, fy, cx - x0 + 0.5, cy - y0 + 0.5, znear=self.znear,
                                          zfar=self.zfar)
@@ -298,13 +269,8 @@ class SceneRenderer:
 
     def project(self, points_world: np.ndarray, cam_to_world: np.ndarray) -> np.ndarray:
         """Project (N, 3) world points to (N, 3) ``[u, v, z]`` (pixels, pixels, metres)."""
-        world_to_cam = np.linalg.inv(cam_to_world)
-        pc = points_world @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
-        z = pc[:, 2]
-        safe = np.where(np.abs(z) < 1e-9, 1e-9, z)
-        u = self.K[0, 0] * pc[:, 0] / safe + self.K[0, 2]
-        v = self.K[1, 1] * pc[:, 1] / safe + self.K[1, 2]
-        return np.stack([u, v, z], axis=1)
+        pc = world_to_camera(points_world, cam_to_world)
+        return np.concatenate([project(pc, self.K), pc[:, 2:3]], axis=1)
 
     def _crop_box(self, obj: RenderObject, cam_to_world: np.ndarray) -> tuple[int, int, int, int] | None:
         """Pixel box ``(x0, y0, x1, y1)`` (x1, y1 exclusive) holding the object's projection,
@@ -482,20 +448,3 @@ def colored_mesh(mesh: trimesh.Trimesh, rgb: Sequence[int] | np.ndarray) -> trim
         colors = np.concatenate([colors, np.full((len(colors), 1), 255, np.uint8)], axis=1)
     out.visual = trimesh.visual.ColorVisuals(out, vertex_colors=colors)
     return out
-
-
-def look_at(eye: Sequence[float], target: Sequence[float],
-            up: Sequence[float] = (0.0, 1.0, 0.0)) -> np.ndarray:
-    """4×4 camera-to-world pose (OpenCV frame: z towards ``target``, y down ≈ −``up``)."""
-    eye = np.asarray(eye, dtype=np.float64)
-    z = np.asarray(target, dtype=np.float64) - eye
-    z /= np.linalg.norm(z)
-    up = np.asarray(up, dtype=np.float64)
-    x = np.cross(-up, z)
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, np.array([1.0, 0.0, 0.0]))
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    pose = np.eye(4)
-    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, y, z, eye
-    return pose

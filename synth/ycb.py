@@ -37,7 +37,7 @@ object used is in the manifest (``objects``) and the card. Configuration:
 
 Coordinates: world = table frame (z up, metres, table top z = 0, origin under the camera);
 camera frame = OpenCV (x right, y down, z forward), intrinsics with OpenCV pixel centres
-(:class:`clutterkit.synth.render.PinholeCamera`). ``pose`` of an instance is the 4×4
+(:class:`clutterkit.camera.PinholeCamera`). ``pose`` of an instance is the 4×4
 object-to-camera transform in metres (the mesh's own frame; for stand-ins the bounding-box
 centre). Depth is uint16 millimetres along the optical axis, 0 = no reading.
 """
@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from clutterkit.camera import back_project
 from clutterkit.config import load_config
 from clutterkit.dataset import Instance, Sample
 from clutterkit.errors import UserError
@@ -471,8 +472,8 @@ def add_scene_grasps(sample: Sample, bodies: Sequence[RigidBody], poses: Sequenc
     (H, W float metres along the optical axis), ``K`` and ``cam_to_world`` are the render's;
     ``config``: the candidate, test and gripper settings; ``rng`` draws the sample points
     (:func:`clutterkit.synth.grasp_labels.scene_grasps`)."""
-    from clutterkit.synth.grasp_labels import scene_grasps
     from clutterkit.grasp.rects import grasp_rect, rect_record
+    from clutterkit.synth.grasp_labels import scene_grasps
 
     height, width = depth.shape
     masks = [inst.visible for inst in sample.instances]
@@ -494,13 +495,13 @@ def _fill_table_depth(depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray
     if not missing.any():
         return depth
     h, w = depth.shape
-    # Pixel (u, v) looks along camera-frame ((u − cx)/fx, (v − cy)/fy, 1) (OpenCV; pixel
-    # (0, 0) centred at (0, 0), as synth/render.py renders). Its world z component is a sum
+    # Pixel (u, v) looks along its camera-frame ray (clutterkit.camera.back_project at depth
+    # 1; OpenCV pixel centres, as synth/render.py renders). Its world z component is a sum
     # of a column term and a row term; the plane z = 0 is met at camera depth t with
     # origin_z + t · dir_z = 0.
     rot = cam_to_world[:3, :3]
-    x = (np.arange(w) - K[0, 2]) / K[0, 0]
-    y = (np.arange(h) - K[1, 2]) / K[1, 1]
+    x = back_project(np.arange(w), np.zeros(w), 1.0, K)[:, 0]
+    y = back_project(np.zeros(h), np.arange(h), 1.0, K)[:, 1]
     dir_z = rot[2, 0] * x[None, :] + rot[2, 1] * y[:, None] + rot[2, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         plane = -cam_to_world[2, 3] / dir_z

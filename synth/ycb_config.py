@@ -7,10 +7,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from clutterkit.camera import PinholeCamera
 from clutterkit.errors import UserError
-from clutterkit.synth.gripper import GripperConfig
 from clutterkit.synth.grasp_labels import LabelConfig
-from clutterkit.synth.render import PinholeCamera
+from clutterkit.synth.gripper import GripperConfig
 from clutterkit.synth.textures import THESIS_TEXTURE_COUNT
 from clutterkit.synth.ycb_objects import BY_NAME, OBJECT_NAMES
 
@@ -41,7 +41,7 @@ class TexturesConfig:
 class CameraConfig(PinholeCamera):
     """The fixed overhead RGB-D camera (§4.1: an RGB-D camera aimed at the workspace).
 
-    Image size and intrinsics as :class:`~clutterkit.synth.render.PinholeCamera`: 640×480
+    Image size and intrinsics as :class:`~clutterkit.camera.PinholeCamera`: 640×480
     (the issue default; 448×448 / 224×224 crops are model inputs), f = 615 px
     (RealSense-like, 55° horizontal field of view at 640 px), principal point at the image
     centre (W − 1) / 2, (H − 1) / 2 (OpenCV pixel centres)."""

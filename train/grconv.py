@@ -25,6 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from clutterkit.camera import pixels_at_depth
 from clutterkit.errors import UserError
 
 INPUTS = ("rgb", "depth", "rgbd")
@@ -55,7 +56,7 @@ def predict_rects(outputs: dict[str, np.ndarray], mask: np.ndarray, depth: np.nd
         width = float(np.clip(outputs["width"][v, u], 0.0, 1.0)) * width_scale
         d = float(depth[v, u]) if depth is not None else 0.0
         d = d or (float(np.median(hits)) if len(hits) else 0.0)
-        h = jaw_size * fx / d if fx and d > 0 else width / 2
+        h = pixels_at_depth(jaw_size, d, fx) if fx and d > 0 else width / 2
         out.append(([float(u), float(v), width, h, theta], float(q[v, u])))
         q[(yy - v) ** 2 + (xx - u) ** 2 < 36] = -np.inf
     return out

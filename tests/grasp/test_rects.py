@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from clutterkit.camera import look_at
 from clutterkit.grasp.rects import (
     MAX_WIDTH_PX,
     GraspCandidate,
@@ -17,7 +18,6 @@ from clutterkit.grasp.rects import (
     rect_grasp,
     rect_record,
 )
-from clutterkit.synth.render import look_at
 
 K = np.array([[300.0, 0.0, 159.5], [0.0, 300.0, 119.5], [0.0, 0.0, 1.0]])
 CAM = look_at((0.0, 0.0, 0.75), (0.0, 0.0, 0.0))

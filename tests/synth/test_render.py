@@ -4,14 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from clutterkit.synth.render import (
-    Light,
-    PinholeCamera,
-    RenderObject,
-    SceneRenderer,
-    colored_mesh,
-    look_at,
-)
+from clutterkit.camera import PinholeCamera, look_at
+from clutterkit.synth.render import Light, RenderObject, SceneRenderer, colored_mesh
 
 K = PinholeCamera(96, 72, fx=100.0, fy=100.0).intrinsics()
 

@@ -54,7 +54,8 @@ def test_stand_in_has_the_documented_dimensions(spec):
 
 
 def test_all_16_classes_render_with_their_colours():
-    from clutterkit.synth.render import Light, RenderObject, look_at
+    from clutterkit.camera import look_at
+    from clutterkit.synth.render import Light, RenderObject
 
     K = np.array([[92.25, 0, 47.5], [0, 92.25, 35.5], [0, 0, 1.0]])
     renderer = ycb.make_renderer(96, 72, K)
