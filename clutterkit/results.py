@@ -19,7 +19,7 @@ from typing import Any
 from clutterkit.dataset import read_json
 from clutterkit.errors import UserError
 from clutterkit.masks import rle_bbox, rle_problems
-from clutterkit.validate import is_number
+from clutterkit.values import is_number
 
 
 def _is_id(value: Any) -> bool:

@@ -2,7 +2,7 @@
 
 The run folder is one ``clutterkit train maskrcnn`` (or any model of the shared training
 contract) made; its checkpoint (``best.pt`` when present, else ``last.pt``) is read with
-:func:`clutterkit.train.predict.resolve_checkpoint`, :func:`clutterkit.train.engine.load_checkpoint`
+:func:`clutterkit.train.predict.resolve_checkpoint`, :func:`clutterkit.train.checkpoint.load_checkpoint`
 and :func:`clutterkit.train.predict.model_from_checkpoint`, the functions ``predict`` uses, and
 each camera frame goes through the same input chain as training
 (:func:`clutterkit.train.data.to_input`, :func:`~clutterkit.train.data.resize_input`,
@@ -61,7 +61,7 @@ def category_names(categories: Sequence[dict]) -> dict[int, str | None]:
 def read_run(run: str | Path) -> tuple[Path, dict]:
     """The checkpoint path and the verified checkpoint dict of run folder ``run``
     (UserError naming the problem when it is not a readable run)."""
-    from clutterkit.train.engine import load_checkpoint
+    from clutterkit.train.checkpoint import load_checkpoint
     from clutterkit.train.predict import resolve_checkpoint
 
     run = Path(run)

@@ -48,7 +48,7 @@ from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle, rle_problem
 from clutterkit.synth.backgrounds import read_rgb
 from clutterkit.synth.cuttings import Cutout
-from clutterkit.validate import is_number
+from clutterkit.values import is_number
 
 SOURCE_FORMATS = ("coco", "labelme")
 IGNORE_LABEL = "__ignore__"

@@ -196,3 +196,26 @@ def expect(request) -> Callable[..., None]:
     under the matrix, record the value. ``name`` says what the quantity is, e.g.
     ``"segm AP50"`` or ``"loss last/first"``."""
     return lambda name, value, **bound: _expect(request.node.nodeid, name, value, **bound)
+
+
+STACK_PACKAGES = ("grasp", "evaluate", "synth", "train", "sim", "experiment")
+"""The packages above the root one (README, "The dependency rule")."""
+
+
+@pytest.fixture(scope="session")
+def package_folders() -> dict[str, Path]:
+    """Every clutterkit package → the folder it is imported from (pyproject's
+    ``package-dir`` mapping, as the import system resolves it): the root package, the stack's
+    packages and their subpackages (``clutterkit.train.models``)."""
+    import importlib.util
+    import pkgutil
+
+    folders = {}
+    for name in ("clutterkit", *(f"clutterkit.{p}" for p in STACK_PACKAGES)):
+        folder = Path(list(importlib.util.find_spec(name).submodule_search_locations)[0])
+        folders[name] = folder
+        for found in pkgutil.walk_packages([str(folder)], f"{name}."):
+            if found.ispkg:
+                spec = importlib.util.find_spec(found.name)
+                folders[found.name] = Path(list(spec.submodule_search_locations)[0])
+    return folders

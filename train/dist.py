@@ -34,6 +34,22 @@ class DistInfo:
         return self.world_size > 1
 
 
+def resolve_device(name: str, info: DistInfo | None = None) -> torch.device:
+    """``auto|cpu|cuda`` → a torch.device (``cuda:LOCAL_RANK`` under torchrun)."""
+    from clutterkit.errors import UserError
+
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda":
+        if not torch.cuda.is_available():
+            raise UserError("--device cuda: no CUDA GPU is visible to torch (use --device cpu "
+                            "or auto)")
+        return torch.device("cuda", info.local_rank if info else 0)
+    if name != "cpu":
+        raise UserError(f"--device {name!r}: expected auto, cpu or cuda")
+    return torch.device("cpu")
+
+
 def env_info() -> DistInfo:
     """The DistInfo the environment (torchrun's variables) describes; a world of one without."""
     return DistInfo(rank=int(os.environ.get("RANK", 0)),

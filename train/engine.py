@@ -12,9 +12,11 @@ Python entry point::
 :class:`~clutterkit.train.data.SegmentationDataset` (COCO mask AP every ``val_every``
 steps) or None. A model of task ``grasp`` (GR-ConvNet) trains on the dense-map samples of
 :mod:`clutterkit.train.grasp_data` and validates with the rectangle metric
-(:func:`clutterkit.train.grasp_data.validator`): ``fit``'s ``validator`` argument. :func:`run_training` is what ``clutterkit train <model>`` calls: it builds the
-datasets and the model, starts ``torch.distributed`` under ``torchrun``, then calls
-:func:`fit`.
+(:func:`clutterkit.train.grasp_data.validator`): ``fit``'s ``validator`` argument.
+:func:`run_training` is what ``clutterkit train <model>`` calls: it builds the datasets and
+the model, starts ``torch.distributed`` under ``torchrun``, then calls :func:`fit`, which runs
+the steps of :class:`clutterkit.train.loop.TrainingLoop` (resume, one step, log, validate,
+checkpoint).
 
 The run folder ``R/``::
 
@@ -48,29 +50,35 @@ weights as a run that was never stopped.
 
 from __future__ import annotations
 
-import json
-import math
-import time
 from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
 from typing import Literal
 
-import numpy as np
 import torch
-import yaml
 from torch import nn
 
 from clutterkit import __version__
-from clutterkit.config import to_dict
 from clutterkit.errors import UserError
-from clutterkit.outdir import atomic_write_text, check_dir, claim_dir
+from clutterkit.outdir import check_dir, claim_dir
 from clutterkit.train import dist
-from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
-from clutterkit.train.data import collate
-from clutterkit.train.sampler import EpochKeyed, StepBatchSampler, batches
+from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, load_checkpoint
+from clutterkit.train.dist import resolve_device
+from clutterkit.train.loop import (
+    TrainingDiverged,
+    TrainingLoop,
+    lr_factor,
+    make_optimizer,
+    read_log,
+    step_seed,
+    to_device,
+    unwrap,
+)
+from clutterkit.train.sampler import EpochKeyed, StepBatchSampler
 
 __all__ = ["CHECKPOINT_FORMAT", "RUN_OWNED", "EpochKeyed", "StepBatchSampler", "TrainConfig",
-           "fit", "load_checkpoint", "read_log", "run_training", "train_config_class"]
+           "TrainingDiverged", "fit", "load_checkpoint", "lr_factor", "make_optimizer",
+           "read_log", "resolve_device", "run_training", "step_seed", "to_device",
+           "train_config_class", "unwrap"]
 
 RUN_OWNED = ("config.yaml", "run.json", "log.jsonl", "checkpoints")
 """What ``clutterkit train`` writes in a run folder (``--overwrite`` deletes these only)."""
@@ -177,89 +185,6 @@ def train_config_class(model_name: str) -> type:
                           bases=(TrainConfig,))
 
 
-# ----------------------------------------------------------------------------- schedule
-
-
-def lr_factor(step: int, cfg: TrainConfig) -> float:
-    """Learning-rate multiplier at optimizer step ``step`` (0-based): warm-up × schedule."""
-    warm = 1.0
-    if step < cfg.warmup_steps:
-        alpha = step / cfg.warmup_steps
-        warm = cfg.warmup_factor * (1 - alpha) + alpha
-    if cfg.schedule == "multistep":
-        passed = sum(step >= round(m * cfg.max_steps) for m in cfg.milestones)
-        return warm * cfg.gamma ** passed
-    if cfg.schedule == "cosine":
-        span = max(cfg.max_steps - cfg.warmup_steps, 1)
-        progress = min(max(step - cfg.warmup_steps, 0) / span, 1.0)
-        return warm * 0.5 * (1 + math.cos(math.pi * progress))
-    return warm
-
-
-def make_optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
-    """SGD (momentum, weight decay) or AdamW over the trainable parameters."""
-    params = [p for p in model.parameters() if p.requires_grad]
-    if cfg.optimizer == "sgd":
-        return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum,
-                               weight_decay=cfg.weight_decay)
-    return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-
-
-# ----------------------------------------------------------------------------- data order
-
-
-# ----------------------------------------------------------------------------- helpers
-
-
-def resolve_device(name: str, info: dist.DistInfo | None = None) -> torch.device:
-    """``auto|cpu|cuda`` → a torch.device (``cuda:LOCAL_RANK`` under torchrun)."""
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda":
-        if not torch.cuda.is_available():
-            raise UserError("--device cuda: no CUDA GPU is visible to torch (use --device cpu "
-                            "or auto)")
-        return torch.device("cuda", info.local_rank if info else 0)
-    if name != "cpu":
-        raise UserError(f"--device {name!r}: expected auto, cpu or cuda")
-    return torch.device("cpu")
-
-
-def step_seed(seed: int, rank: int, step: int) -> int:
-    """The torch seed of optimizer step ``step`` on ``rank``."""
-    return int(np.random.SeedSequence([seed, rank, step]).generate_state(1)[0])
-
-
-def to_device(images: list[torch.Tensor], targets: list[dict], device: torch.device):
-    """Move a batch to ``device`` (non-blocking from pinned memory)."""
-    images = [im.to(device, non_blocking=True) for im in images]
-    targets = [{k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v
-                for k, v in t.items()} for t in targets]
-    return images, targets
-
-
-def unwrap(model: nn.Module) -> nn.Module:
-    """The model inside a DistributedDataParallel wrapper (or the model itself)."""
-    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
-
-
-class TrainingDiverged(UserError):
-    """A non-finite loss stopped the run."""
-
-
-def read_log(path: Path) -> list[dict]:
-    """The records of a ``log.jsonl``."""
-    if not path.is_file():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-def _trim_log(path: Path, step: int) -> None:
-    """Drop log records after ``step`` (steps a crashed run did past its last checkpoint)."""
-    kept = [r for r in read_log(path) if r.get("step", 0) <= step]
-    atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in kept))
-
-
 # ----------------------------------------------------------------------------- validation
 
 
@@ -295,30 +220,6 @@ def mask_ap_validator(model: nn.Module, dataset, device: torch.device,
 # ----------------------------------------------------------------------------- the loop
 
 
-class _Progress:
-    """A rich progress bar with loss and it/s, or nothing."""
-
-    def __init__(self, enabled: bool, total: int, start: int):
-        self.bar = None
-        if enabled:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-            self.bar = Progress(TextColumn("train"), BarColumn(), MofNCompleteColumn(),
-                                TextColumn("loss {task.fields[loss]}"),
-                                TextColumn("{task.fields[speed]} it/s"), transient=False)
-            self.task = self.bar.add_task("train", total=total, completed=start, loss="-",
-                                          speed="-")
-            self.bar.start()
-
-    def update(self, step: int, loss: float, speed: float) -> None:
-        if self.bar:
-            self.bar.update(self.task, completed=step, loss=f"{loss:.4f}", speed=f"{speed:.2f}")
-
-    def close(self) -> None:
-        if self.bar:
-            self.bar.stop()
-
-
 def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str | Path, *,
         resume: bool = False, meta: dict | None = None, progress: bool = False,
         stop_after: int | None = None, resume_checkpoint: dict | None = None,
@@ -339,146 +240,12 @@ def fit(model: nn.Module, train_data, val_data, cfg: TrainConfig, out_dir: str |
     validates and writes. Returns ``{"step", "loss", "best_mAP", "last", "best", "seconds"}``.
     Raises :class:`TrainingDiverged` on a non-finite loss.
     """
-    out = Path(out_dir)
-    info = dist.env_info()
-    device = resolve_device(cfg.device, info)
-    amp = bool(cfg.amp and device.type == "cuda")
-    ckpt_dir = out / "checkpoints"
-    last_path, best_path = ckpt_dir / "last.pt", ckpt_dir / "best.pt"
-    log_path = out / "log.jsonl"
-    model.to(device)
-    optimizer = make_optimizer(model, cfg)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, cfg))
-    scaler = torch.amp.GradScaler("cuda", enabled=amp)
-    start_step, best_map = 0, -1.0
+    loop = TrainingLoop(model, train_data, val_data, cfg, Path(out_dir), meta=meta,
+                        validator=validator)
     if resume:
-        ckpt = resume_checkpoint
-        if ckpt is None:
-            if not last_path.is_file():
-                raise UserError(f"--resume: {last_path} does not exist (nothing to resume; "
-                                "start without --resume)")
-            ckpt = load_checkpoint(last_path)
-        try:
-            model.load_state_dict(ckpt["model"])
-        except RuntimeError as err:
-            raise UserError(f"--resume: {last_path} does not fit this model and config "
-                            f"({str(err).splitlines()[0]})") from None
-        optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
-        scaler.load_state_dict(ckpt["scaler"])
-        start_step, best_map = int(ckpt["step"]), float(ckpt.get("best_mAP", -1.0))
-    if info.is_main:
-        atomic_write_text(out / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
-        if resume:
-            _trim_log(log_path, start_step)
-        else:
-            atomic_write_text(log_path, "")
-    train_model = model
-    if dist.active():
-        train_model = nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None,
-            find_unused_parameters=cfg.ddp_find_unused)
-
-    sampler = StepBatchSampler(len(train_data), cfg.batch_size, seed=cfg.seed,
-                               start_step=start_step, max_steps=cfg.max_steps,
-                               rank=info.rank, world_size=info.world_size)
-    loader = torch.utils.data.DataLoader(
-        EpochKeyed(train_data), batch_sampler=sampler, num_workers=cfg.workers,
-        collate_fn=collate, pin_memory=device.type == "cuda",
-        generator=torch.Generator().manual_seed(cfg.seed), persistent_workers=False)
-
-    def checkpoint(step: int, path: Path) -> None:
-        save_checkpoint({
-            "format": CHECKPOINT_FORMAT, "clutterkit_version": __version__, "step": step,
-            "model": unwrap(model).state_dict(), "optimizer": optimizer.state_dict(),
-            "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(),
-            "config": to_dict(cfg), "best_mAP": best_map, "meta": meta or {},
-            "world_size": info.world_size,
-            "rng": {"seed": cfg.seed, "per_step": "torch.manual_seed(SeedSequence([seed, rank, "
-                    "step]))", "torch_cpu": torch.get_rng_state()},
-        }, path)
-
-    bar = _Progress(progress and info.is_main, cfg.max_steps, start_step)
-    step, last_loss, last_saved = start_step, float("nan"), start_step if resume else None
-    window = {"data": 0.0, "step": 0.0, "n": 0, "losses": {}}
-    started = time.perf_counter()
-    speed = 0.0
-    try:
-        tick = time.perf_counter()
-        for images, targets in batches(loader):
-            data_time = time.perf_counter() - tick
-            torch.manual_seed(step_seed(cfg.seed, info.rank, step))
-            train_model.train()
-            images, targets = to_device(images, targets, device)
-            with torch.autocast(device.type, dtype=torch.float16, enabled=amp):
-                losses = train_model(images, targets)
-            names = sorted(losses)
-            stacked = torch.stack([losses[k].detach().float() for k in names])
-            reduced = dist.mean_across(stacked).cpu()
-            total = float(reduced.sum())
-            if not math.isfinite(total):
-                bad = ", ".join(f"{k}={float(v):.4g}" for k, v in zip(names, reduced, strict=True))
-                saved = (f"last good checkpoint: {last_path} (step {last_saved})"
-                         if last_saved is not None else "no checkpoint was written yet")
-                raise TrainingDiverged(
-                    f"training stopped at step {step + 1}: loss is {total} ({bad}); {saved}. "
-                    "Lower lr (--set lr=...), keep clip_grad_norm on, or check the data")
-            loss = sum(losses.values())
-            optimizer.zero_grad(set_to_none=True)
-            scaler.scale(loss).backward()
-            if cfg.clip_grad_norm > 0:
-                scaler.unscale_(optimizer)
-                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip_grad_norm)
-            scaler.step(optimizer)
-            scaler.update()
-            scheduler.step()
-            if device.type == "cuda":
-                torch.cuda.synchronize(device)
-            step += 1
-            last_loss = total
-            now = time.perf_counter()
-            window["data"] += data_time
-            window["step"] += now - tick
-            window["n"] += 1
-            for k, v in zip(names, reduced.tolist(), strict=True):
-                window["losses"][k] = window["losses"].get(k, 0.0) + v
-            speed = window["n"] / max(window["step"], 1e-9)
-            bar.update(step, total, speed)
-            finished = step >= cfg.max_steps or (stop_after is not None and step >= stop_after)
-            if info.is_main and (step % cfg.log_every == 0 or finished):
-                n = window["n"]
-                record = {"kind": "train", "step": step,
-                          "epoch": (step - 1) // sampler.steps_per_epoch,
-                          "lr": optimizer.param_groups[0]["lr"],
-                          "loss": sum(window["losses"].values()) / n,
-                          "losses": {k: v / n for k, v in window["losses"].items()},
-                          "time": round(now - started, 4), "data_time": window["data"] / n,
-                          "step_time": window["step"] / n, "it_s": n / max(window["step"], 1e-9)}
-                with open(log_path, "a") as fh:
-                    fh.write(json.dumps(record) + "\n")
-                window = {"data": 0.0, "step": 0.0, "n": 0, "losses": {}}
-            if val_data is not None and cfg.val_every and (step % cfg.val_every == 0 or finished):
-                if info.is_main:
-                    fields, value = validator(unwrap(model), val_data, device, cfg)
-                    with open(log_path, "a") as fh:
-                        fh.write(json.dumps({"kind": "val", "step": step, **fields}) + "\n")
-                    if value is not None and value > best_map:
-                        best_map = value
-                        checkpoint(step, best_path)
-                dist.barrier()
-            if step % cfg.ckpt_every == 0 or finished:
-                if info.is_main:
-                    checkpoint(step, last_path)
-                last_saved = step
-                dist.barrier()
-            if finished:
-                break
-            tick = time.perf_counter()
-    finally:
-        bar.close()
-    return {"step": step, "loss": last_loss, "best_mAP": best_map if best_map >= 0 else None,
-            "last": str(last_path), "best": str(best_path) if best_path.is_file() else None,
-            "seconds": time.perf_counter() - started}
+        loop.resume(resume_checkpoint)
+    loop.start_files(resume)
+    return loop.run(progress=progress, stop_after=stop_after)
 
 
 # ----------------------------------------------------------------------------- from the CLI

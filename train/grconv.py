@@ -156,7 +156,7 @@ def evaluate_run(run: str | Path, data: str | Path | None = None, split: str = "
     (this dict, with the per-instance records)."""
     from clutterkit.evaluate.grasps import rectangle_metric_grid
     from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
-    from clutterkit.train.engine import resolve_device
+    from clutterkit.train.dist import resolve_device
     from clutterkit.train.grasp_data import GraspDataset
 
     model, ckpt = load_run(run, checkpoint)

@@ -263,8 +263,9 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
     ``{"images", "detections", "timing", "out", "data", "score_threshold"}`` and, with ``ap``,
     ``"metrics"``: :func:`score_results` of the predicted images.
     """
+    from clutterkit.train.checkpoint import load_checkpoint
     from clutterkit.train.data import SegmentationDataset
-    from clutterkit.train.engine import load_checkpoint, resolve_device
+    from clutterkit.train.dist import resolve_device
 
     run, out = Path(run), Path(out)
     ckpt_path = resolve_checkpoint(run, checkpoint)

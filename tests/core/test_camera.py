@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import re
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -43,14 +42,13 @@ def test_project_and_back_project_round_trip_through_a_pose():
     assert np.allclose(rays * cam[:, 2:3], cam) and np.all(rays[:, 2] == 1.0)
 
 
-def test_the_pinhole_formula_lives_in_the_camera_module_alone():
+def test_the_pinhole_formula_lives_in_the_camera_module_alone(package_folders):
     """No package file does pinhole arithmetic with the intrinsics' entries itself: the
     principal point (K[0, 2], K[1, 2]) and focal arithmetic (· K[0, 0], / K[1, 1])."""
     pattern = re.compile(r"K\[[01], ?2\]|[*/] ?K\[[01], ?[01]\]|K\[[01], ?[01]\] ?[*/]")
-    folders = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"][
-        "package-dir"].values()
-    found = [f"{path.relative_to(REPO)}:{n}" for folder in folders
-             for path in sorted((REPO / folder).glob("*.py")) if path.name != "camera.py"
+    folders = package_folders.values()
+    found = [f"{path}:{n}" for folder in folders
+             for path in sorted(folder.glob("*.py")) if path.name != "camera.py"
              for n, line in enumerate(path.read_text().splitlines(), 1) if pattern.search(line)]
     assert found == []
     assert pattern.search("x = (u - K[0, 2]) / K[0, 0]") and pattern.search("h = s * K[0, 0] / z")

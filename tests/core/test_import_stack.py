@@ -1,6 +1,6 @@
 """The packages form a stack (README, "Layout"): an import between two packages points down.
 
-The graph is built from the files (pyproject's ``package-dir`` mapping applied), with every
+The graph is built from the files (the folders the packages import from), with every
 import in them, function-local ones included::
 
     clutterkit (format, masks, config, results reader)  ←  grasp  ←  evaluate, synth
@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import ast
 from pathlib import Path
-
-import tomllib
 
 REPO = Path(__file__).resolve().parents[2]
 RANK = {"clutterkit": 0, "grasp": 1, "evaluate": 2, "synth": 2, "train": 3, "sim": 4,
@@ -34,14 +32,12 @@ def package_of(module: str) -> str | None:
     return "cli" if parts[1:2] == ["cli"] else "clutterkit"
 
 
-def import_edges() -> list[tuple[str, str, str]]:
+def import_edges(package_folders: dict[str, Path]) -> list[tuple[str, str, str]]:
     """``(from package, to package, "file:line module")`` of every clutterkit import between
     two packages, in every file of every package."""
-    mapping = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"][
-        "package-dir"]
     edges = []
-    for package, folder in mapping.items():
-        for path in sorted((REPO / folder).glob("*.py")):
+    for package, folder in package_folders.items():
+        for path in sorted(folder.glob("*.py")):
             name = f"{package}.{path.stem}"
             source = package_of(name)
             for node in ast.walk(ast.parse(path.read_text(), str(path))):
@@ -55,7 +51,7 @@ def import_edges() -> list[tuple[str, str, str]]:
                 for target in targets:
                     to = package_of(target)
                     if to is not None and to != source:
-                        where = f"{path.relative_to(REPO)}:{node.lineno} {target}"
+                        where = f"{folder.name}/{path.name}:{node.lineno} {target}"
                         edges.append((source, to, where))
     return edges
 
@@ -66,8 +62,8 @@ def against_the_stack(edges) -> list[str]:
             if not (RANK[b] < RANK[a] or (a, b) in ALSO_ALLOWED)]
 
 
-def test_every_import_between_packages_points_down_the_stack():
-    edges = import_edges()
+def test_every_import_between_packages_points_down_the_stack(package_folders):
+    edges = import_edges(package_folders)
     assert len(edges) > 100  # the walk reached the packages (function-local imports too)
     assert {("train", "evaluate"), ("sim", "synth"), ("experiment", "train")} <= {
         (a, b) for a, b, _ in edges}
