@@ -178,6 +178,43 @@ def panel_section(dataset: Dataset, gt: dict, results: list[dict], quality: dict
     return section
 
 
+def _instance_metrics(dataset, gt: dict, pred_dir: Path, timing: dict | None,
+                      config: EvaluateConfig, step: Callable[[str], None]) -> tuple:
+    """``(results, ap, quality, panel, grab)`` of ``pred_dir/results.json`` on ``gt``: AP
+    tables, mask quality, the predictions panel and grab lines. A panoptic-only prediction
+    (no results.json) gets each marked not applicable, and an empty panel."""
+    if (pred_dir / "results.json").is_file():
+        results = read_results(pred_dir / "results.json", gt)
+        step("AP")
+        ap = ap_tables(gt, results, config.ap)
+        step("mask quality")
+        quality = mask_quality(gt, results, config.quality, timing)
+        step("panel")
+        panel = panel_section(dataset, gt, results, quality, config)
+        step("grab lines")
+        # per_gt holds the best matches (ann_id, pred_index, iou) grab lines are scored on
+        grab = grab_line_accuracy(dataset.manifest, gt, results, quality["per_gt"],
+                                  config.grab_lines)
+        return results, ap, quality, panel, grab
+    for skipped in ("AP", "mask quality", "panel", "grab lines"):
+        step(skipped)
+    reason = f"no {pred_dir / 'results.json'} (instance predictions)"
+    quality = {"applicable": False, "reason": reason, "fps": (timing or {}).get("fps")}
+    return ([], {"skipped": reason}, quality, panel_section(dataset, gt, [], quality, config),
+            {"applicable": False, "reason": reason})
+
+
+def _grasp_grid(records: list[dict], gt: dict, grasps: Path) -> dict:
+    """The rectangle metric grid of grasp ``records`` on ``gt``'s rectangles, with the CIP
+    timing beside the grasps file (``grasps``: the file or its folder)."""
+    from clutterkit.evaluate.grasps import ground_truth_rects, rectangle_metric_grid
+
+    grid = rectangle_metric_grid(records, ground_truth_rects(gt))
+    grid["applicable"] = True
+    grid["timing"] = load_timing((grasps if grasps.is_dir() else grasps.parent) / "timing.json")
+    return grid
+
+
 def evaluate_predictions(pred_dir: Path, data_dir: Path, split: str = "test",
                          config: EvaluateConfig | None = None, run_dir: Path | None = None,
                          grasps: Path | None = None,
@@ -204,27 +241,8 @@ def evaluate_predictions(pred_dir: Path, data_dir: Path, split: str = "test",
     names = {c["id"]: c["name"] for c in dataset.categories}
     timing = load_timing(pred_dir / "timing.json")
     dpi = config.figure_dpi
-    if (pred_dir / "results.json").is_file():
-        results = read_results(pred_dir / "results.json", gt)
-        step("AP")
-        ap = ap_tables(gt, results, config.ap)
-        step("mask quality")
-        quality = mask_quality(gt, results, config.quality, timing)
-        step("panel")
-        panel = panel_section(dataset, gt, results, quality, config)
-        step("grab lines")
-        # per_gt holds the best matches (ann_id, pred_index, iou) grab lines are scored on
-        grab = grab_line_accuracy(dataset.manifest, gt, results, quality["per_gt"],
-                                  config.grab_lines)
-    else:  # a panoptic-only prediction: PQ, grasps and OoS still apply
-        for skipped in ("AP", "mask quality", "panel", "grab lines"):
-            step(skipped)
-        results = []
-        reason = f"no {pred_dir / 'results.json'} (instance predictions)"
-        ap = {"skipped": reason}
-        quality = {"applicable": False, "reason": reason, "fps": (timing or {}).get("fps")}
-        grab = {"applicable": False, "reason": reason}
-        panel = panel_section(dataset, gt, results, quality, config)
+    results, ap, quality, panel, grab = _instance_metrics(dataset, gt, pred_dir, timing,
+                                                          config, step)
     step("panoptic quality")
     if (pred_dir / "panoptic.json").is_file():
         pq = panoptic_quality(dataset, split, pred_dir)
@@ -232,15 +250,7 @@ def evaluate_predictions(pred_dir: Path, data_dir: Path, split: str = "test",
     else:
         pq = {"applicable": False, "reason": f"no {pred_dir / 'panoptic.json'}"}
     step("grasps")
-    grid = None
-    if grid_input is not None:
-        from clutterkit.evaluate.grasps import ground_truth_rects, rectangle_metric_grid
-
-        grid = rectangle_metric_grid(grid_input, ground_truth_rects(gt))
-        grid["applicable"] = True
-        timing_file = (Path(grasps) if Path(grasps).is_dir() else Path(grasps).parent) / \
-            "timing.json"
-        grid["timing"] = load_timing(timing_file)
+    grid = None if grid_input is None else _grasp_grid(grid_input, gt, Path(grasps))
     step("occlusion")
     occlusion = occlusion_statistics(gt)
     summary = card_summary(data_dir, dataset.manifest, config.card_summary_lines)

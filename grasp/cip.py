@@ -117,6 +117,40 @@ def _no_grasp(reason: str, stages: dict[str, int]) -> GraspResult:
     return GraspResult(points=None, rect=None, ogi=None, reason=reason, stages=stages)
 
 
+def _padded_crop(mask: np.ndarray, rows: np.ndarray, params) -> tuple[np.ndarray, np.ndarray]:
+    """The mask's bounding box (``rows``: its non-empty rows) with a margin wider than every
+    morphology kernel, and the crop's top-left corner (x, y) float64 in the mask's pixels."""
+    cols = np.flatnonzero(mask.any(axis=0))
+    pad = 4 + max(params.opening_kernel, params.dilation_kernel, params.smoothing_kernel,
+                  params.roi_opening_kernel)
+    crop = np.zeros((rows[-1] - rows[0] + 1 + 2 * pad, cols[-1] - cols[0] + 1 + 2 * pad), bool)
+    crop[pad:-pad, pad:-pad] = mask[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+    return crop, np.array([cols[0] - pad, rows[0] - pad], np.float64)
+
+
+def _best_grasp(up: np.ndarray, rects: np.ndarray, bounds, params, config: CIPConfig
+                ) -> tuple[np.ndarray, float]:
+    """The grasp of ``rects`` (R, 5) with the lowest overlapped grasp index (ties within
+    ``config.ogi_tolerance`` broken by leaf clearance, then closeness to the CIR centre),
+    fitted to the stem; with its OGI. A coarse pass (1 sample per px) first drops the clearly
+    worse ones; the rest get the full sampling density."""
+    coarse = grasp_score(overlapped_grasp_index(up, rects, params.gripper_opening, 1))
+    rects = rects[coarse <= coarse.min() + config.ogi_tolerance + 0.1]
+    ogi = overlapped_grasp_index(up, rects, params.gripper_opening, config.ogi_samples_per_px)
+    score = grasp_score(ogi)
+    tied = np.flatnonzero(score <= score.min() + config.ogi_tolerance)   # equal within noise
+    cir_centre = np.array([(bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2])
+    to_centre = np.linalg.norm(rects[tied, :2] - cir_centre, axis=1)
+    if config.tie_break == "clearance":
+        clearance = leaf_clearance(up, rects[tied, :2], params.leaf_kernel)
+        best = int(tied[np.lexsort((to_centre, -np.round(clearance, 1)))[0]])
+    else:
+        best = int(tied[np.argmin(to_centre)])
+    fitted = fit_to_stem(up, rects[best], params.stem_max, 2 * params.finger_thickness)
+    return fitted, float(overlapped_grasp_index(up, fitted[None], params.gripper_opening,
+                                                config.ogi_samples_per_px)[0])
+
+
 def detect_grasp(mask: np.ndarray, config: CIPConfig | None = None, *,
                  image_size: int | None = None) -> GraspResult:
     """The CIP grasp of one cutting: bool/0-1 (H, W) mask in image pixels → GraspResult.
@@ -137,13 +171,7 @@ def detect_grasp(mask: np.ndarray, config: CIPConfig | None = None, *,
     ys = np.flatnonzero(mask.any(axis=1))
     if ys.size == 0:
         return _no_grasp("empty mask", stages)
-    xs = np.flatnonzero(mask.any(axis=0))
-    pad = 4 + max(params.opening_kernel, params.dilation_kernel, params.smoothing_kernel,
-                  params.roi_opening_kernel)
-    crop = np.zeros((ys[-1] - ys[0] + 1 + 2 * pad, xs[-1] - xs[0] + 1 + 2 * pad), bool)
-    crop[pad:-pad, pad:-pad] = mask[ys[0]:ys[-1] + 1, xs[0]:xs[-1] + 1]
-    offset = np.array([xs[0] - pad, ys[0] - pad], np.float64)
-
+    crop, offset = _padded_crop(mask, ys, params)
     clean = preprocess(crop, params)
     if not clean.any():
         return _no_grasp("mask vanished in preprocessing (thinner than the opening kernel)",
@@ -191,22 +219,7 @@ def detect_grasp(mask: np.ndarray, config: CIPConfig | None = None, *,
     if len(rects) == 0:
         return _no_grasp("no proposal crosses the mask", stages)
 
-    # A coarse pass (1 sample per px) drops the clearly worse; the rest get the full density.
-    coarse = grasp_score(overlapped_grasp_index(up, rects, params.gripper_opening, 1))
-    rects = rects[coarse <= coarse.min() + config.ogi_tolerance + 0.1]
-    ogi = overlapped_grasp_index(up, rects, params.gripper_opening, config.ogi_samples_per_px)
-    score = grasp_score(ogi)
-    tied = np.flatnonzero(score <= score.min() + config.ogi_tolerance)   # equal within noise
-    cir_centre = np.array([(bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2])
-    to_centre = np.linalg.norm(rects[tied, :2] - cir_centre, axis=1)
-    if config.tie_break == "clearance":
-        clearance = leaf_clearance(up, rects[tied, :2], params.leaf_kernel)
-        best = int(tied[np.lexsort((to_centre, -np.round(clearance, 1)))[0]])
-    else:
-        best = int(tied[np.argmin(to_centre)])
-    fitted = fit_to_stem(up, rects[best], params.stem_max, 2 * params.finger_thickness)
-    best_ogi = float(overlapped_grasp_index(up, fitted[None], params.gripper_opening,
-                                            config.ogi_samples_per_px)[0])
+    fitted, best_ogi = _best_grasp(up, rects, bounds, params, config)
     half = (fitted[2] / 2 + config.fingertip_margin_px) * np.array(
         [math.cos(math.radians(fitted[4])), math.sin(math.radians(fitted[4]))])
     back = cv2.invertAffineTransform(forward)

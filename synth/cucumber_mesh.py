@@ -69,6 +69,39 @@ def _profile(t: np.ndarray, radius: float, taper: float) -> np.ndarray:
     return radius * body * (1.0 - taper * (1.0 - t) ** 1.5)
 
 
+def _tube_faces(n_r: int, n_s: int) -> np.ndarray:
+    """Triangles (F, 3) int of a tube of ``n_r`` rings × ``n_s`` sectors (vertex ``r·n_s + k``),
+    closed by a fan to the stem tip (vertex ``n_r·n_s``) and the blossom tip (the next),
+    counter-clockwise seen from outside."""
+    idx = np.arange(n_r * n_s).reshape(n_r, n_s)
+    nxt = np.roll(idx, -1, axis=1)
+    a, b, cc, d = idx[:-1], nxt[:-1], idx[1:], nxt[1:]
+    stem, blossom = n_r * n_s, n_r * n_s + 1
+    return np.concatenate([np.stack([a, b, cc], -1).reshape(-1, 3),
+                           np.stack([b, d, cc], -1).reshape(-1, 3),
+                           np.stack([np.full(n_s, stem), nxt[0], idx[0]], -1),
+                           np.stack([np.full(n_s, blossom), idx[-1], nxt[-1]], -1)])
+
+
+def _skin_colours(rng: np.random.Generator, cfg: ShapeConfig, t: np.ndarray, phi: np.ndarray,
+                  bump: np.ndarray) -> np.ndarray:
+    """Vertex colours (n_r·n_s + 2, 3) uint8 RGB of the tube (``t`` (n_r,) along it, ``phi``
+    (n_s,) around it, ``bump`` (n_r, n_s) in [0, 1]) and its two tips: dark green, lighter
+    stripes towards the blossom end, light bumps, a yellowish tip."""
+    dark = np.array([rng.uniform(22, 45), rng.uniform(62, 95), rng.uniform(20, 38)])
+    light = np.array([rng.uniform(95, 140), rng.uniform(140, 175), rng.uniform(60, 95)])
+    n_stripes = int(rng.integers(cfg.stripes[0], cfg.stripes[1] + 1))
+    wobble = rng.uniform(0, 2 * np.pi)
+    stripe = 0.5 + 0.5 * np.cos(n_stripes * phi[None, :] + 1.5 * np.sin(4 * t[:, None] + wobble))
+    stripe = np.clip((stripe - 0.6) / 0.4, 0, 1) * (0.25 + 0.75 * t[:, None])
+    mix = np.clip(stripe + 0.35 * bump, 0, 1)[..., None]
+    col = dark * (1 - mix) + light * mix
+    tip = np.clip((t[:, None] - 0.93) / 0.07, 0, 1)[..., None] * np.array([60.0, 40.0, 0.0])
+    col = np.clip(col + tip, 0, 255).reshape(-1, 3)
+    tip_cols = np.array([dark * 0.8, light * 0.9 + [30, 20, 0]])
+    return np.concatenate([col, np.clip(tip_cols, 0, 255)]).astype(np.uint8)
+
+
 def make_cucumber(rng: np.random.Generator, cfg: ShapeConfig) -> Cucumber:
     """Draw one cucumber (all randomness from ``rng``); centreline midpoint at the origin,
     bent in the x–y plane, vertex-coloured."""
@@ -116,29 +149,8 @@ def make_cucumber(rng: np.random.Generator, cfg: ShapeConfig) -> Cucumber:
     verts = c[:, None, :] + r[..., None] * ring
     tips = np.stack([centre(0.0) - offset, centre(length) - offset])
     vertices = np.concatenate([verts.reshape(-1, 3), tips])
-    faces = []
-    idx = np.arange(n_r * n_s).reshape(n_r, n_s)
-    nxt = np.roll(idx, -1, axis=1)
-    a, b, cc, d = idx[:-1], nxt[:-1], idx[1:], nxt[1:]
-    faces.append(np.stack([a, b, cc], -1).reshape(-1, 3))  # outward (counter-clockwise)
-    faces.append(np.stack([b, d, cc], -1).reshape(-1, 3))
-    stem, blossom = n_r * n_s, n_r * n_s + 1
-    faces.append(np.stack([np.full(n_s, stem), nxt[0], idx[0]], -1))
-    faces.append(np.stack([np.full(n_s, blossom), idx[-1], nxt[-1]], -1))
-    faces = np.concatenate(faces)
-    # skin: dark green, lighter stripes towards the blossom end, light bumps, yellowish tip
-    dark = np.array([rng.uniform(22, 45), rng.uniform(62, 95), rng.uniform(20, 38)])
-    light = np.array([rng.uniform(95, 140), rng.uniform(140, 175), rng.uniform(60, 95)])
-    n_stripes = int(rng.integers(cfg.stripes[0], cfg.stripes[1] + 1))
-    wobble = rng.uniform(0, 2 * np.pi)
-    stripe = 0.5 + 0.5 * np.cos(n_stripes * phi[None, :] + 1.5 * np.sin(4 * t[:, None] + wobble))
-    stripe = np.clip((stripe - 0.6) / 0.4, 0, 1) * (0.25 + 0.75 * t[:, None])
-    mix = np.clip(stripe + 0.35 * bump, 0, 1)[..., None]
-    col = dark * (1 - mix) + light * mix
-    tip = np.clip((t[:, None] - 0.93) / 0.07, 0, 1)[..., None] * np.array([60.0, 40.0, 0.0])
-    col = np.clip(col + tip, 0, 255).reshape(-1, 3)
-    tip_cols = np.array([dark * 0.8, light * 0.9 + [30, 20, 0]])
-    colors = np.concatenate([col, np.clip(tip_cols, 0, 255)]).astype(np.uint8)
+    faces = _tube_faces(n_r, n_s)
+    colors = _skin_colours(rng, cfg, t, phi, bump)
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
     mesh.visual = trimesh.visual.ColorVisuals(
         mesh, vertex_colors=np.concatenate([colors, np.full((len(colors), 1), 255, np.uint8)], 1))

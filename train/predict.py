@@ -249,6 +249,43 @@ def default_score_threshold(ckpt: dict) -> float:
     return float((ckpt.get("config") or {}).get("score_threshold", 0.0))
 
 
+def _prediction_dataset(meta: dict, data: str | Path | None, split: str):
+    """``(data, SegmentationDataset)`` of the split to predict: ``data`` or the run's own
+    dataset, read with the run's input kind and size; UserError when its thing categories
+    are not the ones the model learned."""
+    from clutterkit.train.data import SegmentationDataset
+
+    if data is None:
+        data = meta.get("data")
+        if not data:
+            raise UserError("--data: not given and the checkpoint records no dataset")
+    dataset = SegmentationDataset(data, split, input_kind=meta["input"],
+                                  input_size=meta["input_size"])
+    trained = [c["id"] for c in meta["categories"]]
+    if [c["id"] for c in dataset.categories] != trained:
+        raise UserError(f"--data {data}: thing categories {[c['id'] for c in dataset.categories]} "
+                        f"differ from the ones the model was trained on {trained}")
+    return data, dataset
+
+
+def _write_panoptic(stream, out: Path, threshold: float, stuff_id: int | None,
+                    advance) -> tuple[list[dict], list[float], list[dict]]:
+    """Consume :func:`iter_predictions`' ``stream``: each image's panoptic PNG into
+    ``out/panoptic/``; returns its COCO results, milliseconds and panoptic records."""
+    results, times, pan_records = [], [], []
+    for record, dets, ms in stream:
+        results.extend(coco_results(record["id"], dets))
+        times.append(ms)
+        ids, segments = panoptic_segments(dets, (record["height"], record["width"]),
+                                          threshold=threshold, stuff_category_id=stuff_id)
+        name = Path(record["file_name"]).with_suffix(".png").name
+        atomic_write_bytes(out / "panoptic" / name, encode_panoptic_png(ids))
+        pan_records.append({"image_id": record["id"], "file_name": name,
+                            "segments_info": segments})
+        advance()
+    return results, times, pan_records
+
+
 def predict_run(run: str | Path, data: str | Path | None, split: str, out: str | Path, *,
                 checkpoint: str = "auto", score_threshold: float | None = None,
                 panoptic_threshold: float | None = None, device: str = "auto",
@@ -264,23 +301,13 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
     ``"metrics"``: :func:`score_results` of the predicted images.
     """
     from clutterkit.train.checkpoint import load_checkpoint
-    from clutterkit.train.data import SegmentationDataset
     from clutterkit.train.dist import resolve_device
 
     run, out = Path(run), Path(out)
     ckpt_path = resolve_checkpoint(run, checkpoint)
     ckpt = load_checkpoint(ckpt_path)
     meta = ckpt.get("meta") or {}
-    if data is None:
-        data = meta.get("data")
-        if not data:
-            raise UserError("--data: not given and the checkpoint records no dataset")
-    dataset = SegmentationDataset(data, split, input_kind=meta["input"],
-                                  input_size=meta["input_size"])
-    trained = [c["id"] for c in meta["categories"]]
-    if [c["id"] for c in dataset.categories] != trained:
-        raise UserError(f"--data {data}: thing categories {[c['id'] for c in dataset.categories]} "
-                        f"differ from the ones the model was trained on {trained}")
+    data, dataset = _prediction_dataset(meta, data, split)
     if score_threshold is None:
         score_threshold = default_score_threshold(ckpt)
     torch_device = resolve_device(device)
@@ -297,21 +324,11 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
                       inputs=[data, run, ckpt_path], legacy="results.json")
     try:
         count = len(dataset) if not max_images else min(max_images, len(dataset))
-        results, times, pan_records = [], [], []
         stream = iter_predictions(model, dataset, torch_device, score_threshold=score_threshold,
                                   max_images=max_images, amp=amp, warmup=2)
         with ProgressBar("predicting", count, enabled=progress) as bar:
-            for record, dets, ms in stream:
-                results.extend(coco_results(record["id"], dets))
-                times.append(ms)
-                ids, segments = panoptic_segments(dets, (record["height"], record["width"]),
-                                                  threshold=panoptic_threshold,
-                                                  stuff_category_id=stuff_id)
-                name = Path(record["file_name"]).with_suffix(".png").name
-                atomic_write_bytes(out / "panoptic" / name, encode_panoptic_png(ids))
-                pan_records.append({"image_id": record["id"], "file_name": name,
-                                    "segments_info": segments})
-                bar.advance()
+            results, times, pan_records = _write_panoptic(stream, out, panoptic_threshold,
+                                                          stuff_id, bar.advance)
         atomic_write_json(out / "results.json", results)
         images = dataset.images[: len(pan_records)]
         atomic_write_json(out / "panoptic.json", {

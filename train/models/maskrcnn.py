@@ -139,6 +139,28 @@ COCO_MODELS = {"v1": "maskrcnn_resnet50_fpn", "v2": "maskrcnn_resnet50_fpn_v2"}
 """torchvision model whose weights ``weights: COCO_V1`` names, per variant."""
 
 
+def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int) -> dict:
+    """The RPN, box and mask heads of ``cfg.variant`` on ``channels``-wide FPN levels, built in
+    torchvision's order (their random init follows it). v2 leaves the box predictor to
+    torchvision's ``MaskRCNN`` (``num_classes`` given there)."""
+    if cfg.variant == "v2":
+        return {
+            "rpn_head": RPNHead(channels, num_anchors, conv_depth=2),
+            "box_head": FastRCNNConvFCHead((channels, 7, 7), [channels] * 4, [1024],
+                                           norm_layer=nn.BatchNorm2d),
+            "mask_head": MaskRCNNHeads(channels, [channels] * 4, 1,
+                                       norm_layer=nn.BatchNorm2d),
+        }
+    resolution = 7  # torchvision's box RoIAlign output side
+    return {"rpn_head": RPNHead(channels, num_anchors),
+            "box_head": TwoMLPHead(channels * resolution**2, cfg.box_representation_size),
+            "box_predictor": FastRCNNPredictor(cfg.box_representation_size, num_classes),
+            "mask_head": MaskRCNNHeads(channels, [cfg.mask_head_channels] * cfg.mask_head_convs,
+                                       1, norm_layer=nn.BatchNorm2d if cfg.head_norm else None),
+            "mask_predictor": MaskRCNNPredictor(cfg.mask_head_channels, cfg.mask_head_channels,
+                                                num_classes)}
+
+
 def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
           config: Config | dict | None = None) -> MaskRCNN:
     """Mask R-CNN for ``num_classes`` classes (background included) on inputs of
@@ -180,28 +202,8 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
         sizes = (tuple(int(s) for s in cfg.anchor_sizes),) * levels
     ratios = (tuple(float(r) for r in cfg.aspect_ratios),) * levels
     anchors = AnchorGenerator(sizes, ratios)
-    num_anchors = anchors.num_anchors_per_location()[0]
-    extra = {}
-    if cfg.variant == "v2":
-        channels = backbone.out_channels
-        extra = {
-            "rpn_head": RPNHead(channels, num_anchors, conv_depth=2),
-            "box_head": FastRCNNConvFCHead((channels, 7, 7), [channels] * 4, [1024],
-                                           norm_layer=nn.BatchNorm2d),
-            "mask_head": MaskRCNNHeads(channels, [channels] * 4, 1,
-                                       norm_layer=nn.BatchNorm2d),
-        }
-    else:
-        resolution = 7  # torchvision's box RoIAlign output side
-        extra = {"rpn_head": RPNHead(backbone.out_channels, num_anchors),
-                 "box_head": TwoMLPHead(backbone.out_channels * resolution**2,
-                                        cfg.box_representation_size),
-                 "box_predictor": FastRCNNPredictor(cfg.box_representation_size, num_classes),
-                 "mask_head": MaskRCNNHeads(backbone.out_channels,
-                                            [cfg.mask_head_channels] * cfg.mask_head_convs, 1,
-                                            norm_layer=nn.BatchNorm2d if cfg.head_norm else None),
-                 "mask_predictor": MaskRCNNPredictor(cfg.mask_head_channels,
-                                                     cfg.mask_head_channels, num_classes)}
+    extra = _heads(cfg, backbone.out_channels, anchors.num_anchors_per_location()[0],
+                   num_classes)
     # torchvision's default mask RoI pooling with a configurable output side
     extra["mask_roi_pool"] = MultiScaleRoIAlign(featmap_names=["0", "1", "2", "3"],
                                                 output_size=cfg.mask_roi_size, sampling_ratio=2)
