@@ -64,20 +64,8 @@ def _compare_summary(m: dict) -> dict:
             "pq_things": pq["overall"]["things"]["pq"] if pq.get("applicable") else None}
 
 
-def compare_evaluations(dirs: list[Path], names: list[str] | None = None,
-                        dpi: int = 100) -> Report:
-    """Side-by-side tables and overlaid figures of several evaluation directories.
-
-    ``dirs``: folders holding ``metrics.json`` from :func:`evaluate_predictions`; ``names``:
-    one row label per folder (default: the folder names), e.g. ``YRGBD,YRGB,MRGBD,MRGB``.
-    """
-    if not dirs:
-        raise UserError("evaluate compare: give at least one evaluation folder")
-    names = names or [Path(d).name for d in dirs]
-    if len(names) != len(dirs):
-        raise UserError(f"--names: {len(names)} names for {len(dirs)} folders; give one per folder")
-    loaded = [load_metrics(Path(d)) for d in dirs]
-    sections = []
+def _ap_section(names: list[str], loaded: list[dict], dpi: int) -> Section:
+    """Mask and box AP per folder: tables and AP-vs-IoU curves."""
     ap_section_ = Section("Mask and box AP (seed 000 Table 1, Fig. 7b)")
     for iou_type, label in (("segm", "Mask"), ("bbox", "Box")):
         rows, series = [], {}
@@ -93,7 +81,11 @@ def compare_evaluations(dirs: list[Path], names: list[str] | None = None,
             ap_section_.figures.append(Figure(f"fig-ap-vs-iou-{iou_type}",
                                               f"{label} AP against IoU threshold (Fig. 7b)",
                                               figure_ap_vs_iou(series, f"{label} AP", dpi)))
-    sections.append(ap_section_)
+    return ap_section_
+
+
+def _quality_section(names: list[str], loaded: list[dict], dpi: int) -> Section:
+    """Mask IoU key parameters and per-GT IoU distributions."""
     q = Section("Mask quality (seed 000 Table 2, Fig. 8)")
     qualities = [(n, m["quality"]) for n, m in zip(names, loaded, strict=True)
                  if m["quality"].get("applicable", True)]
@@ -107,7 +99,11 @@ def compare_evaluations(dirs: list[Path], names: list[str] | None = None,
                                      for n, qu in qualities}, dpi)))
     else:
         q.text = "Not applicable: no evaluation holds instance predictions."
-    sections.append(q)
+    return q
+
+
+def _grab_section(names: list[str], loaded: list[dict], dpi: int) -> Section:
+    """Grab-line errors against the annotation, with histograms."""
     grab = [(n, m["grab_lines"]) for n, m in zip(names, loaded, strict=True)
             if m["grab_lines"].get("applicable")]
     g = Section("Grab-line accuracy (seed 000 Table 3, Figs. 11–12)")
@@ -126,7 +122,11 @@ def compare_evaluations(dirs: list[Path], names: list[str] | None = None,
                                                  "angle error (°)", "Angle error", dpi)))
     else:
         g.text = "Not applicable: no evaluation holds grab-line results."
-    sections.append(g)
+    return g
+
+
+def _panoptic_section(names: list[str], loaded: list[dict], dpi: int) -> Section:
+    """Things PQ/SQ/RQ on normal, complex and all test images."""
     pq_rows = []
     for n, m in zip(names, loaded, strict=True):
         pq = m["panoptic"]
@@ -142,7 +142,11 @@ def compare_evaluations(dirs: list[Path], names: list[str] | None = None,
                                                  for k in ("PQ", "SQ", "RQ")], pq_rows))
     else:
         p.text = "Not applicable: no evaluation holds panoptic results."
-    sections.append(p)
+    return p
+
+
+def _grasp_section(names: list[str], loaded: list[dict], dpi: int) -> Section:
+    """The grasp rectangle metric grid per folder."""
     grids = [(n, m["grasps"]) for n, m in zip(names, loaded, strict=True)
              if m.get("grasps", {}).get("applicable")]
     gs = Section("Grasp rectangle metric (seed 002 Table 3)")
@@ -155,7 +159,24 @@ def compare_evaluations(dirs: list[Path], names: list[str] | None = None,
             for n, g in grids]))
     else:
         gs.text = "Not applicable: no evaluation holds a grasp rectangle grid."
-    sections.append(gs)
+    return gs
+
+
+def compare_evaluations(dirs: list[Path], names: list[str] | None = None,
+                        dpi: int = 100) -> Report:
+    """Side-by-side tables and overlaid figures of several evaluation directories.
+
+    ``dirs``: folders holding ``metrics.json`` from :func:`evaluate_predictions`; ``names``:
+    one row label per folder (default: the folder names), e.g. ``YRGBD,YRGB,MRGBD,MRGB``.
+    """
+    if not dirs:
+        raise UserError("evaluate compare: give at least one evaluation folder")
+    names = names or [Path(d).name for d in dirs]
+    if len(names) != len(dirs):
+        raise UserError(f"--names: {len(names)} names for {len(dirs)} folders; give one per folder")
+    loaded = [load_metrics(Path(d)) for d in dirs]
+    sections = [build(names, loaded, dpi) for build in (
+        _ap_section, _quality_section, _grab_section, _panoptic_section, _grasp_section)]
     metrics = {"kind": "compare", "clutterkit_version": __version__, "created": utc_now(),
                "inputs": [str(d) for d in dirs], "names": names,
                "summary": {n: _compare_summary(m) for n, m in zip(names, loaded, strict=True)}}

@@ -376,12 +376,11 @@ def _sim_grasps(manifest: dict, stats: CardStats) -> str:
             "tested against the other objects' reaction (the object is alone in the test).")
 
 
-def render_card(manifest: dict, stats: CardStats) -> str:
-    """The card's Markdown text (see the module doc)."""
-    generator = manifest["generator"]
+def _card_header(manifest: dict, stats: CardStats, records: list[dict], licence: str,
+                 licence_name: str | None) -> dict:
+    """The card's YAML header (Hugging Face dataset-card fields)."""
     n_images = sum(stats.images.values())
-    records = source_records(manifest)
-    licence, licence_name = card_license(manifest, records)
+    generator = manifest["generator"]
     header = {
         "pretty_name": f"clutterkit {generator}",
         "license": licence,
@@ -399,8 +398,11 @@ def render_card(manifest: dict, stats: CardStats) -> str:
             {"split": s, "path": f"annotations/instances_{s}.json"} for s in SPLITS
             if stats.images[s]]}],
     }
-    things = [c for c in manifest["categories"] if c.get("isthing", 1)]
-    stuff = [c for c in manifest["categories"] if not c.get("isthing", 1)]
+    return header
+
+
+def _class_table(things: list[dict], stats: CardStats) -> str:
+    """Instances per thing class and split, with a total row, as a Markdown table."""
     rows = ["| class | id | " + " | ".join(SPLITS) + " | total |", "|---|---|" + "---|" * 4]
     for cat in things:
         counts = [stats.per_class[s].get(cat["id"], 0) for s in SPLITS]
@@ -408,16 +410,22 @@ def render_card(manifest: dict, stats: CardStats) -> str:
                     + f" | {sum(counts)} |")
     totals = [sum(stats.per_class[s].values()) for s in SPLITS]
     rows.append("| **all** | | " + " | ".join(map(str, totals)) + f" | {sum(totals)} |")
-    class_table = "\n".join(rows)
-    split_line = ", ".join(f"{s} {stats.images[s]}" for s in SPLITS)
+    return "\n".join(rows)
 
+
+def _instance_lines(stats: CardStats, n_images: int) -> list[str]:
+    """The instances-per-image summary and histogram, as Markdown lines."""
     hist = stats.instances_hist
     n_inst = sum(k * v for k, v in hist.items())
     inst_lines = [f"Mean {n_inst / max(n_images, 1):.2f} instances per image "
                   f"(min {min(hist, default=0)}, max {max(hist, default=0)}).", "",
                   "| instances | images |", "|---|---|"]
     inst_lines += [f"| {k} | {hist[k]} |" for k in sorted(hist)]
+    return inst_lines
 
+
+def _oos_text(stats: CardStats, n_images: int) -> str:
+    """Mean OoS per image beside seed 002's Table 1, and its histogram (Markdown)."""
     has_oos = bool(stats.oos_count.get("all"))
     if has_oos:
         oos_rows = ["| dataset | bbox | convex | amodal |", "|---|---|---|---|"]
@@ -447,6 +455,22 @@ def render_card(manifest: dict, stats: CardStats) -> str:
                     + "\n\nHistogram (images per bin):\n\n" + "\n".join(hist_rows))
     else:
         oos_text = "The images carry no OoS records."
+    return oos_text
+
+
+def render_card(manifest: dict, stats: CardStats) -> str:
+    """The card's Markdown text (see the module doc)."""
+    generator = manifest["generator"]
+    n_images = sum(stats.images.values())
+    records = source_records(manifest)
+    licence, licence_name = card_license(manifest, records)
+    header = _card_header(manifest, stats, records, licence, licence_name)
+    things = [c for c in manifest["categories"] if c.get("isthing", 1)]
+    stuff = [c for c in manifest["categories"] if not c.get("isthing", 1)]
+    class_table = _class_table(things, stats)
+    split_line = ", ".join(f"{s} {stats.images[s]}" for s in SPLITS)
+    inst_lines = _instance_lines(stats, n_images)
+    oos_text = _oos_text(stats, n_images)
     levels = ", ".join(f"{k} {v}" for k, v in sorted(stats.levels.items()))
     flagged = (f"{stats.n_flagged} image(s) missed a target and are kept, flagged in their "
                "record (`flags`):\n\n" + "\n".join(f"- {f}" for f in stats.flagged)

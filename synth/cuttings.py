@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field, replace
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -127,8 +128,10 @@ def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.n
     640. ``gain`` scales every colour (the image's brightness, as the camera saw it).
 
     Every cutting's geometry is computed in one set of array operations over all of them
-    (their points concatenated, ``owner`` naming each point's cutting); only the drawing
-    runs per cutting.
+    (their points concatenated, ``owner`` naming each point's cutting): stems
+    (:func:`_stems`), leaves (:func:`_leaves`), colours (:func:`_colours`), pose and crop
+    (:func:`_posed_in_crops`); only the drawing runs per cutting (:func:`_draw_cutouts`).
+    The random draws happen in that order.
     """
     remains = np.asarray(remains, bool)
     count = len(remains)
@@ -136,6 +139,20 @@ def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.n
         return []
     back_side = np.asarray(back_side, bool)
     s = scale_px * np.asarray(scale, float)
+    stems = _stems(rng, remains, s, scale_px)
+    leaves = _leaves(rng, stems, s)
+    colours = _colours(rng, stems, leaves, back_side, gain)
+    posed = _posed_in_crops(stems, leaves, angle_deg, back_side)
+    return _draw_cutouts(stems, leaves, colours, posed, remains, scale_px)
+
+
+def _stems(rng: np.random.Generator, remains: np.ndarray, s: np.ndarray, scale_px: float
+           ) -> SimpleNamespace:
+    """Each cutting's kind, leaf count and stem centreline in its local frame (base at the
+    origin, along +x, a slight bend), concatenated: ``pts`` (P, 2) px, ``widths`` (P,),
+    ``tangents`` (P, 2), ``owner`` (P,) its cutting, ``first``/``n_full`` (C,) each one's
+    first point and count; ``w_base`` (C,) the stem's base width."""
+    count = len(remains)
     # Kind: 0 cutting, 1 single leaf, 2 stem piece, 3 sparse cutting (the last three: Remains).
     kind = np.where(remains, 1 + rng.integers(0, 3, count), 0)
     is_leaf, is_stem, is_sparse = kind == 1, kind == 2, kind == 3
@@ -158,7 +175,17 @@ def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.n
     w_tip = np.maximum(2.0 * scale_px, 0.45 * w_base)
     widths = w_base[owner] + t * (w_tip - w_base)[owner]
     tangents = _tangents(pts, first, n_full)
-    # Leaves, concatenated per cutting: leaf_owner[j] is leaf j's cutting.
+    return SimpleNamespace(is_leaf=is_leaf, is_stem=is_stem, n_leaves=n_leaves, n_full=n_full,
+                           first=first, owner=owner, pts=pts, widths=widths, tangents=tangents,
+                           w_base=w_base)
+
+
+def _leaves(rng: np.random.Generator, st: SimpleNamespace, s: np.ndarray) -> SimpleNamespace:
+    """The leaves of every cutting, concatenated (``leaf_owner`` (L,) names each one's
+    cutting, ``leaf_first`` (C,) each cutting's first): petiole ``bases`` and
+    ``leaf_starts`` (L, 2) px and ``outlines`` (L, 28, 2), in the stems' local frames."""
+    count, n_leaves, n_full, first, pts = len(st.n_leaves), st.n_leaves, st.n_full, st.first, st.pts
+    tangents, is_leaf = st.tangents, st.is_leaf
     n_all = int(n_leaves.sum())
     leaf_owner = np.repeat(np.arange(count), n_leaves)
     leaf_first = _offsets(n_leaves)
@@ -193,7 +220,15 @@ def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.n
     ly = _LEAF_UNIT[:, 1] * leaf_w[:, None]
     cos, sin = cos_d[:, None], sin_d[:, None]
     outlines = leaf_starts[:, None, :] + np.stack([lx * cos - ly * sin, lx * sin + ly * cos], -1)
-    # Colours: front dark glossy green, back lighter and greyer (seed 3.1); stems brown or green.
+    return SimpleNamespace(n_all=n_all, leaf_owner=leaf_owner, leaf_first=leaf_first,
+                           bases=bases, leaf_starts=leaf_starts, outlines=outlines)
+
+
+def _colours(rng: np.random.Generator, st: SimpleNamespace, lv: SimpleNamespace,
+             back_side: np.ndarray, gain: float) -> SimpleNamespace:
+    """Leaf ``shades`` and midrib ``ribs`` (L, 3) uint8 RGB and ``stem_rgb`` (C, 3) int: front
+    dark glossy green, back lighter and greyer (seed 3.1); stems brown or green; × ``gain``."""
+    count, n_all, leaf_owner = len(st.n_leaves), lv.n_all, lv.leaf_owner
     base_green = _GREEN + rng.normal(0.0, _GREEN_SD, (count, 3))
     base_green = np.where(back_side[:, None], base_green * 0.55 + _BACK_TINT, base_green)
     stem_col = (np.where((rng.random(count) < 0.5)[:, None], _BARK, _GREEN_BARK)
@@ -202,6 +237,18 @@ def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.n
     ribs = _to_byte_range(shades * np.where(back_side[leaf_owner], 1.25, 0.75)[:, None] * gain)
     shades = _to_byte_range(shades * gain)
     stem_rgb = _to_byte_range(stem_col * gain).astype(int)
+    return SimpleNamespace(shades=shades, ribs=ribs, stem_rgb=stem_rgb)
+
+
+def _posed_in_crops(st: SimpleNamespace, lv: SimpleNamespace, angle_deg: np.ndarray,
+                    back_side: np.ndarray) -> SimpleNamespace:
+    """The kept stem points and the leaves mirrored (back side), rotated and shifted into each
+    cutting's own tight crop: ``pts``, ``widths``, ``first``, ``n_keep`` (a single leaf keeps
+    only the first twelfth of its centreline), ``bases``, ``leaf_starts``, ``outlines`` and
+    the crop ``sizes`` (C, 2) w, h px."""
+    count, n_all, leaf_owner, is_leaf = len(st.n_leaves), lv.n_all, lv.leaf_owner, st.is_leaf
+    n_full, owner, first, pts, widths = st.n_full, st.owner, st.first, st.pts, st.widths
+    bases, leaf_starts, outlines, w_base = lv.bases, lv.leaf_starts, lv.outlines, st.w_base
     # A single leaf keeps only the first twelfth of its centreline, as its bit of stem.
     n_keep = np.where(is_leaf, np.maximum(2, n_full // 12), n_full)
     keep = (np.arange(owner.size) - first[owner]) < n_keep[owner]
@@ -234,6 +281,18 @@ def procedural_cuttings(rng: np.random.Generator, scale_px: float, remains: np.n
     bases += shift[leaf_owner]
     leaf_starts += shift[leaf_owner]
     outlines = (outlines + shift[outline_owner]).reshape(n_all, _LEAF_UNIT.shape[0], 2)
+    return SimpleNamespace(pts=pts, widths=widths, first=first, n_keep=n_keep, bases=bases,
+                           leaf_starts=leaf_starts, outlines=outlines, sizes=sizes)
+
+
+def _draw_cutouts(st: SimpleNamespace, lv: SimpleNamespace, col: SimpleNamespace,
+                  ps: SimpleNamespace, remains: np.ndarray, scale_px: float) -> list[Cutout]:
+    """Each cutting drawn into its crop: a label canvas (1 stem, 2 petiole, leaf or midrib),
+    its colours, and the :class:`Cutout` records."""
+    count, n_leaves, is_leaf, is_stem = len(st.n_leaves), st.n_leaves, st.is_leaf, st.is_stem
+    leaf_first, shades, ribs, stem_rgb = lv.leaf_first, col.shades, col.ribs, col.stem_rgb
+    pts, widths, first, n_keep, sizes = ps.pts, ps.widths, ps.first, ps.n_keep, ps.sizes
+    bases, leaf_starts, outlines = ps.bases, ps.leaf_starts, ps.outlines
     ends_px = np.round(pts).astype(np.int32)
     petioles_px = np.round(np.stack([bases, leaf_starts], axis=1)).astype(np.int32)
     outlines_px = np.round(outlines).astype(np.int32)

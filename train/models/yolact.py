@@ -60,6 +60,8 @@ from clutterkit.train.models.backbone import InputNormalizer, StridedExtraLevels
 from clutterkit.train.models.common import load_matching, model_config, read_state_dict
 from clutterkit.train.models.yolact_boxes import (
     BOX_VARIANCES,
+    assembled_mask_loss,
+    binary_mask_iou,
     crop_masks,
     cxcywh_to_xyxy,
     decode_boxes,
@@ -355,23 +357,13 @@ class Yolact(nn.Module):
         num_pos = pos.sum(1)
         total_pos = num_pos.sum().clamp(min=1).float()
 
-        # class loss: softmax CE on positives + OHEM negatives (ranked by background loss)
-        with torch.no_grad():
-            rank_loss = torch.logsumexp(logits, -1) - logits[..., 0]
-            rank_loss[pos | (cls_t < 0)] = 0
-            order = rank_loss.argsort(1, descending=True)
-            rank = order.argsort(1)
-            num_neg = (cfg.ohem_negpos_ratio * num_pos).clamp(max=cls_t.shape[1] - 1)
-            neg = (rank < num_neg[:, None]) & (cls_t == 0)
-        chosen = pos | neg
-        loss_class = F.cross_entropy(logits[chosen], cls_t[chosen], reduction="sum")
+        loss_class = self._class_loss(logits, cls_t, pos, num_pos)
 
         # box loss: smooth-L1 on SSD-coded offsets of positives
         loss_box = logits.sum() * 0
         loss_mask = logits.sum() * 0
         iou_inputs, iou_targets, iou_labels = [], [], []
-        hp, wp = proto_hw
-        to_proto = torch.tensor([wp, hp, wp, hp], device=p3.device) / cfg.input_size
+        to_proto = torch.tensor([proto_hw[1], proto_hw[0]] * 2, device=p3.device) / cfg.input_size
         for b, (gt, (_, matched)) in enumerate(zip(gts, matches, strict=True)):
             idx = pos[b].nonzero().squeeze(1)
             if idx.numel() == 0:
@@ -385,28 +377,17 @@ class Yolact(nn.Module):
                 pick = torch.randperm(idx.numel(), device=idx.device)[: cfg.masks_to_train]
                 idx, gt_idx = idx[pick], gt_idx[pick]
             rescale = num_pos[b].float() / idx.numel()
-            proto = protos[b].flatten(1)  # k×(hp·wp)
-            assembled = torch.sigmoid(coefs[b, idx] @ proto).view(-1, hp, wp)
-            gt_box = gt["boxes"][gt_idx] * to_proto
-            pred = crop_masks(assembled, gt_box)
             gt_mask = gt["proto_masks"][gt_idx].float()
-            bce = F.binary_cross_entropy(pred.clamp(0, 1), gt_mask, reduction="none").sum((1, 2))
-            box_area = ((gt_box[:, 2] - gt_box[:, 0]) * (gt_box[:, 3] - gt_box[:, 1])).clamp(min=1)
-            loss_mask = loss_mask + (bce / box_area).sum() * rescale
-
-            if self.mask_iou is not None:
-                big = gt_mask.sum((1, 2)) > cfg.discard_mask_area
-                if big.any():
-                    chosen = idx[big]
-                    scored, binary = self._masks_as_inferred(protos[b], coefs[b, chosen],
-                                                             box_offsets[b, chosen],
-                                                             anchors[chosen])
-                    truth = gt["input_masks"][gt_idx[big]]
-                    inter = (binary & truth).sum((1, 2)).float()
-                    union = (binary | truth).sum((1, 2)).float()
-                    iou_targets.append(inter / union.clamp(min=1))
-                    iou_inputs.append(scored[:, None])
-                    iou_labels.append(gt["labels"][gt_idx[big]] - 1)
+            loss_mask = loss_mask + assembled_mask_loss(protos[b], coefs[b, idx], gt["boxes"][gt_idx]
+                                               * to_proto, gt_mask) * rescale
+            big = gt_mask.sum((1, 2)) > cfg.discard_mask_area
+            if self.mask_iou is not None and big.any():
+                chosen = idx[big]
+                scored, binary = self._masks_as_inferred(protos[b], coefs[b, chosen],
+                                                         box_offsets[b, chosen], anchors[chosen])
+                iou_targets.append(binary_mask_iou(binary, gt["input_masks"][gt_idx[big]]))
+                iou_inputs.append(scored[:, None])
+                iou_labels.append(gt["labels"][gt_idx[big]] - 1)
         if self.mask_iou is not None and cfg.iou_negatives:
             for b, gt in enumerate(gts):
                 inputs, targets_b, labels_b = self._iou_negatives(
@@ -419,24 +400,44 @@ class Yolact(nn.Module):
                   "loss_box": loss_box * cfg.box_weight / total_pos,
                   "loss_mask": loss_mask * cfg.mask_weight / total_pos}
 
-        # semantic segmentation: 1×1 conv on P3 vs per-class union of GT masks
+        losses["loss_semantic"] = (self._semantic_loss(p3, gts) * cfg.semantic_weight
+                                   / (seg_hw[0] * seg_hw[1]) / batch)
+        if self.mask_iou is not None:
+            losses["loss_mask_iou"] = (self._iou_loss(iou_inputs, iou_labels, iou_targets)
+                                       * cfg.mask_iou_weight)
+        return losses
+
+    def _class_loss(self, logits: Tensor, cls_t: Tensor, pos: Tensor, num_pos: Tensor) -> Tensor:
+        """Softmax CE (summed) over positives and the ``ohem_negpos_ratio``·P hardest
+        negatives per image, ranked by their background loss (logsumexp − x₀)."""
+        with torch.no_grad():
+            rank_loss = torch.logsumexp(logits, -1) - logits[..., 0]
+            rank_loss[pos | (cls_t < 0)] = 0
+            order = rank_loss.argsort(1, descending=True)
+            rank = order.argsort(1)
+            num_neg = (self.cfg.ohem_negpos_ratio * num_pos).clamp(max=cls_t.shape[1] - 1)
+            neg = (rank < num_neg[:, None]) & (cls_t == 0)
+        chosen = pos | neg
+        return F.cross_entropy(logits[chosen], cls_t[chosen], reduction="sum")
+
+    def _semantic_loss(self, p3: Tensor, gts: list[dict]) -> Tensor:
+        """Sigmoid BCE (summed) of the 1×1 conv on P3 against each class's union of GT masks."""
         seg_logits = self.semantic(p3)
         seg_t = torch.zeros_like(seg_logits)
         for b, gt in enumerate(gts):
             for label, mask in zip(gt["labels"], gt["seg_masks"], strict=True):
                 seg_t[b, label - 1] = torch.maximum(seg_t[b, label - 1], mask.float())
-        loss_sem = F.binary_cross_entropy_with_logits(seg_logits, seg_t, reduction="sum")
-        losses["loss_semantic"] = loss_sem * cfg.semantic_weight / (seg_hw[0] * seg_hw[1]) / batch
+        return F.binary_cross_entropy_with_logits(seg_logits, seg_t, reduction="sum")
 
-        if self.mask_iou is not None:
-            if iou_inputs:
-                predicted = self.mask_iou(torch.cat(iou_inputs))
-                chosen_iou = predicted.gather(1, torch.cat(iou_labels)[:, None]).squeeze(1)
-                loss_iou = F.smooth_l1_loss(chosen_iou, torch.cat(iou_targets))
-            else:
-                loss_iou = sum(p.sum() for p in self.mask_iou.parameters()) * 0
-            losses["loss_mask_iou"] = loss_iou * cfg.mask_iou_weight
-        return losses
+    def _iou_loss(self, inputs: list[Tensor], labels: list[Tensor], targets: list[Tensor]
+                  ) -> Tensor:
+        """Smooth-L1 of the re-scoring head's IoU for each mask's class against its true IoU
+        (a zero that keeps the head in the graph when no mask was scored)."""
+        if not inputs:
+            return sum(p.sum() for p in self.mask_iou.parameters()) * 0
+        predicted = self.mask_iou(torch.cat(inputs))
+        chosen = predicted.gather(1, torch.cat(labels)[:, None]).squeeze(1)
+        return F.smooth_l1_loss(chosen, torch.cat(targets))
 
     @torch.no_grad()
     def _masks_as_inferred(self, proto: Tensor, coef: Tensor, offsets: Tensor,

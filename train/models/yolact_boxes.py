@@ -1,4 +1,4 @@
-"""YOLACT's geometry: anchors, SSD box coding, box-cropped masks and Fast NMS.
+"""YOLACT's geometry: anchors, SSD box coding, box-cropped masks (and their loss and IoU) and Fast NMS.
 
 Boxes are float tensors in input pixels: ``xyxy`` = (x1, y1, x2, y2), ``cxcywh`` = (centre x,
 centre y, width, height). Facts from ``shared/notes/models.md`` §1 (``dbolya/yolact``).
@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 BOX_VARIANCES = (0.1, 0.2)
@@ -120,3 +121,21 @@ def fast_nms(boxes: Tensor, scores: Tensor, labels: Tensor, iou_threshold: float
     keep = fast_nms_matrix(padded, iou_threshold) & valid
     kept = index[keep]
     return kept[torch.argsort(scores[kept], descending=True, stable=True)]
+
+
+def binary_mask_iou(a: Tensor, b: Tensor) -> Tensor:
+    """IoU (N,) float of bool masks ``a`` and ``b`` (N, H, W); an empty union counts 1 px."""
+    inter = (a & b).sum((1, 2)).float()
+    return inter / (a | b).sum((1, 2)).float().clamp(min=1)
+
+
+def assembled_mask_loss(proto: Tensor, coefs: Tensor, gt_box: Tensor, gt_mask: Tensor) -> Tensor:
+    """YOLACT's mask loss of one image: the masks assembled from ``proto`` (k, hp, wp) and
+    ``coefs`` (N, k), cropped by the matched GT boxes ``gt_box`` (N, 4) xyxy in prototype
+    pixels, BCE against ``gt_mask`` (N, hp, wp) summed per mask ÷ its GT box area, summed."""
+    hp, wp = proto.shape[-2:]
+    assembled = torch.sigmoid(coefs @ proto.flatten(1)).view(-1, hp, wp)
+    pred = crop_masks(assembled, gt_box)
+    bce = F.binary_cross_entropy(pred.clamp(0, 1), gt_mask, reduction="none").sum((1, 2))
+    box_area = ((gt_box[:, 2] - gt_box[:, 0]) * (gt_box[:, 3] - gt_box[:, 1])).clamp(min=1)
+    return (bce / box_area).sum()
