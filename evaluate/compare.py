@@ -11,10 +11,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from clutterkit import __version__
-from clutterkit.dataset import read_json, utc_now
+from clutterkit.dataset import utc_now
 from clutterkit.errors import UserError
 from clutterkit.evaluate.coco import IOU_THRESHOLDS
 from clutterkit.evaluate.figures import figure_ap_vs_iou, figure_histogram, figure_iou_distribution
+from clutterkit.evaluate.records import read_evaluation
 from clutterkit.evaluate.render import Figure, Report, Section, Table
 from clutterkit.evaluate.sections import (
     AP_HEADER,
@@ -25,31 +26,6 @@ from clutterkit.evaluate.sections import (
     pq_cells,
     quality_row,
 )
-
-SECTIONS = ("ap", "quality", "grab_lines", "panoptic", "grasps")
-"""The blocks of a ``clutterkit evaluate P`` metrics.json that a comparison reads."""
-
-
-def load_metrics(path: Path) -> dict:
-    """The ``metrics.json`` of a ``clutterkit evaluate P`` folder (or the file itself).
-
-    Raises :class:`UserError` when it is absent, not JSON, not from ``evaluate P`` (its
-    ``kind``), or lacks one of the :data:`SECTIONS` objects.
-    """
-    path = Path(path)
-    file = path / "metrics.json" if path.is_dir() else path
-    if not file.is_file():
-        raise UserError(f"{path}: no metrics.json (write one with `clutterkit evaluate P --data D "
-                        "--out E`)")
-    metrics = read_json(file)
-    kind = metrics.get("kind") if isinstance(metrics, dict) else None
-    if kind != "predictions":
-        raise UserError(f"{path}: metrics.json is not from `clutterkit evaluate P` (kind {kind!r})")
-    missing = [k for k in SECTIONS if not isinstance(metrics.get(k), dict)]
-    if missing:
-        raise UserError(f"{file}: no {missing[0]!r} object; re-run `clutterkit evaluate P` to "
-                        "rewrite it")
-    return metrics
 
 
 def _compare_summary(m: dict) -> dict:
@@ -174,7 +150,7 @@ def compare_evaluations(dirs: list[Path], names: list[str] | None = None,
     names = names or [Path(d).name for d in dirs]
     if len(names) != len(dirs):
         raise UserError(f"--names: {len(names)} names for {len(dirs)} folders; give one per folder")
-    loaded = [load_metrics(Path(d)) for d in dirs]
+    loaded = [read_evaluation(Path(d)) for d in dirs]
     sections = [build(names, loaded, dpi) for build in (
         _ap_section, _quality_section, _grab_section, _panoptic_section, _grasp_section)]
     metrics = {"kind": "compare", "clutterkit_version": __version__, "created": utc_now(),

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 from typing import Any
@@ -14,18 +13,8 @@ from clutterkit.config import load_yaml
 from clutterkit.dataset import utc_now
 from clutterkit.errors import UserError
 from clutterkit.evaluate.figures import figure_training
+from clutterkit.evaluate.records import read_log, read_text
 from clutterkit.evaluate.render import Figure, Report, Section, Table, fmt
-
-
-def read_text(path: Path) -> str:
-    """A UTF-8 text file's content; :class:`UserError` naming the file when it cannot be
-    read or is not UTF-8."""
-    try:
-        return Path(path).read_text(encoding="utf-8")
-    except UnicodeDecodeError as err:
-        raise UserError(f"{path}: not UTF-8 text (byte at offset {err.start})") from None
-    except OSError as err:
-        raise UserError(f"{path}: cannot be read ({err.strerror})") from None
 
 
 def read_run_config(run_dir: Path | None) -> dict | None:
@@ -70,13 +59,7 @@ def read_training_log(run_dir: Path) -> dict:
     losses: dict[str, list] = {}
     lr: list = []
     count = 0
-    for lineno, line in enumerate(read_text(path).splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError as err:
-            raise UserError(f"{path}: line {lineno} is not valid JSON ({err.msg})") from None
+    for record in read_log(path):
         if not isinstance(record, dict) or "step" not in record:
             continue
         count += 1

@@ -6,18 +6,13 @@ or a grasps entry (its rectangle-metric grid and CIP timing, ``X/scores/<name>.j
 them; a number the data cannot give (no complex-occlusion test image, no grab lines) is
 None, never a made-up 0.
 
-:func:`detection_score` is the thesis's object-detection test (``001_3a30fc69cbf3b219.txt``
-§4.6, Table 4.4): every GT instance of the test split is one test; it is *correct* when a
-detection scoring at least the confidence (0.8) has its category and mask IoU ≥ 0.5 with it,
-an *empty prediction* when its image has no detection at that confidence, else *wrongly
-predicted*; performance = correct / instances.
+The detection score an arm carries is :func:`clutterkit.evaluate.detection.detection_score`
+(the thesis's Table 4.4 test).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from clutterkit.experiment.recipe import parse_metric
 
@@ -29,46 +24,10 @@ class Target:
     evaluation: dict | None = None
     """``metrics.json`` of ``clutterkit evaluate`` (arms)."""
     detection: dict | None = None
-    """:func:`detection_score` of the arm's predictions."""
+    """:func:`clutterkit.evaluate.detection.detection_score` of the arm's predictions."""
     grasps: dict | None = None
     """``{"grid": rectangle_metric_grid, "timing": CIP timing}`` (grasps entries)."""
     extra: dict = field(default_factory=dict)
-
-
-def detection_score(gt: dict, results: list[dict], confidence: float,
-                    min_iou: float = 0.5) -> dict:
-    """Seed 001 Table 4.4 counts over the GT instances of a COCO instances dict ``gt``.
-
-    ``results``: COCO results with RLE ``segmentation`` and ``score``. Returns
-    ``{"instances", "correct", "wrong", "empty", "performance", "confidence"}``
-    (performance = correct / instances, None without instances).
-    """
-    from pycocotools import mask as mask_utils
-
-    from clutterkit.masks import rle_bytes
-
-    by_image: dict[int, list[dict]] = {}
-    for res in results:
-        if float(res.get("score", 0.0)) >= confidence:
-            by_image.setdefault(int(res["image_id"]), []).append(res)
-    counts = {"instances": 0, "correct": 0, "wrong": 0, "empty": 0}
-    for ann in gt["annotations"]:
-        if ann.get("iscrowd", 0):
-            continue
-        counts["instances"] += 1
-        dets = by_image.get(int(ann["image_id"]), [])
-        if not dets:
-            counts["empty"] += 1
-            continue
-        ious = np.asarray(mask_utils.iou([rle_bytes(d["segmentation"]) for d in dets],
-                                         [rle_bytes(ann["segmentation"])], [0]),
-                          np.float64).reshape(-1)
-        hit = any(iou >= min_iou and int(d["category_id"]) == int(ann["category_id"])
-                  for d, iou in zip(dets, ious, strict=True))
-        counts["correct" if hit else "wrong"] += 1
-    n = counts["instances"]
-    return {**counts, "performance": counts["correct"] / n if n else None,
-            "confidence": confidence, "min_iou": min_iou}
 
 
 def _dig(tree, *keys):

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from clutterkit import __version__
 from clutterkit.dataset import read_json, read_manifest, utc_now
+from clutterkit.evaluate.records import read_evaluation
 from clutterkit.evaluate.render import Report, Section, Table, write_report
 from clutterkit.experiment.claims import judge_claim, seed_table_rows
 from clutterkit.experiment.metrics import Target
@@ -28,7 +29,7 @@ def load_targets(ctx: Context) -> dict[str, Target]:
         if not arm.evaluate:
             continue
         score = read_json(ctx.score_file(arm.name))
-        targets[arm.name] = Target(evaluation=read_json(ctx.eval_dir(arm.name) / "metrics.json"),
+        targets[arm.name] = Target(evaluation=read_evaluation(ctx.eval_dir(arm.name)),
                                    detection=score.get("detection"))
     for g in ctx.recipe.grasps:
         targets[g.name] = Target(grasps=read_json(ctx.score_file(g.name)))

@@ -191,9 +191,9 @@ def _predict_stage(arm: ArmSpec) -> Stage:
 def _evaluate_stage(arm: ArmSpec) -> Stage:
     def run(ctx: Context) -> dict:
         from clutterkit.dataset import Dataset
+        from clutterkit.evaluate.detection import detection_score
         from clutterkit.evaluate.render import report_into
         from clutterkit.evaluate.report import EvaluateConfig, evaluate_predictions
-        from clutterkit.experiment.metrics import detection_score
         from clutterkit.results import read_results
 
         out, pred = ctx.eval_dir(arm.name), ctx.pred_dir(arm.name)

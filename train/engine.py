@@ -59,6 +59,7 @@ from torch import nn
 
 from clutterkit import __version__
 from clutterkit.errors import UserError
+from clutterkit.evaluate.records import read_log
 from clutterkit.outdir import check_dir, claim_dir
 from clutterkit.train import dist
 from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, load_checkpoint
@@ -68,7 +69,6 @@ from clutterkit.train.loop import (
     TrainingLoop,
     lr_factor,
     make_optimizer,
-    read_log,
     step_seed,
     to_device,
     unwrap,

@@ -27,6 +27,7 @@ from torch import nn
 from clutterkit import __version__
 from clutterkit.config import to_dict
 from clutterkit.errors import UserError
+from clutterkit.evaluate.records import read_log
 from clutterkit.outdir import atomic_write_text
 from clutterkit.train import dist
 from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
@@ -88,13 +89,6 @@ def unwrap(model: nn.Module) -> nn.Module:
 
 class TrainingDiverged(UserError):
     """A non-finite loss stopped the run."""
-
-
-def read_log(path: Path) -> list[dict]:
-    """The records of a ``log.jsonl``."""
-    if not path.is_file():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def _trim_log(path: Path, step: int) -> None:
