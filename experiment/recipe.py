@@ -31,6 +31,7 @@ from pathlib import Path
 
 from clutterkit.config import build, load_yaml, parse_set
 from clutterkit.errors import UserError
+from clutterkit.inputs import INPUT_KINDS
 
 SCALES = ("smoke", "cpu", "paper")
 """``--scale``: seconds per stage (tests), ≤ 30 min per experiment on 2 CPU cores, the seed's."""
@@ -144,7 +145,7 @@ class ArmSpec:
     model: str = field(default="maskrcnn", metadata={"choices": ("maskrcnn", "yolact", "adaptis")})
     data: str = ""
     """Training dataset (a ``datasets`` name)."""
-    input: str = field(default="rgb", metadata={"choices": ("rgb", "fused", "depth", "rgbd")})
+    input: str = field(default="rgb", metadata={"choices": INPUT_KINDS})
     """Input channels (``--input``)."""
     preset: str | None = None
     """Training config YAML, e.g. ``configs/train/yolact_tiny.yaml``."""

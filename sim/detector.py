@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from clutterkit.errors import UserError
+from clutterkit.inputs import INPUT_KINDS
 
-INPUT_KINDS = ("rgb", "depth", "rgbd", "fused")
 """Model inputs the simulated camera can supply."""
 
 _LOADED: dict = {}  # this process's detector, by run folder
@@ -125,19 +125,9 @@ class RunDetector:
     def model_input(self, color: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """The model's input float32 (S, S, C) in [0, 1] of a camera frame: ``color`` (H, W, 3)
         uint8 RGB and ``depth`` (H, W) float32 metres (0 = no reading)."""
-        from clutterkit.train.data import resize_input, to_input
+        from clutterkit.train.data import frame_input, resize_input
 
-        depth_mm = np.clip(np.round(np.asarray(depth, np.float64) * 1000.0), 0, 65535)
-        depth_mm = depth_mm.astype(np.uint16)
-        if self.kind == "fused":
-            from clutterkit.synth.fusion import FusionConfig, fuse_rgbd
-
-            colour = fuse_rgbd(color, np.asarray(depth, np.float32), FusionConfig())[0]
-            depth_in = None
-        else:
-            colour = color if self.kind in ("rgb", "rgbd") else None
-            depth_in = depth_mm if self.kind in ("depth", "rgbd") else None
-        return resize_input(to_input(colour, depth_in), self.input_size)
+        return resize_input(frame_input(self.kind, color, depth), self.input_size)
 
     def __call__(self, color: np.ndarray, depth: np.ndarray) -> list[Detection]:
         """Detections in the camera frame (``color`` (H, W, 3) uint8, ``depth`` (H, W) metres),
@@ -166,5 +156,5 @@ def load_detector(run: str | Path) -> RunDetector:
     return _LOADED["model"]
 
 
-__all__ = ["Detection", "INPUT_KINDS", "RunDetector", "category_names", "check_categories",
+__all__ = ["Detection", "RunDetector", "category_names", "check_categories",
            "load_detector", "read_run"]

@@ -30,20 +30,10 @@ from clutterkit.options import (
     data_option,
     out_option,
 )
+from clutterkit.train.model_list import GRASP_MODELS, MODEL_HELP
 
 train_app = typer.Typer(no_args_is_help=True,
                         help="Train a segmentation model on a clutterkit dataset.")
-
-MODEL_HELP = {
-    "maskrcnn": "Mask R-CNN (torchvision): resnet50/18/101 or mobilenet_v3_large FPN.",
-    "yolact": "YOLACT++ (seed 000).",
-    "adaptis": "AdaptIS-like point-proposal network (seed 002).",
-    "grconvnet": "GR-ConvNet (Kumra et al. 2020) on the annotations' simulated grasps "
-                 "(synth ycb --set grasps.enabled=true); validated with the rectangle metric.",
-}
-GRASP_MODELS = ("grconvnet",)
-"""Models of task ``grasp`` (kept here for the same reason as :data:`MODEL_HELP`)."""
-
 
 def _given(ctx: typer.Context, name: str) -> bool:
     """True when the user typed option ``name`` (not its default). By the source's name:
@@ -225,8 +215,9 @@ def _predict_grasps(run: Path, data: Path | None, split: str, out: Path, checkpo
 def register(app: typer.Typer) -> None:
     """Add ``clutterkit train <model>`` (one per model) and ``clutterkit predict``.
 
-    The model names come from :data:`MODEL_HELP`, not from ``clutterkit.train.models``: that
-    imports torch, and registering runs for every ``clutterkit`` command (``--help``,
+    The model names come from :mod:`clutterkit.train.model_list`, not from
+    ``clutterkit.train.models`` (which is built from the same table): that imports torch, and
+    registering runs for every ``clutterkit`` command (``--help``,
     ``synth plants``…), so it must stay cheap. Keep the two in step.
     """
     for name in MODEL_HELP:

@@ -69,6 +69,7 @@ import torch
 
 from clutterkit.dataset import Dataset, DatasetError
 from clutterkit.errors import UserError
+from clutterkit.inputs import check_kind, dataset_channels, uses_colour, uses_depth
 from clutterkit.masks import decode_rle
 
 
@@ -152,9 +153,7 @@ AUGMENTS = ("none", "flip", "thesis")
 
 def input_spec(input_kind: str) -> InputSpec:
     """The :class:`InputSpec` of ``input_kind`` (rgb|fused|depth|rgbd); UserError otherwise."""
-    if input_kind not in INPUT_SPECS:
-        raise UserError(f"--input {input_kind!r}: expected one of {', '.join(INPUT_SPECS)}")
-    return INPUT_SPECS[input_kind]
+    return INPUT_SPECS[check_kind(input_kind)]
 
 
 LEGACY_KINDS = {1: "depth", 3: "rgb", 4: "rgbd"}
@@ -189,15 +188,10 @@ def input_channels(input_kind: str) -> int:
     return input_spec(input_kind).num_channels
 
 
-def required_channels(input_kind: str) -> list[str]:
-    """Dataset channels (``"fused"``, ``"depth"``) an input needs besides ``images/``."""
-    return {"rgb": [], "fused": ["fused"], "depth": ["depth"], "rgbd": ["depth"]}[input_kind]
-
-
 def check_input_available(ds: Dataset, images: list[dict], input_kind: str, split: str) -> None:
     """Raise UserError when an image of ``split`` lacks a channel ``input_kind`` needs."""
     input_channels(input_kind)
-    for channel in required_channels(input_kind):
+    for channel in dataset_channels(input_kind):
         missing = [img["id"] for img in images if f"{channel}_file" not in img]
         if missing:
             generator = ds.manifest.get("generator")
@@ -226,12 +220,27 @@ def load_raw(ds: Dataset, image: dict, input_kind: str) -> tuple[np.ndarray | No
     """The stored arrays an input needs: (colour RGB uint8 (H, W, 3) or None, depth uint16 mm
     (H, W) or None); colour is ``images/`` (rgb, rgbd) or ``fused/`` (fused)."""
     colour = None
-    if input_kind in ("rgb", "rgbd"):
+    if uses_colour(input_kind):
         colour = ds.read_image(image)
     elif input_kind == "fused":
         colour = ds.read_channel(image, "fused")
-    depth = ds.read_channel(image, "depth") if input_kind in ("depth", "rgbd") else None
+    depth = ds.read_channel(image, "depth") if uses_depth(input_kind) else None
     return colour, depth
+
+
+def frame_input(input_kind: str, colour: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+    """A camera frame as model input float32 (H, W, C) in [0, 1], as the datasets store it:
+    ``colour`` (H, W, 3) uint8 RGB and ``depth_m`` (H, W) float metres along the optical axis
+    (0 = no reading) become uint16 millimetres, ``fused`` the F-RGBD image of both
+    (:func:`clutterkit.synth.fusion.fuse_rgbd`, default settings), then :func:`to_input`."""
+    depth_m = np.asarray(depth_m, np.float64)
+    if input_kind == "fused":
+        from clutterkit.synth.fusion import FusionConfig, fuse_rgbd
+
+        return to_input(fuse_rgbd(colour, depth_m.astype(np.float32), FusionConfig())[0], None)
+    depth_mm = np.clip(np.round(depth_m * 1000.0), 0, 65535).astype(np.uint16)
+    return to_input(colour if uses_colour(input_kind) else None,
+                    depth_mm if uses_depth(input_kind) else None)
 
 
 def to_input(colour: np.ndarray | None, depth: np.ndarray | None) -> np.ndarray:

@@ -60,6 +60,7 @@ from torch import nn
 from clutterkit import __version__
 from clutterkit.errors import UserError
 from clutterkit.evaluate.records import read_log
+from clutterkit.inputs import InputKind
 from clutterkit.outdir import check_dir, claim_dir
 from clutterkit.train import dist
 from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, load_checkpoint
@@ -140,7 +141,7 @@ class TrainConfig:
     ``model.score_threshold`` before re-scoring), which COCO AP, a ranking measure, rewards."""
     ckpt_every: int = field(default=200, metadata={"min": 1})
     """Write checkpoints/last.pt every this many steps (and at the end)."""
-    input: Literal["rgb", "fused", "depth", "rgbd"] = "rgb"
+    input: InputKind = "rgb"
     """Model input channels: rgb, fused (F-RGBD), depth, rgbd (4 channels)."""
     augment: Literal["none", "flip", "thesis"] = "none"
     """Training augmentation: none, horizontal flip, or the thesis's Table 3.1 pipeline."""

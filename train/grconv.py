@@ -27,8 +27,9 @@ import numpy as np
 
 from clutterkit.camera import pixels_at_depth
 from clutterkit.errors import UserError
+from clutterkit.inputs import INPUT_KINDS
 
-INPUTS = ("rgb", "depth", "rgbd")
+INPUTS = tuple(kind for kind in INPUT_KINDS if kind != "fused")
 """Input kinds a simulated camera can feed (it has no F-RGBD image)."""
 
 
@@ -208,11 +209,9 @@ class GRConvGrasper:
         ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float metres; ``fx`` px."""
         import torch
 
-        from clutterkit.train.data import to_input
+        from clutterkit.train.data import frame_input
 
-        depth_mm = np.clip(np.round(depth * 1000.0), 0, 65535).astype(np.uint16)
-        array = to_input(rgb if self.kind != "depth" else None,
-                         depth_mm if self.kind != "rgb" else None)
+        array = frame_input(self.kind, rgb, depth)
         with torch.no_grad():
             out = self.model([torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1)))])
         maps = {k: v.numpy() for k, v in out[0].items()}

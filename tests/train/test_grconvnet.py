@@ -179,3 +179,16 @@ def test_bad_grasp_settings_are_one_line_errors(grasp_set, tmp_path):
         path.write_text(json.dumps(data))
     result = CliRunner().invoke(app, [*base[:3], str(plain), *base[4:]])
     assert result.exit_code == 2 and "grasps.enabled=true" in result.output
+
+
+def test_a_checkpoint_from_before_the_shared_normaliser_still_loads():
+    """Runs saved when GR-ConvNet kept its own mean/std buffers carry them in the state dict;
+    the input spec gives them now, so they are dropped on load (strict load passes)."""
+    import torch
+
+    from clutterkit.train.models.grconvnet import build
+
+    model = build(1, "rgbd", {"channels": 4})
+    state = model.state_dict()
+    assert "mean" not in state and "std" not in state
+    model.load_state_dict({**state, "mean": torch.zeros(1, 4, 1, 1), "std": torch.ones(1, 4, 1, 1)})

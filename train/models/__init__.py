@@ -28,7 +28,8 @@ but is no detector: its samples' targets are the four dense grasp maps of
 rectangle metric instead of mask AP.
 
 ``MODELS[name]`` is a :class:`ModelInfo` (builder, config class, predict defaults);
-``BUILDERS[name]`` its builder. To add a model, import its module and add one entry.
+``BUILDERS[name]`` its builder. To add a model, import its module, add it to ``_MODULES``
+and give it a row in :data:`clutterkit.train.model_list.MODEL_TABLE` (name, task, help).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from types import ModuleType
 from torch import nn
 
 from clutterkit.errors import UserError
+from clutterkit.train.model_list import MODEL_TABLE
 from clutterkit.train.models import adaptis, grconvnet, maskrcnn, yolact
 from clutterkit.train.models.common import load_torch_file, model_config, read_state_dict
 
@@ -66,13 +68,14 @@ class ModelInfo:
     :mod:`clutterkit.train.grasp_data`, rectangle-metric validation)."""
 
 
+_MODULES = {"maskrcnn": maskrcnn, "yolact": yolact, "adaptis": adaptis, "grconvnet": grconvnet}
+if set(_MODULES) != set(MODEL_TABLE):
+    raise ImportError(f"clutterkit.train.model_list names {sorted(MODEL_TABLE)}, the model "
+                      f"modules are {sorted(_MODULES)}: keep them one set")
 MODELS: dict[str, ModelInfo] = {
-    "maskrcnn": ModelInfo(maskrcnn, maskrcnn.build, maskrcnn.Config,
-                          maskrcnn.PANOPTIC_THRESHOLD),
-    "yolact": ModelInfo(yolact, yolact.build, yolact.Config, yolact.PANOPTIC_THRESHOLD),
-    "adaptis": ModelInfo(adaptis, adaptis.build, adaptis.Config, adaptis.PANOPTIC_THRESHOLD),
-    "grconvnet": ModelInfo(grconvnet, grconvnet.build, grconvnet.Config, 0.0, task="grasp"),
-}
+    name: ModelInfo(_MODULES[name], _MODULES[name].build, _MODULES[name].Config,
+                    getattr(_MODULES[name], "PANOPTIC_THRESHOLD", 0.0), task=task)
+    for name, (task, _help) in MODEL_TABLE.items()}
 """Model name → :class:`ModelInfo`."""
 
 BUILDERS: dict[str, Callable[..., nn.Module]] = {name: info.build for name, info in MODELS.items()}

@@ -39,6 +39,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from clutterkit.train.models.backbone import InputNormalizer
+
 
 @dataclass
 class Config:
@@ -145,14 +147,20 @@ class GraspModel(nn.Module):
         self.input_spec = input_spec
         self.config = config
         self.net = GRConvNet(input_spec.num_channels, config)
-        self.register_buffer("mean", torch.tensor(input_spec.mean).view(1, -1, 1, 1))
-        self.register_buffer("std", torch.tensor(input_spec.std).view(1, -1, 1, 1))
+        self.normalize = InputNormalizer(input_spec)
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # runs before the normaliser had its own module kept mean/std in the state dict;
+        # the spec in the checkpoint's meta gives them now
+        for key in ("mean", "std"):
+            state_dict.pop(prefix + key, None)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def maps(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         """(N, C, H, W) float in [0, 1] → the four (N, 1, H, W) maps; H, W are padded up to
         multiples of 4 (replicating the border) and the maps cropped back."""
         h, w = x.shape[-2:]
-        x = (x - self.mean) / self.std
+        x = self.normalize(x)
         pad_h, pad_w = -h % 4, -w % 4
         if pad_h or pad_w:
             x = F.pad(x, (0, pad_w, 0, pad_h), mode="replicate")
