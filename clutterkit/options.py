@@ -14,6 +14,8 @@ inside. Only typer is imported here: every ``cli.py`` imports this module at sta
 
 from __future__ import annotations
 
+from typing import Literal
+
 import typer
 
 MAX_IMAGES = 1_000_000
@@ -50,8 +52,11 @@ CONFIG = typer.Option(None, "--config", "-c", help="YAML file of config override
 SET = set_option()
 SEED = typer.Option(0, "--seed", min=0, help="Master seed (image i of a dataset uses "
                     "default_rng([seed, i])).")
-DEVICE = typer.Option("auto", "--device", metavar="auto|cpu|cuda", help="Where to run: auto = "
-                      "cuda when available, else cpu.")
+Device = Literal["auto", "cpu", "cuda"]
+"""Where to run (``--device``): annotate the parameter with it, so ``--help`` lists the
+choices and a wrong one is refused before the command runs."""
+DEVICE = typer.Option("auto", "--device", help="Where to run: auto = cuda when available, "
+                      "else cpu.")
 WORKERS = typer.Option(2, "--workers", "-j", min=1, max=MAX_WORKERS, help="Worker processes.")
 NUM = num_option()
 RESUME = typer.Option(False, "--resume", help="Continue an interrupted run in --out.")

@@ -11,7 +11,7 @@ from pathlib import Path
 import typer
 
 from clutterkit.errors import handle_user_errors
-from clutterkit.options import OVERWRITE, QUIET, RESUME, out_option, set_option
+from clutterkit.options import OVERWRITE, QUIET, RESUME, Device, out_option, set_option
 
 experiment_app = typer.Typer(no_args_is_help=True, help="Re-run a source work's headline "
                              "experiment: synthesize, train, evaluate, compare with the paper.")
@@ -39,9 +39,8 @@ def run_command(
                               "seconds per stage; cpu: <= 30 min on 2 cores; paper: the "
                               "seed's counts and schedules (a GPU)."),
     sets: list[str] = set_option("arms.YRGB.cpu.steps=500"),
-    device: str | None = typer.Option(None, "--device", metavar="auto|cpu|cuda",
-                                      help="Where to train and predict (default: the "
-                                      "recipe's, auto)."),
+    device: Device | None = typer.Option(None, "--device", help="Where to train and predict "
+                                         "(default: the recipe's, auto)."),
     reuse: Path | None = typer.Option(None, "--reuse", metavar="Y", help="A finished (or "
                                       "partly finished) experiment folder of the recipe this "
                                       "one uses (cip: an occlusion run): its stages with the "

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import typer
 
@@ -88,7 +88,9 @@ OUT = out_option("Dataset folder to write.")
 NUM = num_option(help="Number of images (over all shards).")
 SHARD = typer.Option(None, "--shard", metavar="K/N", help="Generate only shard k of N "
                      "(1-based), for `synth merge` later.")
-BACKEND = typer.Option("local", "--backend", metavar="local|ray", help="local (this machine's "
+Backend = Literal["local", "ray"]
+"""Where generation runs (``--backend``)."""
+BACKEND = typer.Option("local", "--backend", help="local (this machine's "
                        "--workers processes) or ray (Ray tasks; pip install 'clutterkit[ray]').")
 ADDRESS = typer.Option(None, "--address", help="--backend ray: the cluster, auto or "
                        "ray://HOST:PORT (default: a local Ray with --workers CPUs).")
@@ -119,7 +121,7 @@ def plants_command(
     out: Path = OUT, num: int = NUM, seed: int = SEED, workers: int = WORKERS,
     config: Path | None = CONFIG, set_: list[str] = set_option(SET_EXAMPLES["plants"]),
     shard: str | None = SHARD, resume: bool = RESUME, overwrite: bool = OVERWRITE,
-    quiet: bool = QUIET, backend: str = BACKEND, address: str | None = ADDRESS,
+    quiet: bool = QUIET, backend: Backend = BACKEND, address: str | None = ADDRESS,
     source: list[str] = typer.Option([], "--source", metavar="coco:FILE|labelme:DIR",
                                      help="Instances from annotated real images, repeatable "
                                      "(default: built-in procedural cuttings). --set "
@@ -142,7 +144,7 @@ def _add_plain_generator(name: str) -> None:
         out: Path = OUT, num: int = NUM, seed: int = SEED, workers: int = WORKERS,
         config: Path | None = CONFIG, set_: list[str] = set_option(SET_EXAMPLES[name]),
         shard: str | None = SHARD, resume: bool = RESUME, overwrite: bool = OVERWRITE,
-        quiet: bool = QUIET, backend: str = BACKEND, address: str | None = ADDRESS,
+        quiet: bool = QUIET, backend: Backend = BACKEND, address: str | None = ADDRESS,
     ) -> None:
         run_generator(name, out=out, num=num, seed=seed, workers=workers, config=config,
                       sets=set_, shard=shard, resume=resume, overwrite=overwrite, quiet=quiet,

@@ -19,6 +19,7 @@ from pathlib import Path
 import typer
 
 from clutterkit.errors import UserError, handle_user_errors
+from clutterkit.inputs import InputKind
 from clutterkit.options import (
     CONFIG,
     DEVICE,
@@ -27,6 +28,7 @@ from clutterkit.options import (
     RESUME,
     SEED,
     SET,
+    Device,
     data_option,
     out_option,
 )
@@ -109,9 +111,9 @@ def _add_train_command(model_name: str) -> None:
         out: Path = out_option("Run folder to write."),
         config: Path | None = CONFIG,
         set_: list[str] = SET,
-        input_kind: str | None = typer.Option(None, "--input", help="rgb|fused|depth|rgbd "
-                                              "(default: the config's, rgb)."),
-        device: str = DEVICE,
+        input_kind: InputKind | None = typer.Option(None, "--input", help="Input channels "
+                                                    "(default: the config's, rgb)."),
+        device: Device = DEVICE,
         weights: Path | None = typer.Option(None, "--weights", help="Start from a torchvision/"
                                             "COCO checkpoint (class heads re-initialised)."),
         seed: int = SEED,
@@ -150,7 +152,7 @@ def predict_command(
                                                     help="Score a detection needs to enter "
                                                     "panoptic/ (default: the model's, 0.5; "
                                                     "AdaptIS 0)."),
-    device: str = DEVICE,
+    device: Device = DEVICE,
     num: int = typer.Option(0, "--num", "-n", "--max-images", help="Predict at most "
                             "this many images, the first by image id (0 = the whole split)."),
     overwrite: bool = OVERWRITE,
