@@ -35,7 +35,18 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
+import yaml
+from pycocotools import mask as mask_utils
+
+from clutterkit.config import to_dict
+from clutterkit.dataset import Dataset
 from clutterkit.errors import UserError
+from clutterkit.grasp.cip import detect_grasp
+from clutterkit.masks import decode_rle, rle_bytes
+from clutterkit.outdir import atomic_write_json, atomic_write_text, check_dir, claim_dir
+from clutterkit.progress import ProgressBar
+from clutterkit.results import read_results
 
 KIND = "grasps"
 """The outdir kind of a ``clutterkit grasp plants`` folder."""
@@ -75,9 +86,6 @@ def grasps_on_ground_truth(instances: dict, config, progress: bool = False
     "ms_per_image", "ms_per_instance", "cpu_ms_per_image"}`` (CIP time only, wall clock and
     process CPU; masks decoded beforehand).
     """
-    from clutterkit.grasp.cip import detect_grasp
-    from clutterkit.masks import decode_rle
-
     keep = grasp_category_ids(instances.get("categories", []), "dataset categories")
     by_image: dict[int, list[dict]] = {}
     for ann in instances.get("annotations", []):
@@ -103,10 +111,7 @@ def _match(preds: list[tuple[int, dict]], anns: list[dict], min_iou: float
 
     Returns prediction index → ``(annotation id, IoU)`` for the matched ones.
     """
-    import numpy as np
-    from pycocotools import mask as mask_utils
 
-    from clutterkit.masks import rle_bytes
 
     if not preds or not anns:
         return {}
@@ -134,9 +139,6 @@ def grasps_on_predictions(instances: dict, results: list[dict], config, min_iou:
     score order); unmatched ones get ``annotation_id`` None. Returns ``(records, timing)``
     as :func:`grasps_on_ground_truth`.
     """
-    from clutterkit.grasp.cip import detect_grasp
-    from clutterkit.masks import decode_rle
-
     keep = grasp_category_ids(instances.get("categories", []), "dataset categories")
     gt_by_image: dict[int, list[dict]] = {}
     for ann in instances.get("annotations", []):
@@ -176,8 +178,6 @@ def _timing(images: int, instances: int, seconds: float, cpu_seconds: float) -> 
 def _maybe_track(items: list, progress: bool, label: str):
     """Yield ``items`` while a progress bar (:class:`clutterkit.progress.ProgressBar`, off
     unless ``progress``) counts them."""
-    from clutterkit.progress import ProgressBar
-
     with ProgressBar(label, len(items), enabled=progress) as bar:
         for item in items:
             yield item
@@ -192,12 +192,7 @@ def grasp_plants(data: Path, out: Path, *, split: str = "test", pred: Path | Non
     :class:`~clutterkit.grasp.cip_config.CIPConfig`. Every input is read and checked before
     ``out`` is claimed; the claim is released whatever happens. Returns ``{"records",
     "timing", "instances"}`` (the grasps.json entries, timing.json, the split's GT dict)."""
-    import yaml
 
-    from clutterkit.config import to_dict
-    from clutterkit.dataset import Dataset
-    from clutterkit.outdir import atomic_write_json, atomic_write_text, check_dir, claim_dir
-    from clutterkit.results import read_results
 
     inputs = [Path(data)] + ([Path(pred)] if pred is not None else [])
     check_dir(out, KIND, owned=OWNED, overwrite=overwrite, inputs=inputs, legacy="grasps.json")
