@@ -227,7 +227,7 @@ def _machine_closure(machine: set[str]) -> set[str]:
     """Installed distributions the machine's own need (torch's CUDA libraries…): a package
     there arrived with its requirements, under whatever names; followed here as installed."""
     seen: set[str] = set()
-    todo = [name for name in machine]
+    todo = list(machine)
     while todo:
         name = todo.pop()
         if name in seen:

@@ -19,11 +19,7 @@ from typing import Any
 from clutterkit.dataset import read_json
 from clutterkit.errors import UserError
 from clutterkit.masks import rle_bbox, rle_problems
-from clutterkit.values import is_number
-
-
-def _is_id(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
+from clutterkit.values import is_int, is_number
 
 
 def check_results(results: Any, gt: dict, *, where: str = "results",
@@ -51,11 +47,11 @@ def check_results(results: Any, gt: dict, *, where: str = "results",
         for key in ("image_id", "category_id", "score"):
             if key not in det:
                 raise UserError(f"{where}: entry {k} has no {key!r}")
-        if not _is_id(det["image_id"]) or det["image_id"] not in sizes:
+        if not is_int(det["image_id"]) or det["image_id"] not in sizes:
             raise UserError(f"{where}: entry {k} has image_id {det['image_id']!r}, which is not "
                             f"an image of the ground truth ({len(sizes)} images); predict on "
                             "the same --data and --split")
-        if not _is_id(det["category_id"]) or det["category_id"] not in cat_ids:
+        if not is_int(det["category_id"]) or det["category_id"] not in cat_ids:
             raise UserError(f"{where}: entry {k} has category_id {det['category_id']!r}; the "
                             f"ground truth's categories are {sorted(cat_ids)} (use the "
                             "dataset's ids, not 0-based indices)")
