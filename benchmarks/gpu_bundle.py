@@ -44,6 +44,8 @@ from pathlib import Path
 import tomllib
 from packaging.requirements import Requirement
 
+from clutterkit.errors import UserError
+
 REPO = Path(__file__).resolve().parents[1]
 MACHINE_LIST = REPO / "benchmarks" / "gpu_machine.txt"
 LIMIT_MIB = 60.0
@@ -184,8 +186,29 @@ def working_tree_mib() -> float:
                if p and (REPO / p).is_file()) / 2**20
 
 
+BUNDLE_KIND, BUNDLE_OWNED = "gpu-bundle", ("data", "wheels", "bundle.json")
+"""The outdir kind of a bundle folder and what it owns there (:mod:`clutterkit.outdir`)."""
+DRY_RUN_KIND, DRY_RUN_OWNED = "gpu-dry-run", ("venv", "wheels", "work")
+"""The outdir kind of a dry run's folder and what it owns there."""
+
+
 def build(out: Path, counts: dict[str, int], *, fresh: bool) -> dict:
-    """Make the bundle in ``out`` (module docstring); returns what ``bundle.json`` holds."""
+    """Make the bundle in ``out`` (module docstring); returns what ``bundle.json`` holds.
+    ``out`` is claimed through :mod:`clutterkit.outdir` (kind ``gpu-bundle``): a bundle made
+    before is continued (datasets of the same size kept, stale wheels dropped), any other
+    non-empty folder is refused, so nothing this script did not write is touched."""
+    from clutterkit.outdir import claim_dir, written_kind
+
+    claim = claim_dir(out, BUNDLE_KIND, owned=BUNDLE_OWNED,
+                      resume=written_kind(out) == BUNDLE_KIND)
+    try:
+        return _fill_bundle(out, counts, fresh=fresh)
+    finally:
+        claim.release()
+
+
+def _fill_bundle(out: Path, counts: dict[str, int], *, fresh: bool) -> dict:
+    """The datasets, wheels and ``bundle.json`` of :func:`build`, in a claimed ``out``."""
     make_datasets(out / "data", counts, fresh=fresh)
     wanted = carried_distributions()
     wheels = download_wheels(wanted, out / "wheels")
@@ -267,15 +290,24 @@ def machine_venv(dest: Path, also: set[str] = frozenset()) -> Path:
 
 def dry_run(bundle: Path, work: Path, steps: int) -> int:
     """``benchmarks/gpu_check.sh --device cpu --steps N`` from ``bundle`` alone, in a fresh
-    :func:`machine_venv` under ``work`` (replaced). The wheels are the bundle's when this
+    :func:`machine_venv` under ``work`` (an earlier dry run's is replaced; a folder this did
+    not write is refused). The wheels are the bundle's when this
     Python is the machine's (3.12), else the same distributions and versions fetched for this
     Python's tag into ``work/wheels``. Returns the script's exit status."""
-    import shutil
+    from clutterkit.outdir import claim_dir
 
     if not (bundle / "bundle.json").is_file():
         raise SystemExit(f"error: {bundle} holds no bundle: run benchmarks/gpu_bundle.sh first")
-    if work.exists():
-        shutil.rmtree(work)
+    # an earlier dry run's venv, wheels and runs are replaced; any other folder is refused
+    claim = claim_dir(work, DRY_RUN_KIND, owned=DRY_RUN_OWNED, overwrite=True, flag="--work")
+    try:
+        return _dry_run_in(bundle, work, steps)
+    finally:
+        claim.release()
+
+
+def _dry_run_in(bundle: Path, work: Path, steps: int) -> int:
+    """:func:`dry_run` in a claimed ``work`` folder."""
     python = machine_venv(work / "venv")
     here = f"{sys.version_info.major}.{sys.version_info.minor}"
     wheels = bundle / "wheels"
@@ -311,6 +343,14 @@ def main(argv: list[str] | None = None) -> None:
                      help="venv, wheels and runs of the dry run (replaced; default .gpu-dry)")
     dry.add_argument("--steps", type=int, default=2, help="training steps per model")
     args = parser.parse_args(argv)
+    try:
+        _run(parser, args)
+    except UserError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     if args.command == "venv":
         print(machine_venv(args.dest, set(args.also)))
         return

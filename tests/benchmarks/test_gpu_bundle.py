@@ -79,3 +79,22 @@ def test_dry_run_without_a_bundle_says_so(gpu_bundle, tmp_path):
     with pytest.raises(SystemExit, match="holds no bundle"):
         gpu_bundle.dry_run(tmp_path / "none", tmp_path / "work", 2)
     assert not (tmp_path / "work").exists()
+
+
+def test_folders_it_did_not_write_are_refused_and_kept(gpu_bundle, tmp_path, capsys):
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    (foreign / "wheels").mkdir()
+    (foreign / "wheels" / "other-1.0-py3-none-any.whl").write_text("")
+    with pytest.raises(SystemExit) as stop:
+        gpu_bundle.main(["build", "--out", str(foreign)])
+    assert stop.value.code == 2 and "not empty" in capsys.readouterr().err
+    bundle = tmp_path / "bundle"
+    bundle.mkdir()
+    (bundle / "bundle.json").write_text("{}")
+    with pytest.raises(SystemExit) as stop:
+        gpu_bundle.main(["dry-run", "--bundle", str(bundle), "--work", str(foreign)])
+    assert stop.value.code == 2 and "--work" in capsys.readouterr().err
+    assert (foreign / "notes.txt").read_text() == "keep me"
+    assert (foreign / "wheels" / "other-1.0-py3-none-any.whl").exists()
