@@ -26,6 +26,12 @@ from typer.core import TyperGroup  # noqa: E402
 
 from clutterkit import __version__  # noqa: E402
 from clutterkit.errors import DEBUG_KEY, click_exceptions, print_error  # noqa: E402
+from clutterkit.evaluate.cli import register as register_evaluate
+from clutterkit.experiment.cli import register as register_experiment
+from clutterkit.grasp.cli import register as register_grasp
+from clutterkit.sim.cli import register as register_sim
+from clutterkit.synth.cli import register as register_synth
+from clutterkit.train.cli import register as register_train
 
 
 def _usage_error_exit(err: click_exceptions.ClickException) -> typer.Exit:
@@ -94,13 +100,6 @@ def _plain_help(typer_app: typer.Typer) -> None:
 
 
 def _register_all() -> None:
-    from clutterkit.evaluate.cli import register as register_evaluate
-    from clutterkit.experiment.cli import register as register_experiment
-    from clutterkit.grasp.cli import register as register_grasp
-    from clutterkit.sim.cli import register as register_sim
-    from clutterkit.synth.cli import register as register_synth
-    from clutterkit.train.cli import register as register_train
-
     for register in (register_synth, register_train, register_evaluate, register_grasp,
                      register_experiment, register_sim):
         register(app)

@@ -454,7 +454,7 @@ class Dataset:
 
     def coco(self, split: str):
         """A ``pycocotools.coco.COCO`` of the split's instances (quietly built)."""
-        from pycocotools.coco import COCO
+        from pycocotools.coco import COCO  # start-up: defers pycocotools
 
         data = self.load(split)
         coco = COCO()

@@ -14,6 +14,7 @@ environment variable. ``click_exceptions`` is the click exception module typer r
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import functools
 import os
 import sys
@@ -102,8 +103,6 @@ def handle_user_errors(func: F) -> F:
 
 
 def _flush_c_streams() -> None:
-    import ctypes
-
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None).fflush(None)
 

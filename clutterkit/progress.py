@@ -29,7 +29,7 @@ class ProgressBar:
 
     def __enter__(self) -> ProgressBar:
         if self.enabled:
-            from rich.console import Console
+            from rich.console import Console  # start-up: defers rich
 
             console = Console(stderr=True)
             self.enabled = console.is_terminal
@@ -38,7 +38,7 @@ class ProgressBar:
 
     def _start(self) -> bool:
         if self._progress is None and self.enabled:
-            from rich.progress import (
+            from rich.progress import (  # start-up: defers rich
                 BarColumn,
                 MofNCompleteColumn,
                 Progress,

@@ -326,7 +326,7 @@ def _check_occluded_by(where: str, anns: list[dict], problems: list[str]) -> Non
 
 
 def _pycocotools_loads(data: dict, path: Path, problems: list[str]) -> None:
-    from pycocotools.coco import COCO
+    from pycocotools.coco import COCO  # start-up: defers pycocotools
 
     coco = COCO()
     coco.dataset = data

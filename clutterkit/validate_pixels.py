@@ -4,13 +4,16 @@ processes."""
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import zlib
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import cv2
 import numpy as np
+from pycocotools import mask as mask_utils
 
 from clutterkit.dataset import rgb_to_ids
 from clutterkit.masks import rle_areas_and_boxes, rle_bytes, rle_problems
@@ -27,9 +30,6 @@ def run_pixel_checks(jobs: list[tuple], workers: int, progress: Progress | None)
     problems: list[str] = []
     total = len(jobs)
     if workers > 1 and total > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
         context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
         with ProcessPoolExecutor(workers, mp_context=context) as pool:
             chunk = max(1, total // (4 * workers))
@@ -53,8 +53,6 @@ def _check_job(args: tuple) -> list[str]:
 def _check_image(root: Path, split: str, image: dict, anns: list[dict], pan: dict | None,
                  panoptic_pixels: bool, decode_images: bool) -> list[str]:
     """Pixel checks of one image: RLEs (parsed before pycocotools), overlap, amodal, PNGs."""
-    from pycocotools import mask as mask_utils
-
     where = f"{split} image {image['id']}"
     problems = []
     size = (image["height"], image["width"])

@@ -33,7 +33,7 @@ from typer.core import TyperGroup
 
 from clutterkit import options
 from clutterkit.errors import UserError, handle_user_errors
-from clutterkit.outdir import claim_file
+from clutterkit.outdir import atomic_write_bytes, claim_file
 from clutterkit.progress import ProgressBar
 
 
@@ -76,8 +76,8 @@ def predictions_command(
 ) -> None:
     """All metrics that apply: AP tables, mask quality, a predictions panel, grab lines, PQ,
     grasps, OoS."""
-    from clutterkit.config import load_config
-    from clutterkit.evaluate.report import (
+    from clutterkit.config import load_config  # start-up: defers yaml
+    from clutterkit.evaluate.report import (  # start-up: defers numpy, cv2, pycocotools
         STAGES,
         EvaluateConfig,
         check_inputs,
@@ -91,7 +91,7 @@ def predictions_command(
             return evaluate_predictions(pred_dir, data, split, cfg, run_dir=run, grasps=grasps,
                                         progress=lambda stage: bar.advance())
 
-    from clutterkit.evaluate.render import report_into
+    from clutterkit.evaluate.render import report_into  # start-up: defers numpy
 
     inputs = [p for p in (pred_dir, data, run, grasps) if p is not None]
     report = report_into(out, inputs, overwrite, make_report)
@@ -115,8 +115,9 @@ def compare_command(
     overwrite: bool = options.OVERWRITE,
 ) -> None:
     """Several evaluations side by side, in the seeds' table layouts."""
+    # start-up: defers numpy, cv2, pycocotools
     from clutterkit.evaluate.compare import compare_evaluations
-    from clutterkit.evaluate.render import report_into
+    from clutterkit.evaluate.render import report_into  # start-up: defers numpy
 
     labels = [n.strip() for n in names.split(",")] if names else None
     report_into(out, list(dirs), overwrite, lambda: compare_evaluations(dirs, labels))
@@ -132,7 +133,9 @@ def run_command(
     overwrite: bool = options.OVERWRITE,
 ) -> None:
     """Training curves (val mask AP and losses against iteration, seed 000 Fig. 7a)."""
-    from clutterkit.evaluate.render import report_into
+    from clutterkit.evaluate.render import report_into  # start-up: defers numpy
+
+    # start-up: defers numpy, cv2, pycocotools
     from clutterkit.evaluate.training import training_report
 
     report = report_into(out, [run_dir], overwrite, lambda: training_report(run_dir))
@@ -157,11 +160,13 @@ def show_command(
                                    "file (never one inside a dataset or another output)."),
 ) -> None:
     """Predicted masks and scores beside the GT for a few images (a PNG)."""
+    # start-up: defers numpy, cv2, pycocotools
     from clutterkit.evaluate.panel import draw_panel, image_mean_iou, pick_images
+
+    # start-up: defers numpy, cv2, pycocotools
     from clutterkit.evaluate.quality import QualityConfig, match_predictions
-    from clutterkit.evaluate.report import check_inputs
-    from clutterkit.outdir import atomic_write_bytes
-    from clutterkit.results import read_results
+    from clutterkit.evaluate.report import check_inputs  # start-up: defers numpy, cv2, pycocotools
+    from clutterkit.results import read_results  # start-up: defers numpy, cv2, pycocotools
 
     dataset = check_inputs(pred_dir, data, split)
     gt = dataset.load(split)

@@ -62,7 +62,7 @@ def as_coco(gt: Any):
     A dict is deep-copied (the caller's dict is left as it was; COCOeval writes ``ignore``
     into GT entries); ``info`` and ``licenses`` are added when missing.
     """
-    from pycocotools.coco import COCO
+    from pycocotools.coco import COCO  # start-up: defers pycocotools
 
     if isinstance(gt, COCO):
         gt.dataset.setdefault("info", {})
@@ -117,7 +117,7 @@ def mean_valid(values: np.ndarray) -> float | None:
 
 
 def _empty_detections(coco_gt):
-    from pycocotools.coco import COCO
+    from pycocotools.coco import COCO  # start-up: defers pycocotools
 
     coco = COCO()
     coco.dataset = {"images": coco_gt.dataset["images"], "annotations": [],
@@ -157,7 +157,7 @@ def coco_eval(gt: Any, results: list[dict], iou_type: IouType = "segm", *,
     """
     if iou_type not in ("segm", "bbox"):
         raise UserError(f"iou_type {iou_type!r}: expected 'segm' or 'bbox'")
-    from pycocotools.cocoeval import COCOeval
+    from pycocotools.cocoeval import COCOeval  # start-up: defers pycocotools
 
     coco_gt = as_coco(gt)
     check_results(results, coco_gt.dataset)

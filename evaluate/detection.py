@@ -17,9 +17,9 @@ def detection_score(gt: dict, results: list[dict], confidence: float,
     ``{"instances", "correct", "wrong", "empty", "performance", "confidence"}``
     (performance = correct / instances, None without instances).
     """
-    from pycocotools import mask as mask_utils
+    from pycocotools import mask as mask_utils  # start-up: defers pycocotools
 
-    from clutterkit.masks import rle_bytes
+    from clutterkit.masks import rle_bytes  # start-up: defers numpy, cv2, pycocotools
 
     by_image: dict[int, list[dict]] = {}
     for res in results:

@@ -16,8 +16,9 @@ from clutterkit.evaluate.coco import IOU_THRESHOLDS
 
 def new_figure(width: float = 6.4, height: float = 4.0):
     """A matplotlib Figure of ``width`` × ``height`` inches on an Agg canvas (no display)."""
+    # start-up: defers numpy, matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure as MplFigure
+    from matplotlib.figure import Figure as MplFigure  # start-up: defers numpy, matplotlib
 
     fig = MplFigure(figsize=(width, height))
     FigureCanvasAgg(fig)

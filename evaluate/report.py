@@ -25,6 +25,7 @@ from clutterkit.config import to_dict
 from clutterkit.dataset import Dataset, read_json, utc_now
 from clutterkit.errors import UserError
 from clutterkit.evaluate.grablines import GrabLineConfig, grab_line_accuracy
+from clutterkit.evaluate.grasps import ground_truth_rects, rectangle_metric_grid
 from clutterkit.evaluate.occlusion import occlusion_statistics
 from clutterkit.evaluate.panel import draw_panel, image_mean_iou, pick_images
 from clutterkit.evaluate.panoptic import panoptic_quality
@@ -207,8 +208,6 @@ def _instance_metrics(dataset, gt: dict, pred_dir: Path, timing: dict | None,
 def _grasp_grid(records: list[dict], gt: dict, grasps: Path) -> dict:
     """The rectangle metric grid of grasp ``records`` on ``gt``'s rectangles, with the CIP
     timing beside the grasps file (``grasps``: the file or its folder)."""
-    from clutterkit.evaluate.grasps import ground_truth_rects, rectangle_metric_grid
-
     grid = rectangle_metric_grid(records, ground_truth_rects(gt))
     grid["applicable"] = True
     grid["timing"] = load_timing((grasps if grasps.is_dir() else grasps.parent) / "timing.json")

@@ -21,8 +21,8 @@ experiment_app = typer.Typer(no_args_is_help=True, help="Re-run a source work's 
 @handle_user_errors
 def list_command() -> None:
     """The built-in experiments (configs/experiments/*.yaml) and their claims."""
-    from clutterkit.experiment.recipe import builtin_names, load_recipe
-    from clutterkit.experiment.runner import describe
+    from clutterkit.experiment.recipe import builtin_names, load_recipe  # start-up: defers yaml
+    from clutterkit.experiment.runner import describe  # start-up: defers numpy, cv2, pycocotools
 
     for name in builtin_names():
         recipe, _ = load_recipe(name)
@@ -51,6 +51,7 @@ def run_command(
     quiet: bool = QUIET,
 ) -> None:
     """Run every stage (reusing finished ones), then write results.json and the report."""
+    # start-up: defers numpy, cv2, pycocotools
     from clutterkit.experiment.runner import run_experiment
 
     results = run_experiment(name, out, scale=scale, sets=sets, resume=resume,

@@ -26,6 +26,7 @@ and how many arguments each takes (:mod:`clutterkit.experiment.metrics` computes
 from __future__ import annotations
 
 import copy
+import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -72,8 +73,6 @@ def parse_metric(expr: str, where: str) -> tuple[str, list[str], float]:
             raise UserError(f"{where}: metric {expr!r}: factor {raw!r} is not a number") from None
     name, *args = [p.strip() for p in text.split(":")]
     if name not in METRIC_ARGS:
-        import difflib
-
         close = difflib.get_close_matches(name, list(METRIC_ARGS), n=1)
         hint = f"; did you mean {close[0]}?" if close else ""
         raise UserError(f"{where}: unknown metric {name!r}{hint} (valid: "

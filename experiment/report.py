@@ -14,6 +14,7 @@ from pathlib import Path
 
 from clutterkit import __version__
 from clutterkit.dataset import read_json, read_manifest, utc_now
+from clutterkit.evaluate.compare import compare_evaluations
 from clutterkit.evaluate.records import read_evaluation
 from clutterkit.evaluate.render import Report, Section, Table, write_report
 from clutterkit.experiment.claims import judge_claim, seed_table_rows
@@ -126,8 +127,6 @@ def _grasp_section(ctx: Context, targets: dict[str, Target]) -> Section | None:
 
 def write_results_and_report(ctx: Context, records: dict) -> dict:
     """Judge the claims, write ``X/results.json`` and the report; return the results."""
-    from clutterkit.evaluate.compare import compare_evaluations
-
     recipe = ctx.recipe
     targets = load_targets(ctx)
     claims = [judge_claim(c, targets) for c in recipe.claims]

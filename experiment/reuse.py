@@ -37,6 +37,8 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+import yaml
+
 from clutterkit.config import build, to_dict
 from clutterkit.dataset import read_json, read_manifest
 from clutterkit.errors import UserError
@@ -49,6 +51,8 @@ from clutterkit.experiment.stages import (
     plan_stages,
     train_config,
 )
+from clutterkit.grasp.cip_config import CIPConfig
+from clutterkit.synth.cli import GENERATORS
 
 
 def used_stage_ids(recipe: Recipe) -> list[str]:
@@ -67,8 +71,6 @@ def _plain(value):
 
 
 def _read_yaml(path: Path) -> dict:
-    import yaml
-
     try:
         return yaml.safe_load(path.read_text(encoding="utf-8")) or {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
@@ -106,8 +108,6 @@ def stage_spec(ctx: Context, stage_id: str, *, recorded: bool = False,
         spec = {"scale": ctx.scale, "generator": d.generator, "seed": d.seed, "num": size.num,
                 "overrides": [*d.overrides, *size.overrides]}
         if recorded:
-            from clutterkit.synth.cli import GENERATORS
-
             manifest = read_manifest(ctx.data_dir(name))
             defaults = to_dict(GENERATORS[d.generator](None, []).config)
             spec.update(generator=manifest["generator"], seed=manifest["seed"],
@@ -120,7 +120,7 @@ def stage_spec(ctx: Context, stage_id: str, *, recorded: bool = False,
         if kind == "runs":
             size = getattr(arm, ctx.scale)
             if recorded:
-                from clutterkit.train.engine import train_config_class
+                from clutterkit.train.engine import train_config_class  # start-up: defers torch
 
                 config = _with_defaults(_read_yaml(ctx.run_dir(name) / "config.yaml"),
                                         _plain(to_dict(train_config_class(arm.model)())))
@@ -142,8 +142,6 @@ def stage_spec(ctx: Context, stage_id: str, *, recorded: bool = False,
     elif kind == "grasps":
         g = next(x for x in recipe.grasps if x.name == name)
         if recorded:
-            from clutterkit.grasp.cip_config import CIPConfig
-
             config = _with_defaults(_read_yaml(ctx.grasps_dir(name) / "config.yaml"),
                                     _plain(to_dict(CIPConfig())))
         else:

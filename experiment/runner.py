@@ -29,6 +29,7 @@ from clutterkit.config import to_dict
 from clutterkit.dataset import read_json, utc_now
 from clutterkit.errors import UserError
 from clutterkit.experiment.recipe import SCALES, Recipe, load_recipe
+from clutterkit.experiment.reuse import plan_reuse
 from clutterkit.experiment.stages import (
     SCORES_DIR,
     STAGES_DIR,
@@ -126,8 +127,6 @@ def run_experiment(name_or_file: str, out: Path, *, scale: str = "smoke",
     reuse = _reuse_folder(out, previous, reuse)
     ctx = Context(recipe, recipe_file, out, scale, device=recipe.device, quiet=quiet)
     if reuse is not None:
-        from clutterkit.experiment.reuse import plan_reuse
-
         try:
             ctx.sources = plan_reuse(ctx, Path(reuse), echo)
         except UserError as err:
@@ -150,7 +149,7 @@ def run_experiment(name_or_file: str, out: Path, *, scale: str = "smoke",
         for k, stage in enumerate(stages, 1):
             echo(f"[{k}/{len(stages)}] {stage.label}")
             records[stage.id] = run_stage(ctx, stage, lambda line: echo(line))
-        from clutterkit.experiment.report import write_results_and_report
+        from clutterkit.experiment.report import write_results_and_report  # start-up: defers jinja2
 
         results = write_results_and_report(ctx, records)
     finally:

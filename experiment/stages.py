@@ -32,8 +32,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from clutterkit.config import build, load_config, to_dict
+from clutterkit.errors import UserError
 from clutterkit.experiment.recipe import ArmSpec, DatasetSpec, GraspSpec, Recipe, resolve_file
+from clutterkit.grasp.cip_config import CIPConfig
 from clutterkit.outdir import atomic_write_json
+from clutterkit.synth.cli import GENERATORS
 
 STAGES_DIR = ".stages"
 SCORES_DIR = "scores"
@@ -103,16 +107,19 @@ def done_file(ctx: Context, stage_id: str) -> Path:
 def make_generator(ctx: Context, spec: DatasetSpec):
     """The generator of dataset ``spec`` at the context's scale (its config file ← its
     overrides ← the scale's)."""
-    from clutterkit.synth.cli import GENERATORS
-
     return GENERATORS[spec.generator](resolve_file(spec.config, ctx.recipe_file),
                                       [*spec.overrides, *getattr(spec, ctx.scale).overrides])
 
 
 def _dataset_stage(spec: DatasetSpec) -> Stage:
     def run(ctx: Context) -> dict:
+        # start-up: defers numpy, cv2, pycocotools
         from clutterkit.dataset import MANIFEST, read_manifest
+
+        # start-up: defers numpy, cv2, pycocotools
         from clutterkit.synth.runner import RUN_STATE, RunOptions
+
+        # start-up: defers numpy, cv2, pycocotools
         from clutterkit.synth.runner import run as run_generator
 
         scale = getattr(spec, ctx.scale)
@@ -138,7 +145,7 @@ def train_config(ctx: Context, arm: ArmSpec):
     the arm's ← overrides ← scale overrides ← the scale's ``weights`` / ``backbone_weights``
     (both null when the recipe's ``pretrained`` is false) ← steps, input, device; an arm
     that starts from another's last checkpoint, ``weights_from``, loads that after all)."""
-    from clutterkit.config import build, load_config, to_dict
+    # start-up: defers numpy, torch, cv2, pycocotools
     from clutterkit.train.engine import train_config_class
 
     scale = getattr(arm, ctx.scale)
@@ -160,6 +167,7 @@ def train_config(ctx: Context, arm: ArmSpec):
 
 def _train_stage(arm: ArmSpec) -> Stage:
     def run(ctx: Context) -> dict:
+        # start-up: defers numpy, torch, cv2, pycocotools
         from clutterkit.train.engine import run_training
 
         out = ctx.run_dir(arm.name)
@@ -176,6 +184,7 @@ def _train_stage(arm: ArmSpec) -> Stage:
 
 def _predict_stage(arm: ArmSpec) -> Stage:
     def run(ctx: Context) -> dict:
+        # start-up: defers numpy, torch, cv2, pycocotools
         from clutterkit.train.predict import predict_run
 
         out = ctx.pred_dir(arm.name)
@@ -190,11 +199,13 @@ def _predict_stage(arm: ArmSpec) -> Stage:
 
 def _evaluate_stage(arm: ArmSpec) -> Stage:
     def run(ctx: Context) -> dict:
-        from clutterkit.dataset import Dataset
-        from clutterkit.evaluate.detection import detection_score
-        from clutterkit.evaluate.render import report_into
+        from clutterkit.dataset import Dataset  # start-up: defers numpy, cv2, pycocotools
+        from clutterkit.evaluate.detection import detection_score  # start-up: defers numpy
+        from clutterkit.evaluate.render import report_into  # start-up: defers numpy
+
+        # start-up: defers numpy, cv2, pycocotools
         from clutterkit.evaluate.report import EvaluateConfig, evaluate_predictions
-        from clutterkit.results import read_results
+        from clutterkit.results import read_results  # start-up: defers numpy, cv2, pycocotools
 
         out, pred = ctx.eval_dir(arm.name), ctx.pred_dir(arm.name)
         data = ctx.data_dir(arm.test or arm.data)
@@ -213,16 +224,14 @@ def _evaluate_stage(arm: ArmSpec) -> Stage:
 def cip_config(ctx: Context, spec: GraspSpec):
     """The resolved CIPConfig of grasps entry ``spec`` at the context's scale (defaults ←
     the entry's overrides ← the scale's)."""
-    from clutterkit.config import load_config
-    from clutterkit.grasp.cip_config import CIPConfig
-
     return load_config(CIPConfig, None, [*spec.overrides, *getattr(spec, ctx.scale).overrides])
 
 
 def _grasps_stage(spec: GraspSpec) -> Stage:
     def run(ctx: Context) -> dict:
+        # start-up: defers numpy, cv2
         from clutterkit.evaluate.grasps import ground_truth_rects, rectangle_metric_grid
-        from clutterkit.grasp.plants import grasp_plants
+        from clutterkit.grasp.plants import grasp_plants  # start-up: defers numpy, cv2, pycocotools
 
         out = ctx.grasps_dir(spec.name)
         pred = None if spec.masks == "gt" else ctx.pred_dir(spec.masks)
@@ -256,8 +265,10 @@ def fetch_pretrained(ctx: Context, *, resume: bool = False) -> list[str]:
     any stage runs.
     Returns the cache files; UserError in one line naming every file that cannot be fetched,
     the cache folder, and ``--set pretrained=false``."""
-    from clutterkit.errors import UserError
+    # start-up: defers numpy, torch, torchvision, cv2, pycocotools
     from clutterkit.train.models import pretrained_weights
+
+    # start-up: defers numpy, torch, torchvision, cv2, pycocotools
     from clutterkit.train.models.backbone import fetch_weights, weights_cache_file
 
     files, missing = [], {}
@@ -284,8 +295,7 @@ def run_stage(ctx: Context, stage: Stage, echo: Callable[[str], None]) -> dict:
 
     Returns the stage's record (``{"id", "seconds", "reused", ...}``).
     """
-    from clutterkit.dataset import read_json
-    from clutterkit.errors import UserError
+    from clutterkit.dataset import read_json  # start-up: defers numpy, cv2, pycocotools
 
     marker = done_file(ctx, stage.id)
     if stage.id in ctx.sources:  # read from another experiment folder: never run, never write

@@ -18,6 +18,7 @@ import typer
 
 from clutterkit import options
 from clutterkit.errors import handle_user_errors
+from clutterkit.grasp.cip_config import CIPConfig
 
 # the library (numpy, yaml, the mask helpers) is imported in the command: the root CLI imports
 # this module to list its commands, and `clutterkit --help` should not pay for it.
@@ -42,9 +43,8 @@ def plants_command(
     quiet: bool = options.QUIET,
 ) -> None:
     """Detect stem grasps of Target and Singularized cuttings (CIP, seed 002 §3.4)."""
-    from clutterkit.config import load_config
-    from clutterkit.grasp.cip_config import CIPConfig
-    from clutterkit.grasp.plants import grasp_plants
+    from clutterkit.config import load_config  # start-up: defers yaml
+    from clutterkit.grasp.plants import grasp_plants  # start-up: defers numpy, cv2, pycocotools
 
     cip_config = load_config(CIPConfig, config, list(set_))
     done = grasp_plants(data, out, split=split, pred=pred, cip_config=cip_config,

@@ -111,8 +111,6 @@ def _match(preds: list[tuple[int, dict]], anns: list[dict], min_iou: float
 
     Returns prediction index → ``(annotation id, IoU)`` for the matched ones.
     """
-
-
     if not preds or not anns:
         return {}
 
@@ -192,8 +190,6 @@ def grasp_plants(data: Path, out: Path, *, split: str = "test", pred: Path | Non
     :class:`~clutterkit.grasp.cip_config.CIPConfig`. Every input is read and checked before
     ``out`` is claimed; the claim is released whatever happens. Returns ``{"records",
     "timing", "instances"}`` (the grasps.json entries, timing.json, the split's GT dict)."""
-
-
     inputs = [Path(data)] + ([Path(pred)] if pred is not None else [])
     check_dir(out, KIND, owned=OWNED, overwrite=overwrite, inputs=inputs, legacy="grasps.json")
     instances = Dataset(data).load(split)

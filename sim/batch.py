@@ -16,8 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clutterkit.sim.trial import TrialConfig, TrialResult, run_trial
+from clutterkit.sim.detector import load_detector
+from clutterkit.sim.trial import TrialConfig, TrialResult, load_grasper, run_trial
 from clutterkit.synth.grasp_world import ALL_NAMES, SCENARIOS, TARGETS, GraspWorld, make_renderer
+from clutterkit.synth.physics import ShapeCache
+from clutterkit.synth.ycb_meshes import load_models
 
 
 @dataclass(frozen=True)
@@ -47,19 +50,14 @@ def init_worker(config: TrialConfig, objects_root: str | None, threads: int = 0)
     """Load this process's object models, shape cache, renderer and networks (once per
     worker); ``threads`` > 0 caps torch's CPU threads (a share of the cores per worker)."""
     if threads > 0 and (config.grasper != "gt" or config.detector != "gt"):
-        import torch
+        import torch  # start-up: defers torch
 
         torch.set_num_threads(threads)
-    from clutterkit.synth.physics import ShapeCache
-    from clutterkit.synth.ycb_meshes import load_models
 
     if config.grasper != "gt":  # torch first: importing it after EGL starts crashes
-        from clutterkit.sim.trial import load_grasper
 
         load_grasper(config.grasper)
     if config.detector != "gt":
-        from clutterkit.sim.detector import load_detector
-
         load_detector(config.detector)
     _WORKER["config"] = config
     if "models" not in _WORKER or _WORKER.get("root", "") != objects_root:

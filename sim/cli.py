@@ -19,6 +19,7 @@ GR-ConvNet run folder (``clutterkit train grconvnet``).
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -26,6 +27,7 @@ import typer
 
 from clutterkit import options
 from clutterkit.errors import UserError, handle_user_errors
+from clutterkit.outdir import atomic_write_text, claim_dir
 
 KIND = "sim"
 """The outdir kind of a ``sim grasp`` folder."""
@@ -66,7 +68,7 @@ def grasp_command(
     scenarios = list(dict.fromkeys(scenario))
     checkpoint = None if detector in MODES else _check_detector(Path(detector), scenarios)
     if grasper not in MODES:
-        from clutterkit.train.grconv import is_grasp_run
+        from clutterkit.train.grconv import is_grasp_run  # start-up: defers numpy, cv2
 
         if not is_grasp_run(grasper):
             raise UserError(f"--grasper {grasper}: neither gt nor a GR-ConvNet run folder "
@@ -81,12 +83,15 @@ def run_grasp(out: Path, scenarios: list[str], trials: int, detector: str, grasp
               quiet: bool, threshold: float = 0.8, checkpoint: dict | None = None) -> dict:
     """Run the trials, write ``out`` (module doc) and return the metrics dict;
     ``checkpoint``: the detector run's checkpoint ``{"path", "step"}`` (recorded)."""
-    import json
+    from clutterkit.evaluate.render import write_report  # start-up: defers numpy
 
-    from clutterkit.evaluate.render import write_report
-    from clutterkit.outdir import atomic_write_text, claim_dir
+    # start-up: defers numpy, cv2, pyrender, pybullet, trimesh, scipy
     from clutterkit.sim.batch import plan, run_all
+
+    # start-up: defers numpy, cv2, pycocotools, pyrender, pybullet, trimesh, scipy
     from clutterkit.sim.report import build_report, summarise
+
+    # start-up: defers numpy, cv2, pyrender, pybullet, trimesh, scipy
     from clutterkit.sim.trial import TrialConfig
 
     claim = claim_dir(out, KIND, owned=OWNED, overwrite=overwrite)
@@ -131,7 +136,9 @@ def _check_detector(run: Path, scenarios: list[str]) -> dict:
     """One-line UserError unless ``run`` is a training run whose categories cover the sim's
     objects and the scenarios' targets (before anything is written or simulated); returns
     its checkpoint's ``{"path", "step"}``."""
-    from clutterkit.sim.detector import check_categories, read_run
+    from clutterkit.sim.detector import check_categories, read_run  # start-up: defers numpy
+
+    # start-up: defers numpy, cv2, pyrender, pybullet, trimesh, scipy
     from clutterkit.synth.grasp_world import TARGETS
 
     path, ckpt = read_run(run)
@@ -140,6 +147,7 @@ def _check_detector(run: Path, scenarios: list[str]) -> dict:
 
 
 def _check_scenarios(scenarios: list[str]) -> None:
+    # start-up: defers numpy, cv2, pyrender, pybullet, trimesh, scipy
     from clutterkit.synth.grasp_world import SCENARIOS
 
     for s in scenarios:
@@ -149,7 +157,10 @@ def _check_scenarios(scenarios: list[str]) -> None:
 
 def _check_objects(objects: Path | None) -> None:
     if objects is not None:
+        # start-up: defers numpy, pybullet, trimesh, scipy
         from clutterkit.synth.ycb_meshes import describe_models
+
+        # start-up: defers numpy, pybullet, trimesh, scipy
         from clutterkit.synth.ycb_objects import OBJECTS
 
         describe_models([o.name for o in OBJECTS], objects)  # one-line error when incomplete

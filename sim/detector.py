@@ -49,6 +49,7 @@ class Detection:
 
 def category_names(categories: Sequence[dict]) -> dict[int, str | None]:
     """Run category id → sim object name (module doc), None where no object matches."""
+    # start-up: defers numpy, pybullet, trimesh, scipy
     from clutterkit.synth.ycb_objects import OBJECTS
 
     by_key = {}
@@ -61,7 +62,9 @@ def category_names(categories: Sequence[dict]) -> dict[int, str | None]:
 def read_run(run: str | Path) -> tuple[Path, dict]:
     """The checkpoint path and the verified checkpoint dict of run folder ``run``
     (UserError naming the problem when it is not a readable run)."""
-    from clutterkit.train.checkpoint import load_checkpoint
+    from clutterkit.train.checkpoint import load_checkpoint  # start-up: defers torch
+
+    # start-up: defers numpy, torch, cv2, pycocotools
     from clutterkit.train.predict import resolve_checkpoint
 
     run = Path(run)
@@ -93,6 +96,7 @@ def check_categories(run: str | Path, ckpt: dict, targets: Sequence[str]) -> dic
     if missing:
         raise UserError(f"--detector {run}: no category for the target(s) {', '.join(missing)};"
                         " use a run trained on every YCB object the scenarios target")
+    # start-up: defers numpy, torch, cv2, pycocotools
     from clutterkit.train.data import checkpoint_input_spec
 
     kind = checkpoint_input_spec(meta).kind
@@ -106,7 +110,10 @@ class RunDetector:
     """The model of a training run folder (module doc), on the CPU, batch 1."""
 
     def __init__(self, run: str | Path):
+        # start-up: defers numpy, torch, cv2, pycocotools
         from clutterkit.train.data import checkpoint_input_spec
+
+        # start-up: defers numpy, torch, cv2, pycocotools
         from clutterkit.train.predict import model_from_checkpoint
 
         self.run = Path(run)
@@ -125,6 +132,7 @@ class RunDetector:
     def model_input(self, color: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """The model's input float32 (S, S, C) in [0, 1] of a camera frame: ``color`` (H, W, 3)
         uint8 RGB and ``depth`` (H, W) float32 metres (0 = no reading)."""
+        # start-up: defers numpy, torch, cv2, pycocotools
         from clutterkit.train.data import frame_input, resize_input
 
         return resize_input(frame_input(self.kind, color, depth), self.input_size)
@@ -132,9 +140,12 @@ class RunDetector:
     def __call__(self, color: np.ndarray, depth: np.ndarray) -> list[Detection]:
         """Detections in the camera frame (``color`` (H, W, 3) uint8, ``depth`` (H, W) metres),
         highest score first, every score the model keeps (its own ``box_score_thresh``)."""
-        import torch
+        import torch  # start-up: defers torch
 
+        # start-up: defers numpy, torch, cv2, pycocotools
         from clutterkit.train.data import to_tensor
+
+        # start-up: defers numpy, torch, cv2, pycocotools
         from clutterkit.train.predict import to_numpy_detections
 
         array = self.model_input(color, depth)

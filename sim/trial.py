@@ -49,7 +49,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from clutterkit.grasp.rects import GraspCandidate
+from clutterkit.grasp.rects import GraspCandidate, rect_grasp
+from clutterkit.sim import detector
 from clutterkit.synth.grasp_labels import (
     LabelConfig,
     execute_grasp,
@@ -59,6 +60,7 @@ from clutterkit.synth.grasp_labels import (
 )
 from clutterkit.synth.grasp_world import GraspWorld, WorldConfig
 from clutterkit.synth.gripper import Gripper, GripperConfig
+from clutterkit.train.grconv import GRConvGrasper
 
 FAILURES = (
     "Target in NonTargetTray",
@@ -196,8 +198,6 @@ def mask_points(world: GraspWorld, seen: Seen, mask: np.ndarray, count: int,
 def load_grasper(run: str):
     """This worker's GR-ConvNet grasper of run folder ``run`` (loaded once). Load it before
     the first render: importing torch after the EGL context exists crashes the process."""
-    from clutterkit.train.grconv import GRConvGrasper
-
     if _GRASPERS.get("run") != run:
         _GRASPERS.update(run=run, model=GRConvGrasper(run))
     return _GRASPERS["model"]
@@ -244,11 +244,9 @@ class Trial:
             if k is None:
                 return None
             return Aim("TargetGrasp" if k == 0 else "NonTargetGrasp", seen.visible[k], k)
-        from clutterkit.sim.detector import load_detector
-
         area = self.workspace()
         kept = []
-        for d in load_detector(cfg.detector)(seen.color, seen.depth):
+        for d in detector.load_detector(cfg.detector)(seen.color, seen.depth):
             v, u = np.nonzero(d.mask)
             if d.score >= self.threshold and len(u) and area[int(v.mean()), int(u.mean())]:
                 kept.append(d)
@@ -265,8 +263,8 @@ class Trial:
 
     def _target_iou(self, aim: Aim, seen: Seen) -> float:
         """Mask IoU of the aimed region with the target's true visible mask."""
-        from clutterkit.evaluate.quality import mask_iou_matrix
-        from clutterkit.masks import encode_rle
+        from clutterkit.evaluate.quality import mask_iou_matrix  # start-up: defers pycocotools
+        from clutterkit.masks import encode_rle  # start-up: defers pycocotools
 
         return float(mask_iou_matrix([encode_rle(aim.mask)], [encode_rle(seen.visible[0])])[0, 0])
 
@@ -291,8 +289,6 @@ class Trial:
         return labels, any(c.collides for c in candidates)
 
     def _network_grasps(self, mask: np.ndarray, seen: Seen) -> list[GraspCandidate]:
-        from clutterkit.grasp.rects import rect_grasp
-
         w, cfg = self.world, self.config
         found = load_grasper(cfg.grasper).rects(seen.color, seen.depth, mask, w.K[0, 0])
         return [rect_grasp(rect, seen.depth, w.K, w.cam_to_world, cfg.labels.grasp_depth,

@@ -40,6 +40,7 @@ import albumentations as A
 import cv2
 import numpy as np
 
+from clutterkit.config import to_dict
 from clutterkit.dataset import (
     MANIFEST,
     SPLITS,
@@ -48,12 +49,18 @@ from clutterkit.dataset import (
     Sample,
     iter_parts,
     make_manifest,
+    read_manifest,
     read_png,
     write_annotations,
     write_sample,
 )
 from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle, mask_bbox, oos_all
+from clutterkit.options import MAX_IMAGES
+from clutterkit.outdir import claim_dir
+from clutterkit.progress import ProgressBar
+from clutterkit.synth.card import write_card
+from clutterkit.synth.runner import DATASET_KIND, DATASET_OUTPUTS, dataset_legacy
 from clutterkit.validate import validate
 
 # Annotation / image fields that describe the original camera geometry and stop being true
@@ -290,7 +297,6 @@ def augment_dataset(source: Path, out: Path, *, copies: int, seed: int,
         if on_image is not None:
             on_image()
     counts = {s: sum(1 for p in parts if p["split"] == s) for s in SPLITS}
-    from clutterkit.config import to_dict
 
     manifest = make_manifest(ds.manifest["generator"], ds.manifest.get("config"),
                              ds.manifest.get("seed"), ds.categories, counts,
@@ -314,17 +320,6 @@ def augment_to(dataset: Path, out: Path, *, copies: int = 2, seed: int = 0,
     ``overwrite`` replaces only a dataset clutterkit wrote, never ``dataset`` itself or a
     folder holding it. Returns the one-line summary.
     """
-    from clutterkit.dataset import read_manifest
-    from clutterkit.options import MAX_IMAGES
-    from clutterkit.outdir import claim_dir
-    from clutterkit.progress import ProgressBar
-    from clutterkit.synth.card import write_card
-    from clutterkit.synth.runner import (
-        DATASET_KIND,
-        DATASET_OUTPUTS,
-        dataset_legacy,
-    )
-
     if copies < 1:
         raise UserError(f"--copies {copies}: need at least 1")
     chosen = tuple(s.strip() for s in splits.split(",") if s.strip())

@@ -30,6 +30,8 @@ from clutterkit.options import (
     out_option,
     set_option,
 )
+from clutterkit.outdir import check_dir, claim_dir
+from clutterkit.progress import ProgressBar
 
 synth_app = typer.Typer(no_args_is_help=True, help="Generate datasets and merge shards.")
 
@@ -39,6 +41,7 @@ synth_app = typer.Typer(no_args_is_help=True, help="Generate datasets and merge 
 
 def build_plants(config: Path | None, sets: list[str], **options: Any):
     """The plant-cuttings generator (``synth/plants.py``); ``options``: source, backgrounds."""
+    # start-up: defers numpy, cv2, pycocotools, PIL
     from clutterkit.synth.plants import build_generator
 
     return build_generator(config, sets, **options)
@@ -47,6 +50,7 @@ def build_plants(config: Path | None, sets: list[str], **options: Any):
 def build_cucumbers(config: Path | None, sets: list[str]):
     """The cucumber-pile generator (``synth/cucumbers.py``)."""
     with c_output_silenced():  # pybullet prints its build time from C when imported
+        # start-up: defers numpy, cv2, pycocotools, pybullet, trimesh, scipy
         from clutterkit.synth.cucumbers import build_generator
     return build_generator(config, sets)
 
@@ -54,6 +58,7 @@ def build_cucumbers(config: Path | None, sets: list[str]):
 def build_ycb(config: Path | None, sets: list[str]):
     """The YCB-objects generator (``synth/ycb.py``)."""
     with c_output_silenced():  # pybullet prints its build time from C when imported
+        # start-up: defers numpy, cv2, pycocotools, pyrender, pybullet, trimesh, scipy
         from clutterkit.synth.ycb import build_generator
     return build_generator(config, sets)
 
@@ -61,6 +66,7 @@ def build_ycb(config: Path | None, sets: list[str]):
 def build_sim(config: Path | None, sets: list[str]):
     """The grasping world's frames (``synth/sim_frames.py``)."""
     with c_output_silenced():  # pybullet prints its build time from C when imported
+        # start-up: defers numpy, cv2, pycocotools, pyrender, pybullet, trimesh, scipy
         from clutterkit.synth.sim_frames import build_generator
     return build_generator(config, sets)
 
@@ -102,6 +108,7 @@ def run_generator(name: str, *, out: Path, num: int, seed: int, workers: int,
                   overwrite: bool, quiet: bool, backend: str = "local",
                   address: str | None = None, **options: Any) -> None:
     """Build generator ``name`` of :data:`GENERATORS` and run it; prints the one-line summary."""
+    # start-up: defers numpy, cv2, pycocotools
     from clutterkit.synth.runner import RunOptions, parse_shard, run
 
     shard_range = parse_shard(shard)
@@ -172,16 +179,15 @@ def merge_command(
     quiet: bool = QUIET,
 ) -> None:
     """Merge datasets (e.g. the shards of one run): ids renumbered, card rewritten, validated."""
+    # start-up: defers numpy, cv2, pycocotools
     from clutterkit.merge import read_inputs, write_merged
-    from clutterkit.outdir import check_dir, claim_dir
-    from clutterkit.progress import ProgressBar
-    from clutterkit.synth.card import write_card
-    from clutterkit.synth.runner import (
+    from clutterkit.synth.card import write_card  # start-up: defers numpy, cv2, pycocotools
+    from clutterkit.synth.runner import (  # start-up: defers numpy, cv2, pycocotools
         DATASET_KIND,
         DATASET_OUTPUTS,
         dataset_legacy,
     )
-    from clutterkit.validate import validate
+    from clutterkit.validate import validate  # start-up: defers numpy, cv2, pycocotools
 
     if len(inputs) < 2:
         raise UserError("synth merge: give at least two datasets")
@@ -215,8 +221,7 @@ def validate_command(
     quiet: bool = QUIET,
 ) -> None:
     """Check a dataset against the whole format contract; list every problem, exit 2 if any."""
-    from clutterkit.progress import ProgressBar
-    from clutterkit.validate import check, summarize
+    from clutterkit.validate import check, summarize  # start-up: defers numpy, cv2, pycocotools
 
     with ProgressBar("validating", 0, enabled=not quiet) as bar:
         problems = check(dataset, quick=quick, workers=workers, progress=bar.update)
@@ -231,8 +236,8 @@ def validate_command(
 @handle_user_errors
 def card_command(dataset: Path = DATASET) -> None:
     """Rewrite DATASET/card.md from the data (not from the config)."""
-    from clutterkit.dataset import read_manifest
-    from clutterkit.synth.card import write_card
+    from clutterkit.dataset import read_manifest  # start-up: defers numpy, cv2, pycocotools
+    from clutterkit.synth.card import write_card  # start-up: defers numpy, cv2, pycocotools
 
     read_manifest(dataset)  # a dataset, or one line saying why not
     path = write_card(dataset)
@@ -249,7 +254,7 @@ def show_command(
                                    "`clutterkit show` wrote (never another file)."),
 ) -> None:
     """A contact sheet: coloured instances, class legend and OoS per tile."""
-    from clutterkit.synth.sheet import contact_sheet
+    from clutterkit.synth.sheet import contact_sheet  # start-up: defers numpy, cv2, pycocotools
 
     path = contact_sheet(dataset, split=split, num=num, out=out, overwrite=overwrite)
     typer.echo(f"wrote {path}")
@@ -276,7 +281,7 @@ def fuse_command(
     quiet: bool = QUIET,
 ) -> None:
     """Fuse real RGB-D captures into F-RGBD images (seed 000 Eq. 1)."""
-    from clutterkit.synth.fusion import fuse_folders
+    from clutterkit.synth.fusion import fuse_folders  # start-up: defers numpy, cv2
 
     line = fuse_folders(rgb, depth, out, alpha=alpha, filters=filters, depth_scale=depth_scale,
                         near=near, far=far, near_bright=near_bright, hole_mode=hole_mode,
@@ -301,6 +306,7 @@ def augment_command(
 ) -> None:
     """Augment a dataset offline with the thesis's Table 3.1 (seed 001): writes a valid dataset
     with its own card."""
+    # start-up: defers numpy, torch, cv2, pycocotools, scipy, albumentations
     from clutterkit.synth.augment import augment_to
 
     typer.echo(augment_to(dataset, out, copies=copies, seed=seed, splits=splits,

@@ -202,7 +202,7 @@ def draw_camera(rng: np.random.Generator, cfg: CameraConfig) -> np.ndarray:
 
 def draw_lights(rng: np.random.Generator, cfg: LightingConfig):
     """Lights for a period and lamp state; returns (lights, ambient, scenario string)."""
-    from clutterkit.synth.render import Light
+    from clutterkit.synth.render import Light  # start-up: defers pyrender
 
     period = cfg.periods[int(rng.integers(len(cfg.periods)))]
     color, (i0, i1), (e0, e1), ambient = PERIODS[period]
@@ -342,7 +342,7 @@ class CucumberGenerator:
 
     def setup(self) -> None:
         """Create the worker's offscreen renderer (EGL contexts cannot be pickled)."""
-        from clutterkit.synth.render import SceneRenderer
+        from clutterkit.synth.render import SceneRenderer  # start-up: defers pyrender
 
         cam = self.config.camera
         self._renderer = SceneRenderer(cam.width, cam.height, cam.intrinsics(), znear=0.05,
@@ -375,7 +375,7 @@ class CucumberGenerator:
 
     def render(self, cucumbers, poses, container, rng: np.random.Generator):
         """Camera, lights, box colour; returns (RenderResult, cam_to_box, scenario)."""
-        from clutterkit.synth.render import RenderObject, colored_mesh
+        from clutterkit.synth.render import RenderObject, colored_mesh  # start-up: defers pyrender
 
         if self._renderer is None:
             self.setup()

@@ -74,7 +74,7 @@ class FilterConfig:
     """Artefact model applied to each simulated frame."""
 
     def check(self) -> None:
-        from clutterkit.errors import UserError
+        from clutterkit.errors import UserError  # start-up: defers typer
 
         if self.hole_fill not in ("farthest", "nearest", "none"):
             raise UserError(f"depth.hole_fill={self.hole_fill!r}: expected farthest, nearest "

@@ -34,6 +34,9 @@ import cv2
 import numpy as np
 
 from clutterkit.errors import UserError, c_output_silenced
+from clutterkit.outdir import atomic_write_bytes, claim_dir
+from clutterkit.progress import ProgressBar
+from clutterkit.synth.depth import fill_holes, temporal_filter, to_millimetres
 
 SEED_ALPHA = 0.75  # §2.4
 
@@ -237,10 +240,7 @@ def fuse_folders(rgb: Path, depth: Path, out: Path, *, alpha: str = str(SEED_ALP
     folder is replaced only with ``overwrite`` and only when ``fuse`` wrote it. Returns the
     one-line summary.
     """
-    from clutterkit.dataset import encode_png
-    from clutterkit.outdir import atomic_write_bytes, claim_dir
-    from clutterkit.progress import ProgressBar
-    from clutterkit.synth.depth import fill_holes, temporal_filter, to_millimetres
+    from clutterkit.dataset import encode_png  # start-up: defers pycocotools
 
     wanted = [f.strip() for f in filters.split(",") if f.strip()]
     unknown = [f for f in wanted if f not in ("temporal", "holes")]

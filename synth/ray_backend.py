@@ -48,7 +48,7 @@ _WORKER_RUN: dict[str, str] = {}
 def import_ray() -> Any:
     """The ``ray`` module, or a one-line :class:`UserError` saying how to install it."""
     try:
-        import ray
+        import ray  # start-up: defers ray
     except ImportError:
         raise UserError(f"--backend ray: Ray is not installed; {INSTALL_HINT}") from None
     return ray
@@ -118,10 +118,11 @@ def _generate_chunk(run_id: str, shared: list, indices: list[int]) -> list[tuple
     task) to ``(generator, out, seed, plan, splits)``; a worker fetches it and sets the
     generator up once per run.
     """
+    # start-up: defers numpy, cv2, pycocotools
     from clutterkit.synth.runner import _generate_one, _init_worker
 
     if _WORKER_RUN.get("run") != run_id:
-        import ray
+        import ray  # start-up: defers ray
 
         generator, out, seed, plan, splits = ray.get(shared[0])
         _init_worker(generator, out, seed, plan, splits)
@@ -141,9 +142,9 @@ def generate_on_ray(generator: Any, out: Path, seed: int, plan: Sequence[dict],
     when the caller stops early (an error, Ctrl-C) are cancelled.
     """
     with connected(address, num_cpus) as ray:
-        from ray.exceptions import RayError, RayTaskError
+        from ray.exceptions import RayError, RayTaskError  # start-up: defers ray
 
-        from clutterkit.dataset import image_stem
+        from clutterkit.dataset import image_stem  # start-up: defers numpy, cv2, pycocotools
 
         task = ray.remote(max_retries=MAX_RETRIES, retry_exceptions=False)(_generate_chunk)
         cpus = int(ray.cluster_resources().get("CPU", 1))

@@ -30,6 +30,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -50,6 +51,8 @@ from clutterkit.options import MAX_IMAGES, MAX_WORKERS
 from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
 from clutterkit.progress import ProgressBar
 from clutterkit.rng import assign_splits, image_rng
+from clutterkit.synth.card import CardStats, write_card
+from clutterkit.synth.ray_backend import check_ray, generate_on_ray
 from clutterkit.validate import validate
 
 PARTS = ".parts"
@@ -355,7 +358,6 @@ def run(generator: Generator, options: RunOptions,
     if options.address is not None and options.backend != "ray":
         raise UserError(f"--address {options.address}: only with --backend ray")
     if options.backend == "ray":  # a missing Ray fails in one line, before --out is touched
-        from clutterkit.synth.ray_backend import check_ray
 
         check_ray(options.address)
     out = Path(options.out)
@@ -403,9 +405,6 @@ def _generate(generator: Generator, options: RunOptions, out: Path, *, claim_sta
                            completed=len(indices) - len(todo))
     with progress as bar:
         if options.backend == "ray" and todo:
-            from contextlib import closing
-
-            from clutterkit.synth.ray_backend import generate_on_ray
 
             with closing(generate_on_ray(generator, out, options.seed, plan, splits, todo,
                                          address=options.address,
@@ -436,7 +435,6 @@ def _generate(generator: Generator, options: RunOptions, out: Path, *, claim_sta
     manifest = make_manifest(generator.name, config, options.seed, generator.categories(),
                              counts, created=created, split_ratios=list(options.split_ratios),
                              **extra)
-    from clutterkit.synth.card import CardStats, write_card
 
     stats = CardStats(manifest)
     n_instances = 0

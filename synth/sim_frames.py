@@ -37,6 +37,7 @@ from clutterkit.dataset import Sample
 from clutterkit.errors import UserError
 from clutterkit.rng import assign_exact
 from clutterkit.synth.grasp_world import SCENARIOS, TARGETS, GraspWorld, WorldConfig, make_renderer
+from clutterkit.synth.physics import ShapeCache
 from clutterkit.synth.ycb import add_scene_grasps, scene_sample
 from clutterkit.synth.ycb_config import GraspsConfig
 from clutterkit.synth.ycb_meshes import describe_models, load_models
@@ -114,8 +115,6 @@ class SimScenesGenerator:
 
     def setup(self) -> None:
         """Per worker: object models, collision-shape cache and the offscreen renderer."""
-        from clutterkit.synth.physics import ShapeCache
-
         self._models = load_models(list(OBJECT_NAMES), self.config.objects_root)
         self._shapes = ShapeCache()
         self._renderer = make_renderer(self.config.world)

@@ -56,8 +56,10 @@ from clutterkit.camera import back_project
 from clutterkit.config import load_config
 from clutterkit.dataset import Instance, Sample
 from clutterkit.errors import UserError
+from clutterkit.grasp.rects import grasp_rect, rect_record
 from clutterkit.masks import occlusion_level, oos_all
 from clutterkit.rng import assign_exact
+from clutterkit.synth.grasp_labels import scene_grasps
 from clutterkit.synth.physics import RigidBody, SettleOptions, ShapeCache, World, make_box_container
 from clutterkit.synth.render import Light, RenderObject, SceneRenderer, colored_mesh
 from clutterkit.synth.textures import build_texture_bank
@@ -472,9 +474,6 @@ def add_scene_grasps(sample: Sample, bodies: Sequence[RigidBody], poses: Sequenc
     (H, W float metres along the optical axis), ``K`` and ``cam_to_world`` are the render's;
     ``config``: the candidate, test and gripper settings; ``rng`` draws the sample points
     (:func:`clutterkit.synth.grasp_labels.scene_grasps`)."""
-    from clutterkit.grasp.rects import grasp_rect, rect_record
-    from clutterkit.synth.grasp_labels import scene_grasps
-
     height, width = depth.shape
     masks = [inst.visible for inst in sample.instances]
     found = scene_grasps(list(bodies), list(poses), masks, depth, K, cam_to_world, shapes,

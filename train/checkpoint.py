@@ -78,6 +78,7 @@ def load_checkpoint(path: str | Path) -> dict:
     UserError naming the file when it is missing, not a readable torch file, not a clutterkit
     checkpoint, or does not match its checksum (a damaged file).
     """
+    # start-up: defers numpy, torch, torchvision, cv2, pycocotools
     from clutterkit.train.models import load_torch_file
 
     path = Path(path)

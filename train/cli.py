@@ -50,8 +50,12 @@ def train_config(model_name: str, *, out: Path, config: Path | None, sets: list[
 
     ``flags``: the typed flags the user gave (``input``, ``device``, ``seed``, ``workers``).
     """
-    from clutterkit.config import build, load_config, to_dict
+    from clutterkit.config import build, load_config, to_dict  # start-up: defers yaml
+
+    # start-up: defers numpy, torch, cv2, pycocotools
     from clutterkit.train.data import input_channels
+
+    # start-up: defers numpy, torch, cv2, pycocotools
     from clutterkit.train.engine import train_config_class
 
     cls = train_config_class(model_name)
@@ -71,6 +75,7 @@ def train_config(model_name: str, *, out: Path, config: Path | None, sets: list[
 def _train(ctx: typer.Context, model_name: str, *, data: Path, out: Path, config: Path | None,
            sets: list[str], input_kind: str | None, device: str, weights: Path | None,
            seed: int, workers: int | None, resume: bool, overwrite: bool, quiet: bool) -> None:
+    # start-up: defers numpy, torch, cv2, pycocotools
     from clutterkit.train.engine import run_training
 
     flags: dict = {}
@@ -163,7 +168,9 @@ def predict_command(
     """Predict a split: COCO results.json, panoptic/ + panoptic.json, timing.json. For a
     GR-ConvNet run: grasps.json (top-1 rectangle per labelled instance) and metrics.json
     (the rectangle metric)."""
-    from clutterkit.train.grconv import is_grasp_run
+    from clutterkit.train.grconv import is_grasp_run  # start-up: defers numpy, cv2
+
+    # start-up: defers numpy, torch, cv2, pycocotools
     from clutterkit.train.predict import predict_run
 
     if is_grasp_run(run):
@@ -186,6 +193,7 @@ def predict_command(
                f"(score ≥ {summary['score_threshold']:g}; {fps} on {timing['device']}); "
                f"results: {out / 'results.json'}")
     if ap:
+        # start-up: defers numpy, cv2, pycocotools
         from clutterkit.evaluate.coco import format_ap_table
 
         metrics = summary["metrics"]
@@ -199,8 +207,8 @@ def predict_command(
 def _predict_grasps(run: Path, data: Path | None, split: str, out: Path, checkpoint: str,
                     device: str, num: int, overwrite: bool) -> None:
     """``clutterkit predict`` of a GR-ConvNet run (:func:`clutterkit.train.grconv.evaluate_run`)."""
-    from clutterkit.evaluate.grasps import grid_markdown
-    from clutterkit.train.grconv import evaluate_run
+    from clutterkit.evaluate.grasps import grid_markdown  # start-up: defers numpy, cv2
+    from clutterkit.train.grconv import evaluate_run  # start-up: defers numpy, cv2
 
     if num < 0:
         raise UserError(f"--num {num}: expected ≥ 0 (0 = the whole split)")

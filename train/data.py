@@ -71,6 +71,7 @@ from clutterkit.dataset import Dataset, DatasetError
 from clutterkit.errors import UserError
 from clutterkit.inputs import check_kind, dataset_channels, uses_colour, uses_depth
 from clutterkit.masks import decode_rle
+from clutterkit.synth.fusion import FusionConfig, fuse_rgbd
 
 
 @dataclass(frozen=True)
@@ -235,8 +236,6 @@ def frame_input(input_kind: str, colour: np.ndarray, depth_m: np.ndarray) -> np.
     (:func:`clutterkit.synth.fusion.fuse_rgbd`, default settings), then :func:`to_input`."""
     depth_m = np.asarray(depth_m, np.float64)
     if input_kind == "fused":
-        from clutterkit.synth.fusion import FusionConfig, fuse_rgbd
-
         return to_input(fuse_rgbd(colour, depth_m.astype(np.float32), FusionConfig())[0], None)
     depth_mm = np.clip(np.round(depth_m * 1000.0), 0, 65535).astype(np.uint16)
     return to_input(colour if uses_colour(input_kind) else None,
@@ -285,7 +284,7 @@ CROP_MIN_AREA = 24
 @functools.lru_cache(maxsize=16)
 def _crop_pipeline(height: int, width: int, on_instance: bool):
     """An albumentations crop of ``height``×``width`` px: around a mask pixel or uniform."""
-    import albumentations as A
+    import albumentations as A  # start-up: defers numpy, scipy, albumentations
 
     crop = A.CropNonEmptyMaskIfExists(height, width) if on_instance else \
         A.RandomCrop(height, width)
@@ -436,6 +435,7 @@ class SegmentationDataset(torch.utils.data.Dataset):
             if rng.random() < 0.5:
                 return _flip(colour), _flip(depth), np.ascontiguousarray(masks[:, :, ::-1])
             return colour, depth, masks
+        # start-up: defers numpy, scipy, albumentations
         from clutterkit.synth.augment import augment_arrays
 
         shape = masks.shape[1:]

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as torch_dist
 
+from clutterkit.errors import UserError
+
 
 @dataclass(frozen=True)
 class DistInfo:
@@ -36,8 +38,6 @@ class DistInfo:
 
 def resolve_device(name: str, info: DistInfo | None = None) -> torch.device:
     """``auto|cpu|cuda`` → a torch.device (``cuda:LOCAL_RANK`` under torchrun)."""
-    from clutterkit.errors import UserError
-
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name == "cuda":

@@ -61,9 +61,10 @@ from clutterkit import __version__
 from clutterkit.errors import UserError
 from clutterkit.evaluate.records import read_log
 from clutterkit.inputs import InputKind
-from clutterkit.outdir import check_dir, claim_dir
-from clutterkit.train import dist
+from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
+from clutterkit.train import dist, grasp_data
 from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, load_checkpoint
+from clutterkit.train.data import SegmentationDataset
 from clutterkit.train.dist import resolve_device
 from clutterkit.train.loop import (
     TrainingDiverged,
@@ -74,6 +75,7 @@ from clutterkit.train.loop import (
     to_device,
     unwrap,
 )
+from clutterkit.train.predict import predict_dataset, score_results
 from clutterkit.train.sampler import EpochKeyed, StepBatchSampler
 
 __all__ = ["CHECKPOINT_FORMAT", "RUN_OWNED", "EpochKeyed", "StepBatchSampler", "TrainConfig",
@@ -178,7 +180,7 @@ class TrainConfig:
 
 def train_config_class(model_name: str) -> type:
     """TrainConfig with a ``model`` field of model ``model_name``'s ``Config`` dataclass."""
-    from clutterkit.train.models import model_module
+    from clutterkit.train.models import model_module  # start-up: defers numpy, torch, torchvision
 
     model_cfg = model_module(model_name).Config
     return make_dataclass(f"{model_name.capitalize()}TrainConfig",
@@ -197,8 +199,6 @@ def evaluate(model: nn.Module, dataset, device: torch.device, *, max_images: int
     Returns ``{"segm": coco_eval(...), "bbox": coco_eval(...)}`` (see
     :func:`clutterkit.evaluate.coco.coco_eval`). Leaves the model in eval mode.
     """
-    from clutterkit.train.predict import predict_dataset, score_results
-
     results, _ = predict_dataset(model, dataset, device, score_threshold=score_threshold,
                                  max_images=max_images, amp=amp)
     ids = [im["id"] for im in dataset.images][: max_images or None]
@@ -269,8 +269,6 @@ def validation_set(data: str | Path, cfg: TrainConfig):
     A split that cannot be read or holds no images is an error (never a silent run without
     validation): the message says how to turn validation off.
     """
-    from clutterkit.train.data import SegmentationDataset
-
     if not cfg.val_every:
         return None
     try:
@@ -308,7 +306,7 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
     plus ``"world_size"`` and ``"skipped_annotations"`` (``{"train": n, "val": n}``:
     annotations of categories the model does not learn).
     """
-    from clutterkit.train.data import SegmentationDataset
+    # start-up: defers numpy, torch, torchvision
     from clutterkit.train.models import BUILDERS, model_info
 
     out = Path(out)
@@ -324,8 +322,6 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
         resume_checkpoint = load_checkpoint(last)
     validator, task_meta = mask_ap_validator, {}
     if model_info(model_name).task == "grasp":
-        from clutterkit.train import grasp_data
-
         train, val = grasp_data.datasets(data, cfg)
         validator = grasp_data.validator
         skipped = {"train": 0, "val": 0}
@@ -355,8 +351,6 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
                 "label_to_category": {str(k): v for k, v in label_to_category.items()},
                 "world_size": info.world_size, **task_meta}
         if info.is_main:
-            from clutterkit.outdir import atomic_write_json
-
             atomic_write_json(out / "run.json", {**meta, "clutterkit_version": __version__,
                                                  "validation": val is not None,
                                                  "skipped_annotations": skipped})

@@ -33,7 +33,9 @@ import numpy as np
 import torch
 
 from clutterkit.errors import UserError
+from clutterkit.grasp.rects import grasp_maps
 from clutterkit.train.data import SegmentationDataset, input_spec, load_raw, to_input
+from clutterkit.train.grconv import accuracy_at, score_grasps
 
 GRASP_AUGMENTS = ("none", "flip")
 """Augmentations grasp samples support (``thesis``'s scale and crop steps are not)."""
@@ -128,8 +130,6 @@ class GraspDataset(torch.utils.data.Dataset):
         return to_input(colour, depth), image_rects(self.anns[image["id"]]), image
 
     def __getitem__(self, index: int) -> dict:
-        from clutterkit.grasp.rects import grasp_maps
-
         array, rects, image = self.read(index)
         if self.crop:
             rng = np.random.default_rng([self.seed, self.epoch, index])
@@ -190,8 +190,6 @@ def validator(model, dataset: GraspDataset, device: torch.device, cfg) -> tuple[
     """The engine's validation of a grasp model: (the ``log.jsonl`` record's fields, the
     score best.pt keeps: top-1 rectangle accuracy at IoU > 0.25 and angle < 30°) on the first
     ``cfg.val_max_images`` images of ``dataset`` (0: all)."""
-    from clutterkit.train.grconv import accuracy_at, score_grasps
-
     grid = score_grasps(model, dataset, device, max_images=cfg.val_max_images)
     accuracy = accuracy_at(grid)
     record = {"grasp": {"accuracy": accuracy, "num_instances": grid["num_instances"],

@@ -27,7 +27,9 @@ import numpy as np
 
 from clutterkit.camera import pixels_at_depth
 from clutterkit.errors import UserError
+from clutterkit.evaluate.grasps import rectangle_metric_grid
 from clutterkit.inputs import INPUT_KINDS
+from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
 
 INPUTS = tuple(kind for kind in INPUT_KINDS if kind != "fused")
 """Input kinds a simulated camera can feed (it has no F-RGBD image)."""
@@ -78,9 +80,9 @@ def grasp_predictions(model, dataset, device, max_images: int = 0
     ``max_images`` images (0: all): per annotation with ground-truth ``grasps``, the top-1
     rectangle inside its visible mask (module doc) as ``{"image_id", "annotation_id",
     "rect", "score"}``, and annotation id → its ``grasps``. Leaves the model in eval mode."""
-    import torch
+    import torch  # start-up: defers torch
 
-    from clutterkit.masks import decode_rle
+    from clutterkit.masks import decode_rle  # start-up: defers pycocotools
 
     model.eval()
     predictions, truth = [], {}
@@ -106,8 +108,6 @@ def grasp_predictions(model, dataset, device, max_images: int = 0
 def score_grasps(model, dataset, device, max_images: int = 0) -> dict:
     """The rectangle metric grid (:func:`~clutterkit.evaluate.grasps.rectangle_metric_grid`)
     of :func:`grasp_predictions`."""
-    from clutterkit.evaluate.grasps import rectangle_metric_grid
-
     return rectangle_metric_grid(*grasp_predictions(model, dataset, device, max_images))
 
 
@@ -125,7 +125,9 @@ def load_run(run: str | Path, checkpoint: str = "auto"):
     """(model in eval mode on CPU, checkpoint dict) of a GR-ConvNet run folder;
     ``checkpoint``: best|last|auto (best when present)|FILE. UserError when ``run`` is not
     a GR-ConvNet run."""
-    from clutterkit.train.checkpoint import load_checkpoint
+    from clutterkit.train.checkpoint import load_checkpoint  # start-up: defers torch
+
+    # start-up: defers torch, pycocotools
     from clutterkit.train.predict import model_from_checkpoint, resolve_checkpoint
 
     ckpt = load_checkpoint(resolve_checkpoint(Path(run), checkpoint))
@@ -155,10 +157,8 @@ def evaluate_run(run: str | Path, data: str | Path | None = None, split: str = "
     :mod:`clutterkit.outdir` (kind ``grasp-predictions``), ``P/grasps.json`` (the
     :func:`grasp_predictions`, the rectangle metric's input format) and ``P/metrics.json``
     (this dict, with the per-instance records)."""
-    from clutterkit.evaluate.grasps import rectangle_metric_grid
-    from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
-    from clutterkit.train.dist import resolve_device
-    from clutterkit.train.grasp_data import GraspDataset
+    from clutterkit.train.dist import resolve_device  # start-up: defers torch
+    from clutterkit.train.grasp_data import GraspDataset  # start-up: defers torch, pycocotools
 
     model, ckpt = load_run(run, checkpoint)
     meta = ckpt["meta"]
@@ -192,7 +192,7 @@ class GRConvGrasper:
     inside a mask of the simulated camera's image."""
 
     def __init__(self, run: str | Path, checkpoint: str = "auto"):
-        import torch
+        import torch  # start-up: defers torch
 
         torch.set_num_threads(1)  # one image at a time on a shared CPU
         self.model, ckpt = load_run(run, checkpoint)
@@ -207,9 +207,9 @@ class GRConvGrasper:
               count: int = 5) -> list[tuple[list[float], float]]:
         """Up to ``count`` (rect, quality) inside ``mask`` (H, W bool) on this camera image:
         ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float metres; ``fx`` px."""
-        import torch
+        import torch  # start-up: defers torch
 
-        from clutterkit.train.data import frame_input
+        from clutterkit.train.data import frame_input  # start-up: defers torch, pycocotools
 
         array = frame_input(self.kind, rgb, depth)
         with torch.no_grad():

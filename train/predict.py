@@ -46,9 +46,13 @@ from torch import nn
 
 from clutterkit.dataset import encode_panoptic_png
 from clutterkit.errors import UserError
+from clutterkit.evaluate.coco import coco_eval
 from clutterkit.masks import encode_rle, mask_bbox
 from clutterkit.outdir import atomic_write_bytes, atomic_write_json, claim_dir
 from clutterkit.progress import ProgressBar
+from clutterkit.train.checkpoint import load_checkpoint
+from clutterkit.train.data import SegmentationDataset, checkpoint_input_spec
+from clutterkit.train.dist import resolve_device
 
 PREDICTIONS_OWNED = ("results.json", "panoptic", "panoptic.json", "timing.json", "predict.json")
 """What ``clutterkit predict`` writes in its folder (``--overwrite`` deletes these only)."""
@@ -151,8 +155,6 @@ def score_results(gt, results: list[dict], img_ids: list[int]) -> dict:
     :func:`clutterkit.evaluate.coco.coco_eval` of ``results`` (COCO result dicts, as
     :func:`coco_results` makes them) on the images ``img_ids`` of ``gt`` (a COCO dict, a
     pycocotools COCO or an instances JSON path)."""
-    from clutterkit.evaluate.coco import coco_eval
-
     return {"segm": coco_eval(gt, results, "segm", img_ids=img_ids),
             "bbox": coco_eval(gt, results, "bbox", img_ids=img_ids)}
 
@@ -219,7 +221,7 @@ def resolve_checkpoint(run: Path, choice: str) -> Path:
 
 def model_from_checkpoint(ckpt: dict) -> nn.Module:
     """Rebuild the model of a clutterkit checkpoint (its ``weights`` field is not reloaded)."""
-    from clutterkit.train.models import BUILDERS
+    from clutterkit.train.models import BUILDERS  # start-up: defers numpy, torch, torchvision
 
     meta = ckpt.get("meta") or {}
     name = meta.get("model_name")
@@ -231,7 +233,6 @@ def model_from_checkpoint(ckpt: dict) -> nn.Module:
     for key in ("weights", "backbone_weights"):
         if key in model_cfg:
             model_cfg[key] = None
-    from clutterkit.train.data import checkpoint_input_spec
 
     model = BUILDERS[name](meta["num_classes"], checkpoint_input_spec(meta), model_cfg)
     try:
@@ -253,8 +254,6 @@ def _prediction_dataset(meta: dict, data: str | Path | None, split: str):
     """``(data, SegmentationDataset)`` of the split to predict: ``data`` or the run's own
     dataset, read with the run's input kind and size; UserError when its thing categories
     are not the ones the model learned."""
-    from clutterkit.train.data import SegmentationDataset
-
     if data is None:
         data = meta.get("data")
         if not data:
@@ -300,9 +299,6 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
     ``{"images", "detections", "timing", "out", "data", "score_threshold"}`` and, with ``ap``,
     ``"metrics"``: :func:`score_results` of the predicted images.
     """
-    from clutterkit.train.checkpoint import load_checkpoint
-    from clutterkit.train.dist import resolve_device
-
     run, out = Path(run), Path(out)
     ckpt_path = resolve_checkpoint(run, checkpoint)
     ckpt = load_checkpoint(ckpt_path)
@@ -314,7 +310,7 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
     amp = bool((ckpt.get("config") or {}).get("amp")) and torch_device.type == "cuda"
     model = model_from_checkpoint(ckpt)
     if panoptic_threshold is None:
-        from clutterkit.train.models import model_info
+        from clutterkit.train.models import model_info  # start-up: defers numpy, torch, torchvision
 
         panoptic_threshold = model_info(meta["model_name"]).panoptic_threshold
     stuff = [c["id"] for c in dataset.ds.categories if not c.get("isthing", 1)]

@@ -12,6 +12,8 @@ from collections.abc import Iterator
 
 import torch
 
+from clutterkit.errors import UserError
+
 
 class StepBatchSampler(torch.utils.data.Sampler):
     """Batches of ``(epoch, index)`` keys for steps ``start_step .. max_steps-1`` of one rank.
@@ -84,8 +86,6 @@ def worker_error_line(message: str) -> str:
 
 def batches(loader) -> Iterator:
     """Iterate ``loader``; a UserError raised in a worker surfaces as its one line."""
-    from clutterkit.errors import UserError
-
     iterator = iter(loader)
     while True:
         try:

@@ -13,6 +13,7 @@ is no circle between packages.
 from __future__ import annotations
 
 import ast
+import importlib.util
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
@@ -77,3 +78,47 @@ def test_the_check_catches_an_upward_import():
              ("sim", "experiment", "sim/x.py:1 clutterkit.experiment.runner")]
     assert len(against_the_stack(edges)) == 4
     assert against_the_stack([("experiment", "sim", "ok"), ("cli", "sim", "ok")]) == []
+
+
+START_UP = "# start-up: defers "
+"""The comment a function-local import carries, on its line or the line above: what importing
+it at the top of its file would load for every importer (``# start-up: defers torch, cv2``)."""
+
+
+def unexplained_local_imports(path: Path, source: str) -> list[str]:
+    """``"file:line"`` of every import inside a function of ``source`` with no start-up comment
+    naming what it defers."""
+    lines = source.splitlines()
+    missing = []
+    for node in ast.walk(ast.parse(source, str(path))):
+        if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        for inner in ast.walk(node):
+            if isinstance(inner, ast.Import | ast.ImportFrom):
+                here = lines[inner.lineno - 1]
+                above = lines[inner.lineno - 2].strip() if inner.lineno > 1 else ""
+                if START_UP not in here and not above.startswith(START_UP):
+                    missing.append(f"{path.parent.name}/{path.name}:{inner.lineno}")
+    return missing
+
+
+def test_every_function_local_import_says_what_it_keeps_out_of_start_up(package_folders):
+    missing, deferred = [], set()
+    for folder in package_folders.values():
+        for path in sorted(folder.glob("*.py")):
+            source = path.read_text()
+            missing += unexplained_local_imports(path, source)
+            for line in source.splitlines():
+                if START_UP in line:
+                    deferred.update(n.strip() for n in line.split(START_UP)[1].split(","))
+    assert missing == []
+    assert "torch" in deferred  # the walk reached the comments
+    unknown = {name for name in deferred if importlib.util.find_spec(name) is None}
+    assert unknown == set(), "a start-up comment names a module that does not exist"
+
+
+def test_the_start_up_check_catches_an_unexplained_local_import():
+    source = ("import os\n\n\ndef f():\n    import json\n    return json\n\n\n"
+              "def g():\n    import torch  # start-up: defers torch\n\n    # start-up: defers cv2\n"
+              "    import cv2\n    return torch, cv2\n")
+    assert unexplained_local_imports(Path("pkg/m.py"), source) == ["pkg/m.py:5"]

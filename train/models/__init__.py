@@ -43,6 +43,7 @@ from torch import nn
 from clutterkit.errors import UserError
 from clutterkit.train.model_list import MODEL_TABLE
 from clutterkit.train.models import adaptis, grconvnet, maskrcnn, yolact
+from clutterkit.train.models.backbone import is_file_source, weights_enum
 from clutterkit.train.models.common import load_torch_file, model_config, read_state_dict
 
 __all__ = ["BUILDERS", "MODELS", "ModelInfo", "load_torch_file", "model_config", "model_info",
@@ -99,8 +100,6 @@ def pretrained_weights(name: str, config) -> list[tuple[str, object]]:
     ``[(setting, weights enum member)]`` for ``model.weights`` (Mask R-CNN's ``COCO_V1``…)
     and ``model.backbone_weights`` (``IMAGENET1K_V1``…). FILE sources are left out (they are
     read when the model is built). UserError for a name the enum lacks."""
-    from clutterkit.train.models.backbone import is_file_source, weights_enum
-
     found = []
     weights = getattr(config, "weights", None)
     if name == "maskrcnn" and weights and not is_file_source(weights):

@@ -56,6 +56,7 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torchvision.ops import masks_to_boxes
 
 from clutterkit.errors import UserError
 from clutterkit.train.data import InputSpec, as_input_spec
@@ -539,7 +540,6 @@ class AdaptIS(nn.Module):
         labels = class_index + 1
         for mask, label in zip(seg.masks, labels, strict=True):
             semantic[mask] = label
-        from torchvision.ops import masks_to_boxes
 
         boxes = masks_to_boxes(seg.masks)
         boxes[:, 2:] += 1.0

@@ -39,7 +39,7 @@ from torchvision.ops.feature_pyramid_network import ExtraFPNBlock, LastLevelMaxP
 
 from clutterkit.errors import UserError
 from clutterkit.train.data import InputSpec
-from clutterkit.train.models.common import load_torch_file, read_state_dict
+from clutterkit.train.models.common import adapt_conv_weight, load_torch_file, read_state_dict
 
 RESNETS = ("resnet18", "resnet34", "resnet50", "resnet101")
 """ResNets the builder knows (torchvision names)."""
@@ -116,21 +116,6 @@ def pretrained_state_dict(model_name: str, source: str, *, what: str) -> dict[st
 
 
 # ----------------------------------------------------------------------------- first conv
-
-
-def adapt_conv_weight(weight: Tensor, in_channels: int, colour_channels: int) -> Tensor:
-    """A first-conv weight for ``in_channels`` inputs from a pretrained RGB one.
-
-    ``weight``: float (O, 3, k, k) of the colour filters. The first ``min(colour_channels, 3)``
-    input channels copy them; every other channel gets their mean over the colour channels
-    (depth or any extra channel starts as a grey-level detector). Returns (O, in_channels, k, k).
-    """
-    out = weight.new_empty((weight.shape[0], in_channels, *weight.shape[2:]))
-    shared = min(colour_channels, weight.shape[1], in_channels)
-    out[:, :shared] = weight[:, :shared]
-    if in_channels > shared:
-        out[:, shared:] = weight.mean(dim=1, keepdim=True)
-    return out
 
 
 def adapt_first_conv(conv: nn.Conv2d, spec: InputSpec, *, pretrained: bool) -> nn.Conv2d:

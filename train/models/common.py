@@ -5,8 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from torch import nn
+from torch import Tensor, nn
 
+from clutterkit.config import build as build_config
 from clutterkit.errors import UserError
 
 
@@ -14,8 +15,6 @@ def model_config(cls: type, config: object) -> object:
     """The model config ``cls`` from itself, a dict of its fields (checked; errors name the
     key ``model.<field>``) or None (defaults); checked by its ``check()`` when it has one.
     Every model's ``as_config`` is this."""
-    from clutterkit.config import build as build_config
-
     if isinstance(config, dict):
         return build_config(cls, config, prefix="model.")  # build checks the instance
     if config is None:
@@ -60,18 +59,31 @@ def read_state_dict(path, what: str = "--weights") -> dict:
     return {k.removeprefix("module."): v for k, v in state.items() if torch.is_tensor(v)}
 
 
+def adapt_conv_weight(weight: Tensor, in_channels: int, colour_channels: int) -> Tensor:
+    """A first-conv weight for ``in_channels`` inputs from a pretrained RGB one.
+
+    ``weight``: float (O, 3, k, k) of the colour filters. The first ``min(colour_channels, 3)``
+    input channels copy them; every other channel gets their mean over the colour channels
+    (depth or any extra channel starts as a grey-level detector). Returns (O, in_channels, k, k).
+    """
+    out = weight.new_empty((weight.shape[0], in_channels, *weight.shape[2:]))
+    shared = min(colour_channels, weight.shape[1], in_channels)
+    out[:, :shared] = weight[:, :shared]
+    if in_channels > shared:
+        out[:, shared:] = weight.mean(dim=1, keepdim=True)
+    return out
+
+
 def load_matching(model: nn.Module, state: dict, *, source: str, colour_channels: int) -> dict:
     """Load the tensors of ``state`` whose name and shape match ``model``; the rest stays as
     built (class-specific heads of another class count stay freshly initialised).
 
     A 4-D weight that differs only in having 3 input channels (a pretrained first conv) is
     adapted to the model's channel count by
-    :func:`clutterkit.train.models.backbone.adapt_conv_weight` with ``colour_channels``.
+    :func:`adapt_conv_weight` with ``colour_channels``.
     Returns ``{"loaded": n, "reinitialised": [model keys of another shape], "missing": [model
     keys the file lacks]}``; UserError naming ``source`` when nothing matches.
     """
-    from clutterkit.train.models.backbone import adapt_conv_weight
-
     own = model.state_dict()
     usable, reinit = {}, []
     for key, value in state.items():

@@ -39,7 +39,10 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from clutterkit.errors import UserError
+from clutterkit.train.data import as_input_spec
 from clutterkit.train.models.backbone import InputNormalizer
+from clutterkit.train.models.common import model_config, read_state_dict
 
 
 @dataclass
@@ -185,8 +188,6 @@ class GraspModel(nn.Module):
 def as_config(config: Config | dict | None) -> Config:
     """The :class:`Config` from itself, a dict of its fields (checked; errors name
     ``model.<field>``) or None (defaults)."""
-    from clutterkit.train.models.common import model_config
-
     return model_config(Config, config)
 
 
@@ -196,14 +197,9 @@ def build(num_classes: int, input_spec, config: Config | dict | None = None) -> 
     :class:`~clutterkit.train.data.InputSpec`, an input kind name or a channel count
     (:func:`~clutterkit.train.data.as_input_spec`); ``config`` as :func:`as_config`. With
     ``config.weights`` the network starts from that file's matching tensors."""
-    from clutterkit.train.data import as_input_spec
-
     cfg = as_config(config)
     model = GraspModel(as_input_spec(input_spec), cfg)
     if cfg.weights:
-        from clutterkit.errors import UserError
-        from clutterkit.train.models.common import read_state_dict
-
         state = read_state_dict(cfg.weights, "model.weights")
         try:
             model.load_state_dict(state)
