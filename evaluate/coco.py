@@ -44,6 +44,9 @@ from clutterkit.results import check_results
 IOU_THRESHOLDS = tuple(round(0.5 + 0.05 * k, 2) for k in range(10))
 """The COCO IoU thresholds 0.50, 0.55, …, 0.95 (``COCOeval.params.iouThrs``)."""
 
+ANY_CATEGORY = 0
+"""The category id of the one row of a class-agnostic evaluation (no dataset uses id 0)."""
+
 IouType = Literal["segm", "bbox"]
 AREA_RANGES = ("all", "small", "medium", "large")
 """COCOeval's area ranges, the ``A`` axis of the precision array, in order."""
@@ -145,7 +148,8 @@ def _load_detections(coco_gt, results: list[dict], iou_type: IouType):
 
 
 def coco_eval(gt: Any, results: list[dict], iou_type: IouType = "segm", *,
-              max_dets: int = 100, img_ids: list[int] | None = None) -> CocoMetrics:
+              max_dets: int = 100, img_ids: list[int] | None = None,
+              class_agnostic: bool = False) -> CocoMetrics:
     """COCO AP of ``results`` against ground truth ``gt`` (see the module docstring).
 
     ``gt``: a COCO dict, a ``pycocotools`` COCO, or a path to an instances JSON.
@@ -153,7 +157,11 @@ def coco_eval(gt: Any, results: list[dict], iou_type: IouType = "segm", *,
     (an image id the GT lacks is an error). ``iou_type``: ``"segm"`` (mask AP) or
     ``"bbox"``. ``max_dets``: detections kept per image (COCO's 100 by default; cluttered
     bins may need more). ``img_ids``: evaluate only these GT images (default: all); results
-    on other GT images are left out. Returns a :class:`CocoMetrics`.
+    on other GT images are left out. ``class_agnostic``: COCOeval's ``useCats = 0``, every
+    category one class ("is each object found, whatever it is named?"): a detection may match
+    GT of any category, and two detections of one object under two names count as one hit
+    and one false positive; ``per_class`` then holds one row, category id 0, "any category".
+    Returns a :class:`CocoMetrics`.
     """
     if iou_type not in ("segm", "bbox"):
         raise UserError(f"iou_type {iou_type!r}: expected 'segm' or 'bbox'")
@@ -168,15 +176,17 @@ def coco_eval(gt: Any, results: list[dict], iou_type: IouType = "segm", *,
         raise UserError(f"img_ids: image id {unknown[0]!r} is not an image of the ground truth")
     image_set = set(images)
     results = [r for r in results if r["image_id"] in image_set]
-    cat_ids = sorted(coco_gt.getCatIds())
+    cat_ids = [ANY_CATEGORY] if class_agnostic else sorted(coco_gt.getCatIds())
     names = {c["id"]: c.get("name", str(c["id"])) for c in coco_gt.dataset["categories"]}
+    names[ANY_CATEGORY] = "any category"
     num_gt = dict.fromkeys(cat_ids, 0)
     for a in coco_gt.dataset["annotations"]:
         if a["image_id"] in image_set and not a.get("iscrowd", 0):
-            num_gt[a["category_id"]] += 1
+            num_gt[ANY_CATEGORY if class_agnostic else a["category_id"]] += 1
 
     evaluator = COCOeval(coco_gt, _load_detections(coco_gt, results, iou_type), iouType=iou_type)
     evaluator.params.imgIds = images
+    evaluator.params.useCats = 0 if class_agnostic else 1
     evaluator.params.maxDets = [1, 10, int(max_dets)]
     shape = (len(evaluator.params.iouThrs), len(evaluator.params.recThrs), len(cat_ids),
              len(AREA_RANGES), 3)

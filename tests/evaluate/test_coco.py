@@ -195,3 +195,19 @@ def test_results_file_reader(tmp_path):
         read_results(path, gt, need_masks=True)
     path.write_text("[]")
     assert read_results(path, gt) == []
+
+
+@pytest.mark.parametrize("iou_type", ["segm", "bbox"])
+def test_class_agnostic_ap_finds_objects_whatever_they_are_named(iou_type):
+    gt = _gt_dict()
+    swapped = [{**r, "category_id": 3 - r["category_id"]} for r in _perfect(gt)]
+    named = coco_eval(gt, swapped, iou_type)
+    found = coco_eval(gt, swapped, iou_type, class_agnostic=True)
+    assert named["AP50"] == 0.0  # every object found, none under its name
+    assert found["AP50"] == pytest.approx(1.0)
+    assert found["per_class"] == [{"category_id": 0, "name": "any category", "num_gt": 3,
+                                   "AP": pytest.approx(1.0), "AP50": pytest.approx(1.0)}]
+    # the first object under both names: a hit, then a false positive above the other hits
+    twice = [{**swapped[0], "score": 0.95}] + _perfect(gt)
+    assert coco_eval(gt, twice, iou_type, class_agnostic=True)["AP50"] < 0.9
+    assert coco_eval(gt, [], iou_type, class_agnostic=True)["AP50"] == 0.0
