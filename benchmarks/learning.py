@@ -4,7 +4,8 @@ For every row (model × domain × input) this trains the model's CPU preset (``P
 ``--steps`` optimizer steps on a generated dataset, predicts its test split with the run's
 default score threshold (``clutterkit predict``'s rule) and prints one table:
 
-    model  domain  input  mask AP50  mask mAP  box AP50  PQ things  train s  infer ms/img  peak RSS MiB
+    model  domain  input  steps  mask AP50  mask mAP  box AP50  PQ thing  any mask AP50
+    any box AP50  train s  ms/img  RSS MiB
 
 - Datasets (``DOMAINS``): fixed seeds and sizes, generated once per ``--work`` folder with the
   ``clutterkit synth`` command (reused when the folder already holds the same generator, seed
@@ -17,7 +18,10 @@ default score threshold (``clutterkit predict``'s rule) and prints one table:
   native-resolution presets). Steps (``STEPS``): per model, sized so that training fits
   ≤ 10 min on 2 idle cores (15 min for plants); ``--steps`` overrides them all.
 - AP: COCO mask/box AP of the test split (:func:`clutterkit.train.predict.score_results`,
-  the rule validation uses); PQ: things PQ of ``P/panoptic`` against the split's panoptic GT
+  the rule validation uses): each object scored under its own category (on plants, its
+  occlusion role). "any mask/box AP50" is the class-agnostic AP50 of the same predictions
+  (``coco_eval(class_agnostic=True)``: is each object *found*, whatever it is named; on a
+  one-category domain the two agree); PQ: things PQ of ``P/panoptic`` against the split's panoptic GT
   (:func:`clutterkit.evaluate.panoptic.panoptic_quality`).
 - AdaptIS-like rows train stage 1 for ``--steps`` and stage 2 (point proposals, from stage 1's
   weights) for a fifth of them; the train time is their sum.
@@ -31,6 +35,12 @@ default score threshold (``clutterkit predict``'s rule) and prints one table:
     .venv/bin/python benchmarks/learning.py --work /tmp/learn --models maskrcnn \\
         --domains cucumbers --inputs rgb --steps 300
     .venv/bin/python benchmarks/learning.py --work /tmp/learn --json learn.json
+    # an ablation row beside the preset's (merged into the same JSON, one table):
+    .venv/bin/python benchmarks/learning.py --work /tmp/learn --models maskrcnn \
+        --domains plants --variant half-scale --set input_size=320 --set crop_size=null \
+        --json learn.json
+    .venv/bin/python benchmarks/learning.py --work /tmp/learn --models maskrcnn \
+        --domains plants --train-num 1000 --json learn.json     # 1,000 other train images
 
 Targets (issue 15, 2 CPU cores, ≤ 10 min of training per row): Mask R-CNN tiny on cucumbers
 mask AP50 ≥ 0.85, YOLACT++ CPU preset ≥ 0.80, AdaptIS-like PQ things ≥ 0.6, every model on YCB
@@ -44,6 +54,7 @@ import concurrent.futures
 import json
 import multiprocessing
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -96,28 +107,37 @@ domain's preset's own ``max_steps`` when it has one (plants)."""
 DATA_SEED = 0
 """Seed of every benchmark dataset."""
 
+PRESET_VARIANT = "preset"
+"""The variant name of a row trained with its preset alone (no ``--set``, no ``--train-num``)."""
 
-def synth_arguments(domain: str) -> list[str]:
-    """The ``clutterkit`` arguments that make ``domain``'s dataset (without ``--out``)."""
+
+def synth_arguments(domain: str, num: int | None = None, seed: int = DATA_SEED) -> list[str]:
+    """The ``clutterkit`` arguments that make ``domain``'s dataset (without ``--out``):
+    ``num`` images (default: the domain's) of ``seed``."""
     spec = DOMAINS[domain]
     extra = []
     if domain == "ycb" and ycb_root() is not None:
         extra = ["--set", f"objects.root={ycb_root()}"]
-    return [*spec["command"], *extra, "--num", str(spec["num"]), "--seed", str(DATA_SEED)]
+    return [*spec["command"], *extra, "--num", str(num or spec["num"]), "--seed", str(seed)]
 
 
-def dataset(work: Path, domain: str, workers: int) -> Path:
+def dataset(work: Path, domain: str, workers: int, train_num: int | None = None) -> Path:
     """The benchmark dataset of ``domain`` in ``work/data/``, generated unless the folder holds
-    one made by the same arguments (recorded in ``work/data/<domain>.args.json``)."""
-    root = work / "data" / domain
-    arguments = synth_arguments(domain)
-    record = work / "data" / f"{domain}.args.json"
+    one made by the same arguments (recorded in ``work/data/<name>.args.json``). With
+    ``train_num``: a training set of that many images of seed ``DATA_SEED + 1`` instead (other
+    images than the benchmark set's; rows trained on it are tested on the benchmark set's
+    test split)."""
+    name = domain if train_num is None else f"{domain}_train{train_num}"
+    root = work / "data" / name
+    arguments = synth_arguments(domain) if train_num is None else \
+        synth_arguments(domain, train_num, DATA_SEED + 1)
+    record = work / "data" / f"{name}.args.json"
     if (root / "dataset.json").is_file() and record.is_file() \
             and json.loads(record.read_text()) == arguments:
         return root
     command = [sys.executable, "-m", "clutterkit.cli", *arguments, "--out", str(root),
                "--workers", str(workers), "--quiet"] + (["--overwrite"] if root.exists() else [])
-    print(f"generating {domain}: clutterkit {' '.join(command[3:])}", flush=True)
+    print(f"generating {name}: clutterkit {' '.join(command[3:])}", flush=True)
     subprocess.run(command, check=True, cwd=REPO)
     record.write_text(json.dumps(arguments) + "\n")
     return root
@@ -155,45 +175,61 @@ def _train(model: str, domain: str, data: Path, out: Path, sets: list[str],
 
 
 def row(model: str, domain: str, input_kind: str, data: str, work: str, steps: int,
-        seed: int, threads: int, parent_pid: int) -> dict:
+        seed: int, threads: int, parent_pid: int, *, variant: str = PRESET_VARIANT,
+        extra: tuple[str, ...] = (), train_data: str | None = None) -> dict:
     """Train, predict and score one row (run in its own process, which dies with the
-    benchmark's process ``parent_pid``); returns its figures."""
+    benchmark's process ``parent_pid``); returns its figures. ``variant`` names an ablation:
+    ``extra`` ``--set`` strings on top of the preset, training on ``train_data`` (default:
+    ``data``'s train split); the test split is always ``data``'s."""
     import torch
 
     from clutterkit.synth.runner import die_with_parent
 
     die_with_parent(parent_pid)
     from clutterkit.dataset import Dataset
+    from clutterkit.evaluate.coco import coco_eval
     from clutterkit.evaluate.panoptic import panoptic_quality
+    from clutterkit.results import read_results
     from clutterkit.train.predict import predict_run
 
     torch.set_num_threads(threads)
     data_path, runs = Path(data), Path(work) / "runs"
-    name = f"{model}_{domain}_{input_kind}"
+    train_path = Path(train_data) if train_data else data_path
+    name = f"{model}_{domain}_{input_kind}" + (
+        "" if variant == PRESET_VARIANT else "_" + re.sub(r"[^A-Za-z0-9.-]+", "_", variant))
 
     def sets(count: int) -> list[str]:
         return [f"max_steps={count}", f"input={input_kind}", f"seed={seed}", "device=cpu",
-                "val_every=0", f"ckpt_every={count}", f"log_every={max(count // 20, 1)}"]
+                "val_every=0", f"ckpt_every={count}", f"log_every={max(count // 20, 1)}",
+                *extra]
 
     started = time.perf_counter()
-    summary = _train(model, domain, data_path, runs / name, sets(steps))
+    summary = _train(model, domain, train_path, runs / name, sets(steps))
     run = runs / name
     if model == "adaptis":  # stage 2: the point-proposal head on stage 1's weights
         stage1 = run / "checkpoints" / "last.pt"
         run = runs / f"{name}_stage2"
-        _train(model, domain, data_path, run,
+        _train(model, domain, train_path, run,
                [*sets(max(steps // 5, 1)), "model.stage=proposals"],
                weights=str(stage1))
     train_seconds = time.perf_counter() - started
     pred = Path(work) / "predictions" / name
     result = predict_run(run, data_path, "test", pred, checkpoint="last", device="cpu",
                          overwrite=pred.exists(), ap=True)
-    pq = panoptic_quality(Dataset(data_path), "test", pred)["overall"]["things"]["pq"]
+    ds = Dataset(data_path)
+    pq = panoptic_quality(ds, "test", pred)["overall"]["things"]["pq"]
     metrics = result["metrics"]
+    gt = ds.load("test")
+    found = {t: coco_eval(gt, read_results(pred / "results.json", gt), t, class_agnostic=True)
+             for t in ("segm", "bbox")}
     return {"model": model, "domain": domain, "input": input_kind, "steps": steps,
+            "variant": variant, "sets": list(extra),
+            "train_images": len(ds.load("train")["images"]) if train_data is None else
+            len(Dataset(train_path).load("train")["images"]),
             "preset": preset_of(model, domain)[0],
             "mask_AP50": metrics["segm"]["AP50"], "mask_mAP": metrics["segm"]["mAP"],
             "box_AP50": metrics["bbox"]["AP50"], "PQ_things": pq,
+            "any_mask_AP50": found["segm"]["AP50"], "any_box_AP50": found["bbox"]["AP50"],
             "train_s": train_seconds, "final_loss": summary["loss"],
             "infer_ms": result["timing"]["mean_ms"], "test_images": result["images"],
             "detections": result["detections"],
@@ -206,9 +242,12 @@ def fmt(value, digits: int = 3) -> str:
 
 
 COLUMNS = [("model", "model", "<9", None), ("domain", "domain", "<10", None),
-           ("input", "input", "<6", None), ("steps", "steps", ">6", None),
+           ("input", "input", "<6", None), ("variant", "variant", "<12", None),
+           ("train imgs", "train_images", ">10", None), ("steps", "steps", ">6", None),
            ("mask AP50", "mask_AP50", ">9", 3), ("mask mAP", "mask_mAP", ">8", 3),
            ("box AP50", "box_AP50", ">8", 3), ("PQ thing", "PQ_things", ">8", 3),
+           ("any mask AP50", "any_mask_AP50", ">13", 3),
+           ("any box AP50", "any_box_AP50", ">12", 3),
            ("train s", "train_s", ">8", 0), ("ms/img", "infer_ms", ">7", 0),
            ("RSS MiB", "peak_rss_mib", ">8", 0)]
 """Table columns: (header, row key, format spec, digits or None for text)."""
@@ -223,18 +262,25 @@ def table_line(cells: list[str], markdown: bool) -> str:
 
 def row_cells(r: dict) -> list[str]:
     """A finished row's cells, in ``COLUMNS`` order."""
-    return [str(r[key]) if digits is None else fmt(r[key], digits)
+    return [str(r.get(key, "-")) if digits is None else fmt(r.get(key), digits)
             for _, key, _, digits in COLUMNS]
 
 
 def merge_rows(path: Path, new: dict) -> list[dict]:
     """The rows of ``path`` (a JSON written by this script) with ``new`` replacing the row of
-    the same model, domain and input; rows of earlier invocations stay."""
+    the same model, domain, input and variant; rows of earlier invocations stay (in the order
+    they were first run, within a domain and model)."""
     rows = json.loads(path.read_text())["rows"] if path.is_file() else []
-    key = (new["model"], new["domain"], new["input"])
-    rows = [r for r in rows if (r["model"], r["domain"], r["input"]) != key] + [new]
+
+    def key(r: dict) -> tuple:
+        return r["model"], r["domain"], r["input"], r.get("variant", PRESET_VARIANT)
+
+    order = [key(r) for r in rows]
+    rows = [r for r in rows if key(r) != key(new)] + [new]
+    if key(new) not in order:
+        order.append(key(new))
     return sorted(rows, key=lambda r: (list(DOMAINS).index(r["domain"]),
-                                       list(PRESETS).index(r["model"]), r["input"]))
+                                       list(PRESETS).index(r["model"]), order.index(key(r))))
 
 
 def main() -> None:
@@ -247,13 +293,22 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=None,
                         help="optimizer steps of every row (default: per model, see STEPS)")
     parser.add_argument("--seed", type=int, default=0, help="run seed")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                        help="training config override on top of each row's preset (an "
+                        "ablation; repeatable); name the variant with --variant")
+    parser.add_argument("--variant", default=None,
+                        help=f"name of this ablation's rows (default: {PRESET_VARIANT!r}, or "
+                        "one made of the --set and --train-num given)")
+    parser.add_argument("--train-num", type=int, default=None, metavar="N",
+                        help="train on N other images of the domain (seed 1) instead of the "
+                        "benchmark set's train split; the test split stays the benchmark's")
     parser.add_argument("--threads", type=int, default=2,
                         help="torch CPU threads per row (1 on a shared, busy machine: threads "
                         "waiting for each other made a step 3-4x slower there)")
     parser.add_argument("--synth-workers", type=int, default=2, help="synth worker processes")
     parser.add_argument("--json", type=Path, default=None,
-                        help="also keep the rows here; a row of the same model, domain and "
-                        "input replaces the one an earlier run left, other rows stay")
+                        help="also keep the rows here; a row of the same model, domain, "
+                        "input and variant replaces the one an earlier run left, other rows stay")
     parser.add_argument("--markdown", type=Path, default=None, metavar="JSON",
                         help="print the rows of JSON (from --json) as a Markdown table; no runs")
     args = parser.parse_args()
@@ -271,6 +326,11 @@ def main() -> None:
     if not plan:
         parser.error("no rows: the --inputs given are not inputs of the --domains given")
     datasets = {d: dataset(args.work, d, args.synth_workers) for d in {p[1] for p in plan}}
+    train_sets = {d: None if args.train_num is None else
+                  str(dataset(args.work, d, args.synth_workers, args.train_num))
+                  for d in datasets}
+    variant = args.variant or "+".join(
+        [*args.sets, *([f"train{args.train_num}"] if args.train_num else [])]) or PRESET_VARIANT
     spawn = multiprocessing.get_context("spawn")
     meshes = ycb_root() if "ycb" in datasets else None
     print(f"learning benchmark: from random weights, seed {args.seed}, {args.threads} torch "
@@ -282,7 +342,8 @@ def main() -> None:
         steps = args.steps or default_steps(model, domain)
         with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
             r = pool.submit(row, model, domain, kind, str(datasets[domain]), str(args.work),
-                            steps, args.seed, args.threads, os.getpid()).result()
+                            steps, args.seed, args.threads, os.getpid(), variant=variant,
+                            extra=tuple(args.sets), train_data=train_sets[domain]).result()
         r["threads"], r["seed"] = args.threads, args.seed
         print(table_line(row_cells(r), False), flush=True)
         if args.json:
