@@ -43,6 +43,15 @@ inside the window (masks clipped), boxes and areas are recomputed from the clipp
 an instance left with fewer than ``crop_min_area`` (24) pixels is dropped; its remnant pixels
 become background of the crop. The window comes from ``numpy.random.default_rng([seed, epoch,
 image index, 1])``, a stream of its own, so a crop never changes the augmentation's draws.
+Occlusion roles in a crop (``crop_roles``, datasets named by the plant seed's four classes
+with ``occluded_by``): the roles are relations (seed 002 §3.1), so a window that cuts a
+cutting's occluder away changes what it is. With ``recompute`` (the default) they are
+re-derived inside the window by :func:`window_roles`: a kept instance is Occluded when one of
+its ``occluded_by`` partners is kept and touches it inside the window, Target when it is not
+occluded and occludes a kept one there, Singularized otherwise; Remains (a property of the
+piece, not a relation) stay Remains, as the generator labels them. ``keep`` keeps the stored
+roles (the earlier behaviour: a lone cutting may be labelled Target). Other datasets are not
+touched.
 ``input_size`` S > 0 still resizes the crop to S×S afterwards; the native presets use
 ``input_size`` 0, so training sees C×C crops and validation and ``predict`` see whole images at
 their stored size (fully convolutional models; boxes and masks come back in stored pixels).
@@ -72,6 +81,7 @@ from clutterkit.errors import UserError
 from clutterkit.inputs import check_kind, dataset_channels, uses_colour, uses_depth
 from clutterkit.masks import decode_rle
 from clutterkit.synth.fusion import FusionConfig, fuse_rgbd
+from clutterkit.synth.sources import SEED_CLASS_NAMES
 
 
 @dataclass(frozen=True)
@@ -279,6 +289,8 @@ CROP_ON_INSTANCE = 0.9
 CROP_MIN_AREA = 24
 """Fewest pixels an instance cut by a crop's border keeps to stay a training instance (a
 5-px stem 5 px into the window; a smaller stub is no shape a model could learn)."""
+CROP_ROLES = ("recompute", "keep")
+"""How a crop labels occlusion roles (module docstring, "Occlusion roles in a crop")."""
 
 
 @functools.lru_cache(maxsize=16)
@@ -319,13 +331,46 @@ def random_crop(array: np.ndarray, masks: np.ndarray, crop_size: int,
     return out["image"], cut[keep], keep
 
 
+ROLE_CONTACT_PX = 2
+"""Two instances touch inside a window when one's mask, dilated by this many pixels, meets
+the other's (the occluder's visible pixels border the occluded one's where it covers it)."""
+
+
+def window_roles(masks: np.ndarray, roles: list[str], occluded_by: list[list[int]]) -> list[str]:
+    """The seed's occlusion roles (002 §3.1, :data:`SEED_CLASS_NAMES`) of the instances left in
+    a crop window, from the window's own pixels.
+
+    ``masks``: bool (N, h, w) visible masks clipped to the window; ``roles``: each instance's
+    stored role name; ``occluded_by``: per instance, indices (into these N) of the instances
+    the dataset says lie on top of it. A relation holds in the window when both masks are in
+    it and touch (:data:`ROLE_CONTACT_PX`). Returns the N role names: Remains stays Remains;
+    an instance with a holding occluder is Occluded; one that holds over another is Target;
+    the rest Singularized.
+    """
+    target, occluded, singularized, remains = SEED_CLASS_NAMES
+    kernel = np.ones((2 * ROLE_CONTACT_PX + 1,) * 2, np.uint8)
+    grown = [cv2.dilate(m.astype(np.uint8), kernel).astype(bool) for m in masks]
+    holds = {(i, j) for i, above in enumerate(occluded_by) for j in above
+             if np.any(grown[i] & masks[j])}
+    out = []
+    for i, role in enumerate(roles):
+        if role == remains:
+            out.append(remains)
+        elif any(a == i for a, _ in holds):
+            out.append(occluded)
+        else:
+            out.append(target if any(b == i for _, b in holds) else singularized)
+    return out
+
+
 class SegmentationDataset(torch.utils.data.Dataset):
     """Samples of one split of a dataset directory (see the module docstring for the format).
 
     ``root``: the dataset folder; ``split``: train|val|test; ``input_kind``: rgb|fused|depth|
     rgbd; ``input_size``: square side in pixels (0 = keep); ``augment``: none|flip|thesis;
     ``crop_size``: side of the native-scale training crop in pixels (None = whole images;
-    ``crop_on_instance`` and ``crop_min_area`` as in :func:`random_crop`); ``seed``: the run
+    ``crop_on_instance`` and ``crop_min_area`` as in :func:`random_crop`; ``crop_roles``:
+    recompute|keep, module docstring "Occlusion roles in a crop"); ``seed``: the run
     seed for augmentation and crops. Call :meth:`set_epoch` before each epoch.
     ``input_spec``: the :class:`InputSpec` of ``input_kind`` (for the model builder);
     ``channels``: its channel count.
@@ -334,12 +379,14 @@ class SegmentationDataset(torch.utils.data.Dataset):
     def __init__(self, root: str | Path, split: str, *, input_kind: str = "rgb",
                  input_size: int = 0, augment: str = "none", seed: int = 0,
                  crop_size: int | None = None, crop_on_instance: float = CROP_ON_INSTANCE,
-                 crop_min_area: int = CROP_MIN_AREA):
+                 crop_min_area: int = CROP_MIN_AREA, crop_roles: str = "recompute"):
         if augment not in AUGMENTS:
             raise UserError(f"augment {augment!r}: expected one of {', '.join(AUGMENTS)}")
         if crop_size is not None and int(crop_size) < 16:
             raise UserError(f"crop_size {crop_size}: a crop must be at least 16 px (or null "
                             "for whole images)")
+        if crop_roles not in CROP_ROLES:
+            raise UserError(f"crop_roles {crop_roles!r}: expected one of {', '.join(CROP_ROLES)}")
         if not 0.0 <= crop_on_instance <= 1.0 or crop_min_area < 1:
             raise UserError(f"crop_on_instance {crop_on_instance} must lie in [0, 1] and "
                             f"crop_min_area {crop_min_area} be ≥ 1")
@@ -375,6 +422,9 @@ class SegmentationDataset(torch.utils.data.Dataset):
         self.augment = augment
         self.crop_size = None if crop_size is None else int(crop_size)
         self.crop_on_instance, self.crop_min_area = float(crop_on_instance), int(crop_min_area)
+        names = {c["id"]: c["name"] for c in things}
+        self.role_names = names if (crop_roles == "recompute"
+                                    and set(SEED_CLASS_NAMES) <= set(names.values())) else None
         self.seed = int(seed)
         self.epoch = 0
 
@@ -408,6 +458,8 @@ class SegmentationDataset(torch.utils.data.Dataset):
                                              on_instance=self.crop_on_instance,
                                              min_area=self.crop_min_area)
             labels = labels[keep]
+            if self.role_names is not None and len(masks):
+                labels = self._window_labels(masks, [a for a, k in zip(anns, keep, strict=True) if k])
         if self.input_size > 0:
             array = resize_input(array, self.input_size)
             masks = np.stack([cv2.resize(m.astype(np.uint8), (self.input_size,) * 2,
@@ -427,6 +479,15 @@ class SegmentationDataset(torch.utils.data.Dataset):
             "orig_size": torch.tensor([image["height"], image["width"]], dtype=torch.int64),
         }
         return {"image": to_tensor(array), "target": target}
+
+    def _window_labels(self, masks: np.ndarray, anns: list[dict]) -> np.ndarray:
+        """Labels (int64 (N,)) of the instances ``anns`` kept in a crop, their roles re-derived
+        from the window by :func:`window_roles`."""
+        index = {a["id"]: k for k, a in enumerate(anns)}
+        above = [[index[j] for j in a.get("occluded_by", ()) if j in index] for a in anns]
+        roles = window_roles(masks, [self.role_names[a["category_id"]] for a in anns], above)
+        by_name = {name: cat for cat, name in self.role_names.items()}
+        return np.array([self.category_to_label[by_name[r]] for r in roles], np.int64)
 
     def _augment(self, colour: np.ndarray | None, depth: np.ndarray | None, masks: np.ndarray,
                  rng: np.random.Generator):

@@ -155,6 +155,10 @@ class TrainConfig:
     native scale (9 in 10 around an instance; cut instances clipped, remnants under 24 px
     dropped: :func:`clutterkit.train.data.random_crop`); validation and ``predict`` still see
     whole images (at their stored size with ``input_size`` 0). None = whole images."""
+    crop_roles: Literal["recompute", "keep"] = "recompute"
+    """With ``crop_size``, on a dataset of the plant seed's four occlusion roles: re-derive each
+    kept instance's role inside the window (``recompute``) or keep the stored one (``keep``);
+    :mod:`clutterkit.train.data`, "Occlusion roles in a crop"."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """auto = CUDA when available, else CPU."""
     ddp_find_unused: bool = False
@@ -331,7 +335,7 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
     else:
         train = SegmentationDataset(data, "train", input_kind=cfg.input,
                                     input_size=cfg.input_size, augment=cfg.augment, seed=cfg.seed,
-                                    crop_size=cfg.crop_size)
+                                    crop_size=cfg.crop_size, crop_roles=cfg.crop_roles)
         train[0]  # the first image decodes: a broken dataset fails before --out is touched
         val = validation_set(data, cfg)
         skipped = {"train": sum(skipped_annotations(train).values()),

@@ -14,7 +14,13 @@ from typer.testing import CliRunner
 from clutterkit.cli import app
 from clutterkit.errors import UserError
 from clutterkit.masks import decode_rle
-from clutterkit.train.data import SegmentationDataset, masks_to_boxes_xyxy, random_crop
+from clutterkit.synth.sources import SEED_CLASS_NAMES
+from clutterkit.train.data import (
+    SegmentationDataset,
+    masks_to_boxes_xyxy,
+    random_crop,
+    window_roles,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 HEIGHT, WIDTH = 96, 128
@@ -106,8 +112,9 @@ def test_dataset_crops_are_consistent_and_deterministic(plants):
 
 
 def test_crop_labels_follow_their_masks(plants):
-    """Each kept instance's label is the category of the stored annotation it was cut from."""
-    ds = SegmentationDataset(plants, "train", crop_size=48, seed=0)
+    """With ``crop_roles: keep`` each kept instance's label is the category of the stored
+    annotation it was cut from."""
+    ds = SegmentationDataset(plants, "train", crop_size=48, seed=0, crop_roles="keep")
     array_ds = SegmentationDataset(plants, "train")
     for index in range(len(ds)):
         record = ds.images[index]
@@ -125,6 +132,43 @@ def test_crop_labels_follow_their_masks(plants):
                        if np.array_equal(decode_rle(a["segmentation"])[y0:y0 + 48, x0:x0 + 48],
                                          mask)]
             assert sources and ds.category_to_label[sources[0]["category_id"]] == label
+
+
+TARGET, OCCLUDED, SINGULARIZED, REMAINS = SEED_CLASS_NAMES
+
+
+def test_window_roles_follow_the_relations_left_in_the_window():
+    masks = np.zeros((4, 40, 40), bool)
+    masks[0, 10:30, 5:15] = True      # under 1: its right edge meets 1's pixels
+    masks[1, 15:20, 15:35] = True     # on top of 0
+    masks[2, 0:5, 30:40] = True       # on top of 3, but 3 is far away in this window
+    masks[3, 35:40, 0:5] = True
+    stored = [OCCLUDED, TARGET, TARGET, OCCLUDED]
+    above = [[1], [], [], [2]]
+    assert window_roles(masks, stored, above) == [OCCLUDED, TARGET, SINGULARIZED, SINGULARIZED]
+    # Remains stay Remains, occluded or not; an occluder cut out of the window frees it
+    assert window_roles(masks, [REMAINS, TARGET, TARGET, REMAINS], above) == [
+        REMAINS, TARGET, SINGULARIZED, REMAINS]
+    assert window_roles(masks[:1], [OCCLUDED], [[]]) == [SINGULARIZED]
+    assert window_roles(np.zeros((0, 8, 8), bool), [], []) == []
+
+
+def test_recomputed_crop_roles_are_relations_inside_the_window(plants):
+    """Recomputed (the default): a cutting alone in its window is never Target or Occluded, and
+    some stored roles do change (windows cut partners away), which ``keep`` trains on."""
+    ds = SegmentationDataset(plants, "train", crop_size=48, seed=0)
+    kept = SegmentationDataset(plants, "train", crop_size=48, seed=0, crop_roles="keep")
+    name = {ds.category_to_label[c]: n for c, n in ds.role_names.items()}
+    changed = 0
+    for index in range(len(ds)):
+        target, stale = ds[index]["target"], kept[index]["target"]
+        assert torch.equal(target["masks"], stale["masks"])
+        roles = [name[int(v)] for v in target["labels"]]
+        changed += sum(a != b for a, b in zip(target["labels"].tolist(), stale["labels"].tolist(),
+                                              strict=True))
+        if len(roles) == 1:  # a lone cutting in its window is Singularized (or Remains)
+            assert roles[0] in (SINGULARIZED, REMAINS)
+    assert changed > 0
 
 
 def test_crop_size_errors_are_one_line(plants):
