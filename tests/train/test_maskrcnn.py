@@ -71,3 +71,62 @@ def test_model_module_contract_and_errors():
         BUILDERS["maskrcnn"](2, 3, {"variant": "v2", "backbone": "resnet18"})
     with pytest.raises(UserError, match="model.backbone"):
         BUILDERS["maskrcnn"](2, 3, {"backbone": "vgg"})
+
+
+def test_shared_heads_give_every_class_one_box_and_one_mask(tiny_model):
+    torch.manual_seed(0)
+    model = BUILDERS["maskrcnn"](4, 3, {**tiny_model, "shared_heads": True,
+                                        "box_score_thresh": 0.0})
+    assert model.roi_heads.box_predictor.bbox_pred.out_features == 4
+    assert model.roi_heads.mask_predictor.mask_fcn_logits.out_channels == 1
+    features = torch.rand(5, 128)
+    logits, deltas = model.roi_heads.box_predictor(features)
+    assert logits.shape == (5, 4) and deltas.shape == (5, 16)
+    assert torch.equal(deltas[:, 4:8], deltas[:, 12:16])
+    masks = model.roi_heads.mask_predictor(torch.rand(2, 64, 7, 7))
+    assert masks.shape == (2, 4, 14, 14) and torch.equal(masks[:, 1], masks[:, 3])
+    model.train()  # torchvision's losses take the expanded outputs as they are
+    mask = torch.zeros(1, 64, 64, dtype=torch.uint8)
+    mask[0, 10:40, 20:30] = 1
+    target = {"boxes": torch.tensor([[20.0, 10.0, 30.0, 40.0]]), "labels": torch.tensor([3]),
+              "masks": mask}
+    losses = model([torch.rand(3, 64, 64)], [target])
+    assert all(torch.isfinite(v) for v in losses.values())
+    sum(losses.values()).backward()
+    assert model.roi_heads.mask_predictor.mask_fcn_logits.weight.grad.abs().sum() > 0
+    with pytest.raises(UserError, match="shared_heads"):
+        BUILDERS["maskrcnn"](4, 3, {"variant": "v2", "shared_heads": True})
+
+
+def test_dice_mask_loss_scores_overlap_and_joins_the_training_loss(tiny_model):
+    from clutterkit.train.models.maskrcnn import mask_dice_loss
+
+    gt = torch.zeros(1, 16, 16)
+    gt[0, 4:12, 6:8] = 1.0                     # a thin bar, an eighth of the box
+    box = [torch.tensor([[0.0, 0.0, 16.0, 16.0]])]
+    labels, matched = [torch.tensor([1])], [torch.tensor([0])]
+    def loss(pred):  # logits of the bar's shape, ±20
+        logits = torch.where(pred[:, None].expand(-1, 2, -1, -1) > 0, 20.0, -20.0)
+        return float(mask_dice_loss(logits, box, [gt], labels, matched))
+
+    half = gt.clone()
+    half[0, 8:12] = 0
+    # torchvision's RoIAlign targets are soft at the bar's edges: the exact bar is not 0
+    assert loss(gt) < 0.35 < loss(half) < loss(torch.zeros_like(gt)) == pytest.approx(1, abs=0.1)
+    torch.manual_seed(0)
+    plain = BUILDERS["maskrcnn"](2, 3, dict(tiny_model)).train()
+    torch.manual_seed(0)
+    dice = BUILDERS["maskrcnn"](2, 3, {**tiny_model, "mask_dice_weight": 1.0}).train()
+    mask = torch.zeros(1, 64, 64, dtype=torch.uint8)
+    mask[0, 10:40, 20:24] = 1
+    target = {"boxes": torch.tensor([[20.0, 10.0, 24.0, 40.0]]), "labels": torch.tensor([1]),
+              "masks": mask}
+    image = torch.rand(3, 64, 64)
+    torch.manual_seed(1)
+    without = plain([image], [target])["loss_mask"]
+    torch.manual_seed(1)
+    with_dice = dice([image], [target])["loss_mask"]
+    assert with_dice.detach().item() > without.detach().item() + 0.3   # the Dice term of an untrained head
+    from torchvision.models.detection import roi_heads
+
+    assert roi_heads.maskrcnn_loss.__name__ == "maskrcnn_loss"  # restored after the call

@@ -29,8 +29,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from torch import nn
+import torch
+from torch import Tensor, nn
 from torchvision.models.detection import MaskRCNN
+from torchvision.models.detection import roi_heads as torchvision_roi_heads
 from torchvision.models.detection.anchor_utils import AnchorGenerator
 from torchvision.models.detection.faster_rcnn import (
     FastRCNNConvFCHead,
@@ -38,6 +40,7 @@ from torchvision.models.detection.faster_rcnn import (
     TwoMLPHead,
 )
 from torchvision.models.detection.mask_rcnn import MaskRCNNHeads, MaskRCNNPredictor
+from torchvision.models.detection.roi_heads import RoIHeads, project_masks_on_boxes
 from torchvision.models.detection.rpn import RPNHead
 from torchvision.models.detection.transform import GeneralizedRCNNTransform
 from torchvision.ops import MultiScaleRoIAlign
@@ -121,6 +124,17 @@ class Config:
     """Per-class NMS IoU of detections (thesis DETECTION_NMS_THRESHOLD 0.3)."""
     box_detections_per_img: int = field(default=100, metadata={"min": 1})
     """Detections returned per image (thesis DETECTION_MAX_INSTANCES 100)."""
+    mask_dice_weight: float = field(default=0.0, metadata={"min": 0})
+    """Weight of a soft Dice term added to torchvision's per-pixel BCE mask loss (0 = BCE
+    alone, torchvision's). BCE on a thin object, a cutting's stem and leaves filling a fifth
+    of its box, first learns the background rate and stays under the 0.5 mask threshold;
+    Dice scores the overlap itself, whatever the foreground share."""
+    shared_heads: bool = False
+    """One box regression and one mask for every class (v1 only; torchvision: one per class),
+    expanded to the classes so torchvision's losses and post-processing run unchanged. For
+    classes that name roles of one kind of object (the plant seed's Target, Occluded,
+    Singularized cutting): the shape is learnt from every instance, the classifier alone
+    names the role."""
 
 
 def as_config(config: Config | dict | None) -> Config:
@@ -139,6 +153,78 @@ COCO_MODELS = {"v1": "maskrcnn_resnet50_fpn", "v2": "maskrcnn_resnet50_fpn_v2"}
 """torchvision model whose weights ``weights: COCO_V1`` names, per variant."""
 
 
+class SharedBoxPredictor(nn.Module):
+    """FastRCNNPredictor's interface with one box regression for all classes: features (N, C)
+    → class logits (N, K) and box deltas (N, 4·K), the same 4 repeated per class."""
+
+    def __init__(self, in_channels: int, num_classes: int):
+        super().__init__()
+        self.num_classes = num_classes
+        self.cls_score = nn.Linear(in_channels, num_classes)
+        self.bbox_pred = nn.Linear(in_channels, 4)
+
+    def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        x = x.flatten(start_dim=1)
+        return self.cls_score(x), self.bbox_pred(x).repeat(1, self.num_classes)
+
+
+class SharedMaskPredictor(MaskRCNNPredictor):
+    """MaskRCNNPredictor with one mask logit map, expanded to (N, K, M, M) for the classes."""
+
+    def __init__(self, in_channels: int, dim_reduced: int, num_classes: int):
+        super().__init__(in_channels, dim_reduced, 1)
+        self.num_classes = num_classes
+
+    def forward(self, x: Tensor) -> Tensor:
+        return super().forward(x).expand(-1, self.num_classes, -1, -1)
+
+
+def mask_dice_loss(mask_logits: Tensor, proposals: list[Tensor], gt_masks: list[Tensor],
+                   gt_labels: list[Tensor], matched: list[Tensor]) -> Tensor:
+    """Soft Dice loss of the mask head, on torchvision's ``maskrcnn_loss`` arguments.
+
+    ``mask_logits``: (R, K, M, M) of the R positive RoIs; ``proposals``: per image (r, 4)
+    xyxy boxes in input pixels; ``gt_masks`` / ``gt_labels``: per image the targets' (n, H, W)
+    masks and (n,) labels; ``matched``: per image (r,) target index of each RoI. Targets are
+    torchvision's own M×M RoIAlign of the GT mask in each box (``project_masks_on_boxes``).
+    Returns the mean over RoIs of 1 − (2·Σ p·t + 1) / (Σ p + Σ t + 1), p the sigmoid of the
+    RoI's own class's logits; 0 (with a graph) without RoIs.
+    """
+    size = mask_logits.shape[-1]
+    labels = torch.cat([lab[idx] for lab, idx in zip(gt_labels, matched, strict=True)])
+    targets = torch.cat([project_masks_on_boxes(m, p, i, size)
+                         for m, p, i in zip(gt_masks, proposals, matched, strict=True)])
+    if targets.numel() == 0:
+        return mask_logits.sum() * 0
+    probs = mask_logits[torch.arange(len(labels), device=labels.device), labels].sigmoid()
+    overlap = (probs * targets).flatten(1).sum(1)
+    total = probs.flatten(1).sum(1) + targets.flatten(1).sum(1)
+    return (1 - (2 * overlap + 1) / (total + 1)).mean()
+
+
+class DiceMaskRoIHeads(RoIHeads):
+    """torchvision's RoIHeads with ``dice_weight`` × :func:`mask_dice_loss` added to the mask
+    loss while training. torchvision offers no hook for the mask loss: its ``forward`` calls
+    the module function ``roi_heads.maskrcnn_loss``, which is swapped for the sum during this
+    call only (and restored in ``finally``)."""
+
+    dice_weight: float = 0.0
+
+    def forward(self, features, proposals, image_shapes, targets=None):
+        if not self.training or not self.dice_weight:
+            return super().forward(features, proposals, image_shapes, targets)
+        bce = torchvision_roi_heads.maskrcnn_loss
+
+        def combined(*args):
+            return bce(*args) + self.dice_weight * mask_dice_loss(*args)
+
+        torchvision_roi_heads.maskrcnn_loss = combined
+        try:
+            return super().forward(features, proposals, image_shapes, targets)
+        finally:
+            torchvision_roi_heads.maskrcnn_loss = bce
+
+
 def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int) -> dict:
     """The RPN, box and mask heads of ``cfg.variant`` on ``channels``-wide FPN levels, built in
     torchvision's order (their random init follows it). v2 leaves the box predictor to
@@ -152,13 +238,14 @@ def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int) -> di
                                        norm_layer=nn.BatchNorm2d),
         }
     resolution = 7  # torchvision's box RoIAlign output side
+    box, mask = ((SharedBoxPredictor, SharedMaskPredictor) if cfg.shared_heads
+                 else (FastRCNNPredictor, MaskRCNNPredictor))
     return {"rpn_head": RPNHead(channels, num_anchors),
             "box_head": TwoMLPHead(channels * resolution**2, cfg.box_representation_size),
-            "box_predictor": FastRCNNPredictor(cfg.box_representation_size, num_classes),
+            "box_predictor": box(cfg.box_representation_size, num_classes),
             "mask_head": MaskRCNNHeads(channels, [cfg.mask_head_channels] * cfg.mask_head_convs,
                                        1, norm_layer=nn.BatchNorm2d if cfg.head_norm else None),
-            "mask_predictor": MaskRCNNPredictor(cfg.mask_head_channels, cfg.mask_head_channels,
-                                                num_classes)}
+            "mask_predictor": mask(cfg.mask_head_channels, cfg.mask_head_channels, num_classes)}
 
 
 def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
@@ -173,6 +260,8 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
     spec = as_input_spec(input_spec)
     if num_classes < 2:
         raise UserError(f"Mask R-CNN needs at least one thing class (num_classes {num_classes})")
+    if cfg.variant == "v2" and cfg.shared_heads:
+        raise UserError("model.shared_heads: v1 heads only (v2 builds its own box predictor)")
     if cfg.variant == "v2" and cfg.backbone != "resnet50":
         raise UserError(f"model.variant v2 exists only for backbone resnet50, not {cfg.backbone}")
     if not 0 <= cfg.trainable_layers <= 5:
@@ -225,6 +314,9 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
     model.transform = InputSizeTransform(min_size=800, max_size=1333, image_mean=mean,
                                          image_std=std)
     model.input_spec = spec
+    if cfg.mask_dice_weight:
+        model.roi_heads.__class__ = DiceMaskRoIHeads  # same state, the loss added in forward
+        model.roi_heads.dice_weight = float(cfg.mask_dice_weight)
     if cfg.weights:
         load_weights(model, cfg.weights, variant=cfg.variant)
     return model
