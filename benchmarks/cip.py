@@ -37,12 +37,15 @@ from clutterkit.grasp.cip_config import CIPConfig
 from clutterkit.grasp.plants import grasps_on_ground_truth
 
 VARIANTS = {
-    "seed (CIR 0.5 x 0.9, clearance tie-break)": [],
+    "seed (CIR 0.5 x 0.9 on the main stem, most-room tie-break)": [],
+    "before issue 28: CIR on the box centre, clearance tie-break": ["cir_centre=box",
+                                                                    "tie_break=clearance"],
+    "CIR on the box centre, main-stem most-room tie-break": ["cir_centre=box"],
+    "CIR on the main stem, clearance tie-break": ["tie_break=clearance"],
     "CIR 1.0 x 0.9 (no horizontal limit)": ["cir_ratio=[1.0,0.9]"],
-    "CIR 1.0 x 0.8 (ends as the generator's 10 % margin)": ["cir_ratio=[1.0,0.8]"],
     "stem 2-9 px (the generator's thickest bases)": ["stem_width_range_px=[2,9]",
                                                      "leaf_kernel_px=11"],
-    "seed CIR, tie-break by CIR centre only": ["tie_break=centre"],
+    "tie-break by CIR centre only": ["tie_break=centre"],
 }
 
 
@@ -164,7 +167,7 @@ def main() -> None:
     for variant, (*_, g) in results.items():
         column = [row[g["angle_thresholds_deg"].index(30.0)] for row in g["accuracy"]]
         cells = " / ".join("n/a" if v is None else f"{100 * v:.0f}" for v in column)
-        print(f"  {variant:55s} {cells} %")
+        print(f"  {variant:62s} {cells} %")
 
     rows = offsets(records, gt)
     if rows:

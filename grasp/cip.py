@@ -15,8 +15,13 @@ Pipeline (:func:`detect_grasp`), each step a function of :mod:`clutterkit.grasp.
 4. :func:`grasp_proposals` — pairs of contour points of two different RoIs.
 5. :func:`width_filter`, :func:`cir_filter` — the distance of the two points within the
    stem width range (shifted by the pixel between the two contour points and the stem
-   edges, ``2 × fingertip_margin_px``); both points inside the cutting's interested region (CIR), a centred
-   part of the upright box (0.5 of its width, 0.9 of its height).
+   edges, ``2 × fingertip_margin_px``); both points inside the cutting's interested region
+   (CIR), 0.5 of the upright box's width and 0.9 of its height, centred on the box
+   vertically and on the main stem's axis horizontally (``cir_centre``; the seed centres it
+   on the box, where it expects the stem, "almost in the middle").
+   :func:`main_stem` — the stem the seed grasps (§3.4.2), told from petioles and leaves:
+   the longest path of the mask's skeleton counted in stem-like pixels (off the leaf
+   opening), from the cut end to the tip; petioles are side branches, shorter than it.
 6. :func:`refine` — keep one point, move the other along its contour to the nearest
    position (so the pair crosses the stem at a right angle); both ways round.
 7. :func:`contact_points` — where the segment between the two RoI points enters and leaves
@@ -25,13 +30,16 @@ Pipeline (:func:`detect_grasp`), each step a function of :mod:`clutterkit.grasp.
    area(grasp rectangle ∩ mask) / (finger distance × grasp height), where the grasp
    rectangle is the one the *open* gripper sweeps (``gripper_opening_px`` wide, finger
    thickness high) and the finger distance is the stem's width between the fingertips. On
-   the stem only OGI = 1; a leaf in the rectangle makes it larger. The smallest OGI wins
+   the stem only OGI = 1; a leaf in the rectangle makes it larger. Only grasps centred on
+   the main stem compete (``tie_break="stem"``, when there are any). The smallest OGI wins
    (:func:`grasp_score`): values below 1 mean the rectangle runs off the mask (a stem end,
-   a gap), and rank like the same excess above 1. Ties (many stem-only positions) are
-   broken by the clearance (:func:`leaf_clearance`: distance from the grasp centre to the
-   nearest leaf pixel; the seed's third criterion in §3.4, "sufficient distance to the
-   plant leaves to accommodate the open gripper"), then by the distance of the grasp
-   centre to the CIR centre.
+   a gap), and rank like the same excess above 1. Ties (many stem-only positions) go to
+   the most room: the largest distance from the grasp centre to the nearest leaf or
+   petiole pixel (:func:`leaf_clearance`; the seed's third criterion in §3.4, "sufficient
+   distance to the plant leaves to accommodate the open gripper") or end of the main stem
+   (along it: the seed's CIR keeps off both ends, and §4.2 notes that the stem near the
+   tip is thin and soft); then to the grasp centre nearest the CIR centre. Most clearance
+   alone runs to the bare cut end, the place farthest from every leaf.
 9. :func:`fit_to_stem` — the winner is squared to the stem's local centreline (a line
    through the midpoints of stem chords around it), centred on it, and given the mean
    chord as its width: contour points are whole pixels, and on a 4-px stem one pixel along
@@ -67,6 +75,7 @@ import numpy as np
 
 from clutterkit.grasp.cip_config import CIPConfig, scale_parameters
 from clutterkit.grasp.cip_steps import (
+    MainStem,
     cir_bounds,
     cir_filter,
     contact_points,
@@ -75,6 +84,8 @@ from clutterkit.grasp.cip_steps import (
     grasp_proposals,
     grasp_score,
     leaf_clearance,
+    leaf_pixels,
+    main_stem,
     overlapped_grasp_index,
     preprocess,
     rects_from_points,
@@ -128,27 +139,58 @@ def _padded_crop(mask: np.ndarray, rows: np.ndarray, params) -> tuple[np.ndarray
     return crop, np.array([cols[0] - pad, rows[0] - pad], np.float64)
 
 
-def _best_grasp(up: np.ndarray, rects: np.ndarray, bounds, params, config: CIPConfig
-                ) -> tuple[np.ndarray, float]:
+def _tie_break(up: np.ndarray, rects: np.ndarray, tied: np.ndarray, bounds, params,
+               config: CIPConfig, stem: MainStem | None) -> int:
+    """Index (into ``rects``) of the winner among the equal-OGI grasps ``tied``."""
+    cir_centre = np.array([(bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2])
+    to_centre = np.linalg.norm(rects[tied, :2] - cir_centre, axis=1)
+    if config.tie_break == "centre":
+        return int(tied[np.argmin(to_centre)])
+    if config.tie_break == "clearance":
+        clearance = leaf_clearance(up, rects[tied, :2], params.leaf_kernel)
+        return int(tied[np.lexsort((to_centre, -np.round(clearance, 1)))[0]])
+    # "stem": the most room — the largest distance to the nearest leaf or petiole pixel or
+    # end of the main stem — then the CIR centre.
+    clearance = leaf_clearance(up, rects[tied, :2], params.leaf_kernel, stem.band)
+    _, from_end = stem.locate(rects[tied, :2])
+    room = np.round(np.minimum(clearance, from_end), 1)
+    return int(tied[np.lexsort((to_centre, -room))[0]])
+
+
+def _best_grasp(up: np.ndarray, rects: np.ndarray, bounds, params, config: CIPConfig,
+                stem: MainStem | None) -> tuple[np.ndarray, float]:
     """The grasp of ``rects`` (R, 5) with the lowest overlapped grasp index (ties within
-    ``config.ogi_tolerance`` broken by leaf clearance, then closeness to the CIR centre),
-    fitted to the stem; with its OGI. A coarse pass (1 sample per px) first drops the clearly
-    worse ones; the rest get the full sampling density."""
+    ``config.ogi_tolerance`` broken by :func:`_tie_break`), fitted to the stem; with its
+    OGI. With ``tie_break="stem"`` only grasps centred on the main stem compete (when there
+    are any). A coarse pass (1 sample per px) first drops the clearly worse ones; the rest
+    get the full sampling density."""
+    if config.tie_break == "stem":
+        on_stem = stem.locate(rects[:, :2])[0] <= stem.half_width
+        if on_stem.any():
+            rects = rects[on_stem]
     coarse = grasp_score(overlapped_grasp_index(up, rects, params.gripper_opening, 1))
     rects = rects[coarse <= coarse.min() + config.ogi_tolerance + 0.1]
     ogi = overlapped_grasp_index(up, rects, params.gripper_opening, config.ogi_samples_per_px)
     score = grasp_score(ogi)
     tied = np.flatnonzero(score <= score.min() + config.ogi_tolerance)   # equal within noise
-    cir_centre = np.array([(bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2])
-    to_centre = np.linalg.norm(rects[tied, :2] - cir_centre, axis=1)
-    if config.tie_break == "clearance":
-        clearance = leaf_clearance(up, rects[tied, :2], params.leaf_kernel)
-        best = int(tied[np.lexsort((to_centre, -np.round(clearance, 1)))[0]])
-    else:
-        best = int(tied[np.argmin(to_centre)])
+    best = _tie_break(up, rects, tied, bounds, params, config, stem)
     fitted = fit_to_stem(up, rects[best], params.stem_max, 2 * params.finger_thickness)
     return fitted, float(overlapped_grasp_index(up, fitted[None], params.gripper_opening,
                                                 config.ogi_samples_per_px)[0])
+
+
+def _interested_region(up: np.ndarray, params, config: CIPConfig
+                       ) -> tuple[tuple[float, float, float, float], MainStem | None]:
+    """The CIR of the upright mask (centred on the main stem with ``cir_centre="stem"``)
+    and the main stem (None when neither the CIR nor the tie-break needs it)."""
+    bounds = cir_bounds(up, params.cir_ratio)
+    if config.tie_break != "stem" and config.cir_centre != "stem":
+        return bounds, None
+    leaves = leaf_pixels(up, params.leaf_kernel)
+    stem = main_stem(up, params.stem_max / 2 + 1.0, leaves)   # + 1 px: skeleton on the grid
+    if config.cir_centre == "stem":
+        bounds = cir_bounds(up, params.cir_ratio, stem.axis_x(leaves, (bounds[1], bounds[3])))
+    return bounds, stem
 
 
 def detect_grasp(mask: np.ndarray, config: CIPConfig | None = None, *,
@@ -191,7 +233,7 @@ def detect_grasp(mask: np.ndarray, config: CIPConfig | None = None, *,
     stages["width"] = len(props)
     if len(props) == 0:
         return _no_grasp("no proposal within the stem width range", stages)
-    bounds = cir_bounds(up, params.cir_ratio)
+    bounds, stem = _interested_region(up, params, config)
     props = props.select(cir_filter(props.first, props.second, bounds))
     stages["cir"] = len(props)
     if len(props) == 0:
@@ -219,7 +261,7 @@ def detect_grasp(mask: np.ndarray, config: CIPConfig | None = None, *,
     if len(rects) == 0:
         return _no_grasp("no proposal crosses the mask", stages)
 
-    fitted, best_ogi = _best_grasp(up, rects, bounds, params, config)
+    fitted, best_ogi = _best_grasp(up, rects, bounds, params, config, stem)
     half = (fitted[2] / 2 + config.fingertip_margin_px) * np.array(
         [math.cos(math.radians(fitted[4])), math.sin(math.radians(fitted[4]))])
     back = cv2.invertAffineTransform(forward)

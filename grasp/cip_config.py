@@ -60,10 +60,20 @@ class CIPConfig:
     leaf_kernel_px: int = field(default=9, metadata={"min": 1})
     """Tie-break: an opening with a disk this wide removes the stem (and petioles) from the
     mask, leaving the leaves the clearance is measured to; must exceed the widest stem."""
-    tie_break: Literal["clearance", "centre"] = field(
-        default="clearance", metadata={"choices": ("clearance", "centre")})
-    """Among equal-OGI grasps prefer the largest leaf clearance, then the one nearest the
-    CIR centre (``clearance``), or only the latter (``centre``)."""
+    tie_break: Literal["stem", "clearance", "centre"] = field(
+        default="stem", metadata={"choices": ("stem", "clearance", "centre")})
+    """``stem``: only grasps centred on the main stem (the skeleton's longest path,
+    :func:`clutterkit.grasp.cip_steps.main_stem`) compete, and among equal-OGI ones the
+    most room wins — the largest distance to the nearest leaf or petiole pixel or end of
+    the main stem — then the one nearest the CIR centre. ``clearance`` (before issue 28):
+    any grasp, the largest distance to a leaf blade, then the CIR centre; ``centre``: the
+    CIR centre only."""
+    cir_centre: Literal["stem", "box"] = field(
+        default="stem", metadata={"choices": ("stem", "box")})
+    """Where the CIR is centred horizontally: on the main stem's axis (``stem``, the
+    skeleton's longest path, :func:`clutterkit.grasp.cip_steps.main_stem`) or on the
+    upright box (``box``). The seed centres it on the box because "the stems are almost in
+    the middle of the bounding boxes" (§3.4.3); with the leaves on one side they are not."""
     fingertip_margin_px: float = field(default=0.5, metadata={"min": 0.0})
     """How far outside each stem edge the output fingertip points sit, px (not scaled):
     0.5 puts them on the centres of the first background pixels, where the seed's

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from clutterkit.grasp.cip_config import ScaledParameters
 from clutterkit.masks import convex_hull_mask
@@ -190,11 +192,14 @@ def width_filter(first: np.ndarray, second: np.ndarray, stem_min: float, stem_ma
     return (d >= stem_min) & (d <= stem_max)
 
 
-def cir_bounds(mask: np.ndarray, ratio: tuple[float, float]) -> tuple[float, float, float, float]:
+def cir_bounds(mask: np.ndarray, ratio: tuple[float, float],
+               centre_x: float | None = None) -> tuple[float, float, float, float]:
     """The cutting's interested region ``(x0, y0, x1, y1)`` (px, pixel-centre coordinates).
 
-    A box centred on the mask's axis-aligned box (of the upright mask), ``ratio[0]`` of its
-    width and ``ratio[1]`` of its height (seed §3.4.3: 0.5, 0.9).
+    A box ``ratio[0]`` of the width and ``ratio[1]`` of the height of the mask's
+    axis-aligned box (of the upright mask) (seed §3.4.3: 0.5, 0.9), centred on that box —
+    or, horizontally, on ``centre_x`` (px) when given: the main stem's axis
+    (:meth:`MainStem.axis_x`), where the seed expects the stem, "almost in the middle".
     """
     ys = np.flatnonzero(mask.any(axis=1))
     xs = np.flatnonzero(mask.any(axis=0))
@@ -202,6 +207,8 @@ def cir_bounds(mask: np.ndarray, ratio: tuple[float, float]) -> tuple[float, flo
         return (0.0, 0.0, -1.0, -1.0)
     left, right, top, bottom = xs[0] - 0.5, xs[-1] + 0.5, ys[0] - 0.5, ys[-1] + 0.5
     cx, cy = (left + right) / 2, (top + bottom) / 2
+    if centre_x is not None:
+        cx = float(centre_x)
     hw, hh = (right - left) * ratio[0] / 2, (bottom - top) * ratio[1] / 2
     return (cx - hw, cy - hh, cx + hw, cy + hh)
 
@@ -389,14 +396,26 @@ def fit_to_stem(mask: np.ndarray, rect: np.ndarray, stem_max: float, span: float
     return rect
 
 
-def leaf_clearance(mask: np.ndarray, points: np.ndarray, leaf_kernel: int) -> np.ndarray:
+def leaf_pixels(mask: np.ndarray, leaf_kernel: int) -> np.ndarray:
+    """The leaves of a bool (H, W) mask → bool (H, W): what an opening with a
+    ``leaf_kernel``-px disk keeps (the stem and petioles, thinner than the disk, drop out)."""
+    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, _ellipse(leaf_kernel)) > 0
+
+
+def leaf_clearance(mask: np.ndarray, points: np.ndarray, leaf_kernel: int,
+                   stem: np.ndarray | None = None) -> np.ndarray:
     """Distance (px) from each point (N, 2) to the nearest leaf pixel of a bool (H, W) mask.
 
     Leaves are what an opening with a ``leaf_kernel``-px disk keeps: the stem and petioles,
-    thinner than the disk, drop out. The Euclidean distance map is sampled bilinearly at
-    the (sub-pixel) points. With no leaf at all every distance is the image diagonal.
+    thinner than the disk, drop out. With ``stem`` (bool (H, W), the main stem's pixels,
+    :attr:`MainStem.band`) every mask pixel off the main stem counts as well: the petioles
+    are as much in the open gripper's way as the blades. The Euclidean distance map is
+    sampled bilinearly at the (sub-pixel) points. With no leaf at all every distance is the
+    image diagonal.
     """
-    leaves = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, _ellipse(leaf_kernel))
+    leaves = leaf_pixels(mask, leaf_kernel).astype(np.uint8)
+    if stem is not None:
+        leaves[mask & ~stem] = 1
     if not leaves.any():
         return np.full(len(points), float(np.hypot(*mask.shape)))
     distance = cv2.distanceTransform((leaves == 0).astype(np.uint8), cv2.DIST_L2,
@@ -411,3 +430,156 @@ def grasp_score(ogi: np.ndarray) -> np.ndarray:
     """Ranking key of OGI values (lower is better): OGI for OGI ≥ 1, else ``2 - OGI``."""
     ogi = np.asarray(ogi, np.float64)
     return np.where(ogi >= 1.0, ogi, 2.0 - ogi)
+
+
+# ----------------------------------------------------------------------------- main stem
+
+
+def _thinning_tables() -> tuple[np.ndarray, np.ndarray]:
+    """Zhang–Suen deletion tables: bool (256,) per sub-iteration, indexed by the 8-bit code
+    of a pixel's neighbours p2..p9 (bit 0 = north, then clockwise)."""
+    bits = (np.arange(256)[:, None] >> np.arange(8)[None, :]) & 1           # (256, 8)
+    count = bits.sum(axis=1)
+    turns = ((bits == 0) & (np.roll(bits, -1, axis=1) == 1)).sum(axis=1)
+    p2, p4, p6, p8 = bits[:, 0], bits[:, 2], bits[:, 4], bits[:, 6]
+    base = (count >= 2) & (count <= 6) & (turns == 1)
+    return (base & (p2 * p4 * p6 == 0) & (p4 * p6 * p8 == 0),
+            base & (p2 * p4 * p8 == 0) & (p2 * p6 * p8 == 0))
+
+
+_THINNING = _thinning_tables()
+# Neighbour weights for the 8-bit code of :func:`_thinning_tables` (correlation kernel).
+_NEIGHBOUR_BITS = np.array([[128, 1, 2], [64, 0, 4], [32, 16, 8]], np.float32)
+
+
+def skeleton(mask: np.ndarray) -> np.ndarray:
+    """Zhang–Suen thinning of a bool (H, W) mask → bool (H, W), 1 px wide, 8-connected.
+
+    Outside the image counts as background.
+    """
+    img = mask.astype(np.uint8)
+    ys, xs = np.nonzero(img)
+    changed = True
+    while changed:
+        changed = False
+        for table in _THINNING:
+            code = cv2.filter2D(img, -1, _NEIGHBOUR_BITS, borderType=cv2.BORDER_CONSTANT)
+            drop = table[code[ys, xs]]
+            if drop.any():
+                img[ys[drop], xs[drop]] = 0
+                ys, xs = ys[~drop], xs[~drop]
+                changed = True
+    return img.astype(bool)
+
+
+def longest_path(skel: np.ndarray, stem_like: np.ndarray | None = None) -> np.ndarray:
+    """The longest path of a skeleton, bool (H, W) → (K, 2) float64 points ``(x, y)``.
+
+    Path length counts the skeleton pixels that are ``stem_like`` (bool (H, W); default:
+    all), then, among equally long paths, all pixels: a path's run through a leaf blade
+    adds nothing, so the path that is longest is the one with the most stem. Points are in
+    pixel-centre coordinates, ordered from one end to the other: the path between the two
+    skeleton points farthest apart (two Dijkstra searches, ``scipy.sparse.csgraph``, 8-connected; on a tree — a
+    cutting's skeleton — this is its diameter). Of several skeleton pieces, the largest is
+    used. Empty skeleton → (0, 2).
+    """
+    ys, xs = np.nonzero(skel)
+    if len(xs) == 0:
+        return np.zeros((0, 2))
+    index = np.full(skel.shape, -1, np.int64)
+    index[ys, xs] = np.arange(len(xs))
+    padded = np.pad(index, 1, constant_values=-1)
+    neighbours = np.stack([padded[ys + 1 + dy, xs + 1 + dx] for dy in (-1, 0, 1)
+                           for dx in (-1, 0, 1) if dy or dx], axis=1)          # (N, 8)
+    stem = np.ones(len(xs), bool) if stem_like is None else stem_like[ys, xs]
+    cost = 1 + (len(xs) + 1) * stem.astype(np.float64)   # stem first, then hops
+    source, _ = np.nonzero(neighbours >= 0)
+    target = neighbours[neighbours >= 0]
+    # an edge into a pixel costs that pixel's cost: a path's length is the sum over its pixels
+    graph = csr_matrix((cost[target], (source, target)), shape=(len(xs), len(xs)))
+
+    def farthest(start: int) -> tuple[int, np.ndarray]:
+        distance, parent = dijkstra(graph, indices=start, return_predecessors=True)
+        return int(np.argmax(np.where(np.isfinite(distance), distance, -1.0))), parent
+
+    count, labels = cv2.connectedComponents(skel.astype(np.uint8), connectivity=8)
+    largest = np.argmax(np.bincount(labels[ys, xs], minlength=count)[1:]) + 1
+    first, _ = farthest(int(np.flatnonzero(labels[ys, xs] == largest)[0]))
+    node, parent = farthest(first)
+    path = []
+    while node >= 0:
+        path.append(node)
+        node = int(parent[node])
+    return np.column_stack([xs[path], ys[path]]).astype(np.float64)
+
+
+@dataclass
+class MainStem:
+    """The cutting's main stem: the longest path of its skeleton (:func:`main_stem`).
+
+    ``path`` (K, 2) float64 ``(x, y)`` px from one end to the other, ``arc`` (K,) float64
+    arc length (px) from the first end, ``band`` bool (H, W): the mask pixels within
+    ``half_width`` px of the path (the stem itself, and the path's run through the tip leaf).
+    ``distance`` float32 (H, W): each pixel's distance (px) to the path, ``nearest`` int64
+    (H, W): the index of that nearest path point.
+    """
+
+    path: np.ndarray
+    arc: np.ndarray
+    band: np.ndarray
+    half_width: float
+    distance: np.ndarray
+    nearest: np.ndarray
+
+    def locate(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per point (N, 2) (its pixel): distance (px) to the nearest path point, and the
+        arc length (px) from that path point to the nearer end of the path, float64 (N,)."""
+        if len(self.path) == 0 or len(points) == 0:
+            return np.full(len(points), np.inf), np.zeros(len(points))
+        h, w = self.distance.shape
+        xi = np.clip(np.floor(points[:, 0] + 0.5).astype(int), 0, w - 1)
+        yi = np.clip(np.floor(points[:, 1] + 0.5).astype(int), 0, h - 1)
+        along = self.arc[self.nearest[yi, xi]]
+        return (self.distance[yi, xi].astype(np.float64),
+                np.minimum(along, self.arc[-1] - along))
+
+    def axis_x(self, leaves: np.ndarray, y_range: tuple[float, float]) -> float | None:
+        """Median x (px) of the path points with y in ``y_range`` (px) that are not on the
+        bool (H, W) ``leaves`` (the path's run through the tip leaf bends off the stem's
+        axis); None when there is none."""
+        if len(self.path) == 0:
+            return None
+        x, y = self.path[:, 0], self.path[:, 1]
+        keep = ((y >= y_range[0]) & (y <= y_range[1])
+                & ~leaves[y.astype(int), x.astype(int)])
+        return float(np.median(x[keep])) if keep.any() else None
+
+
+def main_stem(mask: np.ndarray, half_width: float, leaves: np.ndarray | None = None
+              ) -> MainStem:
+    """The main stem of a bool (H, W) cutting mask (seed §3.4: the stem is what is grasped).
+
+    A cutting's skeleton is a tree: one long path from the stem's cut end to the tip, with
+    the petioles and leaf midribs branching off it. Its longest path in pixels off the
+    bool (H, W) ``leaves`` (:func:`leaf_pixels`; :func:`longest_path`) is the main stem: a
+    side branch adds only its petiole. ``half_width`` (px): half the widest stem, the
+    ``band`` around the path. An empty mask gives an empty path.
+    """
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return MainStem(np.zeros((0, 2)), np.zeros(0), np.zeros(mask.shape, bool),
+                        float(half_width), np.full(mask.shape, np.inf, np.float32),
+                        np.zeros(mask.shape, np.int64))
+    box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))  # thin only this
+    path = longest_path(skeleton(mask[box]), None if leaves is None else ~leaves[box])
+    path += (xs.min(), ys.min())
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    px, py = path[:, 0].astype(int), path[:, 1].astype(int)
+    line = np.ones(mask.shape, np.uint8)
+    line[py, px] = 0
+    distance, labels = cv2.distanceTransformWithLabels(line, cv2.DIST_L2, cv2.DIST_MASK_5,
+                                                       labelType=cv2.DIST_LABEL_PIXEL)
+    to_index = np.zeros(int(labels.max()) + 1, np.int64)
+    to_index[labels[py, px]] = np.arange(len(path))
+    return MainStem(path, arc, mask & (distance <= half_width), float(half_width),
+                    distance, to_index[labels])

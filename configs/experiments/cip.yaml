@@ -38,9 +38,17 @@ uses:
 #   cpu and paper (s = 1, 640 px images): the seed's values, no overrides.
 # Measured on GT masks (a 20-image test set at 256 px, 42 cuttings, when the cpu scale was
 # 256 px): rectangle metric at (IoU 0.5, 30 deg) 12 % with the seed's values scaled alone, 40 %
-# with max 10 / opening 28 / leaf 12 / smoothing 1; the same set drawn at 640 px gives 77 %
-# with the seed's values. What is left at 256 px: grasps on petioles and stem ends (1 px
-# there, as thin as a stem) and 1-2 px offsets on rectangles only 4 px high.
+# with max 10 / opening 28 / leaf 12 / smoothing 1; the same set drawn at 640 px gave 77 %
+# with the seed's values. Those 640-px misses were grasps on petioles and stem ends: the CIR,
+# centred on the box, missed stems that lie at one side of it (leaves spread to one side),
+# and the most-clearance tie-break ran to the bare cut end. Issue 28 (clutterkit.grasp.cip):
+# CIP locates the main stem (the skeleton's longest path in stem-like pixels), centres the
+# CIR on it horizontally (same 0.5 x 0.9), lets only grasps on it compete and breaks OGI ties
+# by the most room (distance to the nearest leaf or petiole pixel or main-stem end). Seed's
+# values, cpu scale (640 px, plants_test: 20 images, 48 cuttings): 77 % -> 100 % at (0.5, 30);
+# a second set (seed 2, 40 images, 92 cuttings): 70 % -> 97 %; at 256 px with the overrides
+# above 40 % -> 40 % (IoU 0.25: 55 % -> 71 %). cir_centre=box tie_break=clearance restores
+# the old decision (benchmarks/cip.py prints both).
 grasps:
   - name: gt_masks
     data: plants_test

@@ -14,9 +14,13 @@ from clutterkit.grasp.cip_steps import (
     cir_bounds,
     cir_filter,
     grasp_proposals,
+    leaf_pixels,
+    longest_path,
+    main_stem,
     overlapped_grasp_index,
     preprocess,
     regions_of_interest,
+    skeleton,
     upright,
     width_filter,
 )
@@ -237,6 +241,101 @@ def test_parameters_scale_with_resolution():
     assert big.found and big.rect[3] == pytest.approx(20.0)
     assert abs(big.rect[0] - (2 * small.rect[0] + 0.5)) <= 2.0
     assert abs(big.rect[2] - (2 * STEM_WIDTH + FINGERTIP_DISTANCE - STEM_WIDTH)) <= 1.0
+
+
+# ----------------------------------------------------------------------------- main stem
+# Issue 28: on the plant generator's cuttings CIP grasped stem ends (the clearance tie-break
+# runs to the bare cut end, the farthest place from every leaf) and petioles (the CIR,
+# centred on the box, misses a stem that lies at one side of it).
+
+# The state before issue 28, as a config: CIR on the box centre, most clearance wins.
+BEFORE_28 = CIPConfig(cir_centre="box", tie_break="clearance")
+
+
+def leafy_top_cutting(size=160) -> np.ndarray:
+    """Stem columns 78..81 (axis x = 79.5), rows 10..150; two leaf pairs at the top (the
+    lower pair ends near y = 48); bare from there to the cut end at y = 150."""
+    mask = np.zeros((size, size), np.uint8)
+    mask[10:151, 78:82] = 1
+    for y in (22, 42):
+        for side in (-1, 1):
+            cv2.ellipse(mask, (80 + side * 14, y), (15, 6), -side * 25, 0, 360, 1, -1)
+    return mask.astype(bool)
+
+
+def one_sided_cutting(size=160) -> np.ndarray:
+    """Stem columns 20..23 (axis x = 21.5), rows 10..150; 4-px petioles to the right at
+    y = 29..32 and 69..72 carry large blades (x 60..120), a short one to the left carries a
+    small leaf at the top; bare stem from y = 73 to the cut end at y = 150."""
+    mask = np.zeros((size, size), np.uint8)
+    mask[10:151, 20:24] = 1
+    for y in (30, 70):
+        mask[y - 1:y + 3, 24:62] = 1
+        cv2.ellipse(mask, (90, y + 1), (30, 12), 0, 0, 360, 1, -1)
+    mask[17:21, 12:20] = 1
+    cv2.ellipse(mask, (8, 18), (7, 4), 0, 0, 360, 1, -1)
+    return mask.astype(bool)
+
+
+def test_skeleton_is_thin_and_longest_path_follows_the_stem_not_a_petiole():
+    mask = one_sided_cutting()
+    skel = skeleton(mask)
+    assert skel.sum() < 0.2 * mask.sum() and (skel <= mask).all()
+    assert skel[100:140, 20:24].any(axis=1).all()          # one centre line down the stem
+    assert (skel[100:140, 20:24].sum(axis=1) == 1).all()
+    # By pixels, blade + petiole (about 100 px) beat the bare stem below the lower node
+    # (80 px); counted on stem-like pixels only, the path runs down to the cut end.
+    leaves = leaf_pixels(mask, 9)
+    path = longest_path(skel, ~leaves)
+    ends = sorted(path[[0, -1], 1])
+    assert ends[1] >= 145                                   # the cut end is a path end
+    bare = path[(path[:, 1] > 80) & (path[:, 1] < 140)]
+    assert len(bare) >= 55 and np.abs(bare[:, 0] - 21.5).max() <= 1.0
+
+
+def test_main_stem_locates_points_on_it_and_their_distance_from_its_ends():
+    mask = one_sided_cutting()
+    stem = main_stem(mask, 4.5, leaf_pixels(mask, 9))
+    gap, from_end = stem.locate(np.array([[21.5, 120.0], [45.0, 70.5], [21.5, 148.0]]))
+    assert gap[0] <= 1.0 and gap[1] > 4.5                   # stem, lower petiole
+    assert from_end[0] == pytest.approx(30.0, abs=2.0)      # 30 px above the cut end
+    assert from_end[2] <= 3.0
+    assert stem.band[120, 20:24].all() and not stem.band[70, 40:60].any()
+    assert stem.axis_x(leaf_pixels(mask, 9), (17.0, 143.0)) == pytest.approx(21.5, abs=1.0)
+
+
+def test_cir_is_centred_on_the_given_stem_axis():
+    mask = np.zeros((100, 60), bool)
+    mask[10:91, 5:45] = True                                # box x -0.5..44.5, y 9.5..90.5
+    x0, y0, x1, y1 = cir_bounds(mask, (0.5, 0.9), centre_x=12.0)
+    assert (x0, x1) == pytest.approx((2.0, 22.0))
+    assert (y0, y1) == pytest.approx(cir_bounds(mask, (0.5, 0.9))[1::2])
+
+
+def test_grasp_keeps_away_from_the_bare_cut_end():
+    """Most clearance alone is the cut end; the most room (to leaves and stem ends) is the
+    middle of the bare stretch, as the generator's GT (no grasp on the last 10 %)."""
+    mask = leafy_top_cutting()
+    result = detect_grasp(mask, image_size=640)
+    assert result.found and abs(result.rect[0] - 79.5) <= 1.0
+    stem_length = 141.0
+    assert 150.5 - result.rect[1] >= 0.25 * stem_length      # well away from the cut end
+    assert result.rect[1] >= 48 + 15                          # and from the lowest leaves
+    before = detect_grasp(mask, BEFORE_28, image_size=640)
+    assert 150.5 - before.rect[1] < 0.1 * stem_length         # what issue 28 found
+
+
+def test_stem_at_one_side_of_the_box_is_grasped_not_a_petiole():
+    """The leaves spread to one side put the stem outside a box-centred CIR, which left only
+    the petioles; centred on the main stem the CIR holds its bare stretch."""
+    mask = one_sided_cutting()
+    result = detect_grasp(mask, image_size=640)
+    assert result.found
+    cx, cy, w, _, theta = result.rect
+    assert abs(cx - 21.5) <= 1.0 and 73 + 5 <= cy <= 150 - 14
+    assert min(theta % 180, 180 - theta % 180) <= 5.0         # across the vertical stem
+    before = detect_grasp(mask, BEFORE_28, image_size=640)
+    assert before.rect[0] > 24                                # on a petiole
 
 
 def test_config_errors_name_the_key():
