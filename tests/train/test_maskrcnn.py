@@ -130,3 +130,20 @@ def test_dice_mask_loss_scores_overlap_and_joins_the_training_loss(tiny_model):
     from torchvision.models.detection import roi_heads
 
     assert roi_heads.maskrcnn_loss.__name__ == "maskrcnn_loss"  # restored after the call
+
+
+def test_mask_roi_levels_pick_the_feature_maps_the_mask_head_reads(tiny_model):
+    fine = BUILDERS["maskrcnn"](2, 3, {**tiny_model, "mask_roi_levels": [2]})
+    assert fine.roi_heads.mask_roi_pool.featmap_names == ["0"]          # P2 only
+    assert fine.roi_heads.box_roi_pool.featmap_names == ["0", "1", "2", "3"]
+    default = BUILDERS["maskrcnn"](2, 3, tiny_model)
+    assert default.roi_heads.mask_roi_pool.featmap_names == ["0", "1", "2", "3"]
+    mask = torch.zeros(1, 64, 64, dtype=torch.uint8)
+    mask[0, 8:56, 30:34] = 1
+    target = {"boxes": torch.tensor([[30.0, 8.0, 34.0, 56.0]]), "labels": torch.tensor([1]),
+              "masks": mask}
+    losses = fine.train()([torch.rand(3, 64, 64)], [target])
+    assert torch.isfinite(losses["loss_mask"])
+    for bad in ([], [1, 2], [2, 2]):
+        with pytest.raises(UserError, match="mask_roi_levels"):
+            BUILDERS["maskrcnn"](2, 3, {**tiny_model, "mask_roi_levels": bad})

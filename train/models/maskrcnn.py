@@ -114,6 +114,11 @@ class Config:
     """Side of the mask head's RoIAlign features; the predicted mask is twice it (torchvision:
     14 → 28×28). Thin parts need more: a 150 px cutting at 28² gets 5 px per mask cell, about
     one 5-px stem; 28 → 56² halves that (the native plant preset)."""
+    mask_roi_levels: list[int] = field(default_factory=lambda: [2, 3, 4, 5])
+    """FPN levels (2..5 = P2..P5, strides 4..32) the mask head's RoIAlign reads. torchvision:
+    all four, each RoI from the level its size picks (``k = 4 + log2(√(wh)/224)``: a 135 px
+    cutting reads P3, stride 8, where a 5 px stem is under one feature cell). ``[2]``: every
+    mask from P2 (stride 4); the box head keeps torchvision's rule."""
     box_batch_size_per_image: int = field(default=512, metadata={"min": 1})
     """RoIs sampled per image for the box/mask heads (thesis TRAIN_ROIS_PER_IMAGE 200)."""
     box_positive_fraction: float = field(default=0.25, metadata={"min": 0, "max": 1})
@@ -135,6 +140,15 @@ class Config:
     classes that name roles of one kind of object (the plant seed's Target, Occluded,
     Singularized cutting): the shape is learnt from every instance, the classifier alone
     names the role."""
+
+
+def mask_roi_featmaps(cfg: Config) -> list[str]:
+    """torchvision's feature-map names ("0".."3" for P2..P5) of ``cfg.mask_roi_levels``."""
+    levels = [int(v) for v in cfg.mask_roi_levels]
+    if not levels or any(v not in (2, 3, 4, 5) for v in levels) or len(set(levels)) != len(levels):
+        raise UserError(f"model.mask_roi_levels {cfg.mask_roi_levels}: give distinct FPN levels "
+                        "from 2..5 (P2..P5), e.g. [2] or [2, 3, 4, 5]")
+    return [str(v - 2) for v in sorted(levels)]
 
 
 def as_config(config: Config | dict | None) -> Config:
@@ -293,8 +307,9 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
     anchors = AnchorGenerator(sizes, ratios)
     extra = _heads(cfg, backbone.out_channels, anchors.num_anchors_per_location()[0],
                    num_classes)
-    # torchvision's default mask RoI pooling with a configurable output side
-    extra["mask_roi_pool"] = MultiScaleRoIAlign(featmap_names=["0", "1", "2", "3"],
+    # torchvision's mask RoI pooling (its feature names "0".."3" are P2..P5) with a
+    # configurable output side and levels
+    extra["mask_roi_pool"] = MultiScaleRoIAlign(featmap_names=mask_roi_featmaps(cfg),
                                                 output_size=cfg.mask_roi_size, sampling_ratio=2)
     mean, std = list(spec.mean), list(spec.std)
     model = MaskRCNN(
