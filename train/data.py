@@ -40,8 +40,14 @@ pixel of a random instance's mask (albumentations' ``CropNonEmptyMaskIfExists``:
 crop holds part of an instance), otherwise uniformly (``RandomCrop``: background-only crops
 teach the model to stay silent on empty table). Instances cut by the border keep their pixels
 inside the window (masks clipped), boxes and areas are recomputed from the clipped masks, and
-an instance left with fewer than ``crop_min_area`` (24) pixels is dropped; its remnant pixels
-become background of the crop. The window comes from ``numpy.random.default_rng([seed, epoch,
+an instance left with fewer than ``crop_min_area`` (24) pixels, or with less than
+``crop_min_fraction`` of its own pixels (default 0), is dropped; its remnant pixels become
+background of the crop. ``crop_around`` ``instance`` places an instance crop so that a random
+instance's whole box lies inside the window (albumentations' ``AtLeastOneBBoxRandomCrop``)
+instead of around one of its pixels, which leaves the instance a sliver at the window's edge
+as often as not: at the default 384 px on the plant set, 53 % of the training instances
+touched the window's border and 12 % kept under a quarter of their pixels, where whole test
+images have almost none. The window comes from ``numpy.random.default_rng([seed, epoch,
 image index, 1])``, a stream of its own, so a crop never changes the augmentation's draws.
 Occlusion roles in a crop (``crop_roles``, datasets named by the plant seed's four classes
 with ``occluded_by``): the roles are relations (seed 002 §3.1), so a window that cuts a
@@ -289,45 +295,66 @@ CROP_ON_INSTANCE = 0.9
 CROP_MIN_AREA = 24
 """Fewest pixels an instance cut by a crop's border keeps to stay a training instance (a
 5-px stem 5 px into the window; a smaller stub is no shape a model could learn)."""
+CROP_AROUND = ("pixel", "instance")
+"""Where an instance crop goes: around a random mask pixel (the instance may be a sliver at
+the window's edge) or around the whole box of a random instance (``instance``)."""
 CROP_ROLES = ("recompute", "keep")
 """How a crop labels occlusion roles (module docstring, "Occlusion roles in a crop")."""
 
 
 @functools.lru_cache(maxsize=16)
-def _crop_pipeline(height: int, width: int, on_instance: bool):
-    """An albumentations crop of ``height``×``width`` px: around a mask pixel or uniform."""
+def _crop_pipeline(height: int, width: int, placement: str):
+    """An albumentations crop of ``height``×``width`` px: ``uniform``, around a mask ``pixel``
+    or holding a random ``instance``'s whole box (``AtLeastOneBBoxRandomCrop`` with no erosion;
+    a box larger than the window gets a window inside it). The last takes ``bboxes`` (xyxy
+    pixels) and ``box_index``."""
     import albumentations as A  # start-up: defers numpy, scipy, albumentations
 
-    crop = A.CropNonEmptyMaskIfExists(height, width) if on_instance else \
+    if placement == "instance":
+        return A.Compose([A.AtLeastOneBBoxRandomCrop(height, width, erosion_factor=0.0)],
+                         bbox_params=A.BboxParams(format="pascal_voc", clip=True,
+                                                  label_fields=["box_index"]))
+    crop = A.CropNonEmptyMaskIfExists(height, width) if placement == "pixel" else \
         A.RandomCrop(height, width)
     return A.Compose([crop])
 
 
 def random_crop(array: np.ndarray, masks: np.ndarray, crop_size: int,
                 rng: np.random.Generator, *, on_instance: float = CROP_ON_INSTANCE,
-                min_area: int = CROP_MIN_AREA) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                min_area: int = CROP_MIN_AREA, around: str = "pixel",
+                min_fraction: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A native-scale training crop (module docstring, "Native-scale crops").
 
     ``array``: float32 (H, W, C) model input; ``masks``: bool/uint8 (N, H, W) instance masks in
     the same pixels; ``crop_size``: side C of the window in pixels (a shorter image side stays
     whole, nothing is padded or resampled); ``rng``: draws the window (same state, same crop).
-    Returns ``(array (h, w, C), masks bool (M, h, w), keep bool (N,))`` with h = min(C, H),
-    w = min(C, W): ``keep`` marks the instances with at least ``min_area`` pixels inside the
-    window (their masks clipped to it, in input order); the others are dropped.
+    ``around``: where an instance crop (probability ``on_instance``) goes,
+    :data:`CROP_AROUND`. Returns ``(array (h, w, C), masks bool (M, h, w), keep bool (N,))``
+    with h = min(C, H), w = min(C, W): ``keep`` marks the instances with at least
+    ``min_area`` pixels and at least ``min_fraction`` of their own pixels inside the window
+    (their masks clipped to it, in input order); the others are dropped.
     """
     height, width = array.shape[:2]
     size = (min(int(crop_size), height), min(int(crop_size), width))
-    around = len(masks) > 0 and bool(rng.random() < on_instance)
-    pipeline = _crop_pipeline(*size, around)
+    if around not in CROP_AROUND:
+        raise UserError(f"crop_around {around!r}: expected one of {', '.join(CROP_AROUND)}")
+    on = len(masks) > 0 and bool(rng.random() < on_instance)
+    pipeline = _crop_pipeline(*size, around if on else "uniform")
     pipeline.set_random_seed(int(rng.integers(2**31)))
     data = {"image": array}
     if len(masks):
         data["masks"] = np.ascontiguousarray(masks, dtype=np.uint8)
+    if on and around == "instance":
+        present = [k for k, m in enumerate(data["masks"]) if m.any()]  # augmented away: none
+        data["bboxes"] = masks_to_boxes_xyxy(data["masks"][present]).reshape(-1, 4)
+        data["box_index"] = present
     out = pipeline(**data)
     if not len(masks):
         return out["image"], np.zeros((0, *size), bool), np.zeros(0, bool)
     cut = np.asarray(out["masks"]).astype(bool).reshape(len(masks), *size)
-    keep = cut.sum(axis=(1, 2)) >= min_area
+    inside = cut.sum(axis=(1, 2))
+    whole = np.asarray(masks, bool).sum(axis=(1, 2))
+    keep = (inside >= min_area) & (inside >= min_fraction * whole)
     return out["image"], cut[keep], keep
 
 
@@ -369,7 +396,9 @@ class SegmentationDataset(torch.utils.data.Dataset):
     ``root``: the dataset folder; ``split``: train|val|test; ``input_kind``: rgb|fused|depth|
     rgbd; ``input_size``: square side in pixels (0 = keep); ``augment``: none|flip|thesis;
     ``crop_size``: side of the native-scale training crop in pixels (None = whole images;
-    ``crop_on_instance`` and ``crop_min_area`` as in :func:`random_crop`; ``crop_roles``:
+    ``crop_on_instance``, ``crop_min_area``, ``crop_around`` and ``crop_min_fraction`` as
+    ``on_instance``, ``min_area``, ``around`` and ``min_fraction`` of :func:`random_crop`;
+    ``crop_roles``:
     recompute|keep, module docstring "Occlusion roles in a crop"); ``seed``: the run
     seed for augmentation and crops. Call :meth:`set_epoch` before each epoch.
     ``input_spec``: the :class:`InputSpec` of ``input_kind`` (for the model builder);
@@ -379,7 +408,8 @@ class SegmentationDataset(torch.utils.data.Dataset):
     def __init__(self, root: str | Path, split: str, *, input_kind: str = "rgb",
                  input_size: int = 0, augment: str = "none", seed: int = 0,
                  crop_size: int | None = None, crop_on_instance: float = CROP_ON_INSTANCE,
-                 crop_min_area: int = CROP_MIN_AREA, crop_roles: str = "recompute"):
+                 crop_min_area: int = CROP_MIN_AREA, crop_roles: str = "recompute",
+                 crop_around: str = "pixel", crop_min_fraction: float = 0.0):
         if augment not in AUGMENTS:
             raise UserError(f"augment {augment!r}: expected one of {', '.join(AUGMENTS)}")
         if crop_size is not None and int(crop_size) < 16:
@@ -390,6 +420,10 @@ class SegmentationDataset(torch.utils.data.Dataset):
         if not 0.0 <= crop_on_instance <= 1.0 or crop_min_area < 1:
             raise UserError(f"crop_on_instance {crop_on_instance} must lie in [0, 1] and "
                             f"crop_min_area {crop_min_area} be ≥ 1")
+        if crop_around not in CROP_AROUND or not 0.0 <= crop_min_fraction <= 1.0:
+            raise UserError(f"crop_around {crop_around!r} must be one of "
+                            f"{', '.join(CROP_AROUND)} and crop_min_fraction "
+                            f"{crop_min_fraction} lie in [0, 1]")
         self.ds = Dataset(root)
         self.split = split
         try:
@@ -422,6 +456,7 @@ class SegmentationDataset(torch.utils.data.Dataset):
         self.augment = augment
         self.crop_size = None if crop_size is None else int(crop_size)
         self.crop_on_instance, self.crop_min_area = float(crop_on_instance), int(crop_min_area)
+        self.crop_around, self.crop_min_fraction = crop_around, float(crop_min_fraction)
         names = {c["id"]: c["name"] for c in things}
         self.role_names = names if (crop_roles == "recompute"
                                     and set(SEED_CLASS_NAMES) <= set(names.values())) else None
@@ -456,7 +491,9 @@ class SegmentationDataset(torch.utils.data.Dataset):
             rng = np.random.default_rng([self.seed, self.epoch, index, 1])
             array, masks, keep = random_crop(array, masks, self.crop_size, rng,
                                              on_instance=self.crop_on_instance,
-                                             min_area=self.crop_min_area)
+                                             min_area=self.crop_min_area,
+                                             around=self.crop_around,
+                                             min_fraction=self.crop_min_fraction)
             labels = labels[keep]
             if self.role_names is not None and len(masks):
                 labels = self._window_labels(masks, [a for a, k in zip(anns, keep, strict=True) if k])

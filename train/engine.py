@@ -159,6 +159,12 @@ class TrainConfig:
     """With ``crop_size``, on a dataset of the plant seed's four occlusion roles: re-derive each
     kept instance's role inside the window (``recompute``) or keep the stored one (``keep``);
     :mod:`clutterkit.train.data`, "Occlusion roles in a crop"."""
+    crop_around: Literal["pixel", "instance"] = "pixel"
+    """With ``crop_size``: an instance crop goes around a random mask pixel (``pixel``) or holds
+    a random instance's whole box (``instance``); :func:`clutterkit.train.data.random_crop`."""
+    crop_min_fraction: float = field(default=0.0, metadata={"min": 0, "max": 1})
+    """With ``crop_size``: an instance the window cuts stays a training instance only with at
+    least this share of its pixels inside (and ``24`` px); the rest become background."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """auto = CUDA when available, else CPU."""
     ddp_find_unused: bool = False
@@ -335,7 +341,9 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
     else:
         train = SegmentationDataset(data, "train", input_kind=cfg.input,
                                     input_size=cfg.input_size, augment=cfg.augment, seed=cfg.seed,
-                                    crop_size=cfg.crop_size, crop_roles=cfg.crop_roles)
+                                    crop_size=cfg.crop_size, crop_roles=cfg.crop_roles,
+                                    crop_around=cfg.crop_around,
+                                    crop_min_fraction=cfg.crop_min_fraction)
         train[0]  # the first image decodes: a broken dataset fails before --out is touched
         val = validation_set(data, cfg)
         skipped = {"train": sum(skipped_annotations(train).values()),

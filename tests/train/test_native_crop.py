@@ -87,6 +87,26 @@ def test_crop_on_instance_holds_an_instance_and_small_images_stay_whole():
     assert empty.shape == (32, 32, 2) and none.shape == (0, 32, 32) and keep.shape == (0,)
 
 
+def test_instance_crops_hold_a_whole_instance_and_slivers_can_be_dropped():
+    masks = _bars(HEIGHT, WIDTH)
+    array = _coordinates(HEIGHT, WIDTH)
+    whole = masks.sum(axis=(1, 2))
+    for seed in range(30):
+        out, cut, keep = random_crop(array, masks, 48, np.random.default_rng(seed),
+                                     on_instance=1.0, min_area=1, around="instance")
+        y0, x0 = int(out[0, 0, 0]), int(out[0, 0, 1])
+        inside = masks[:, y0:y0 + 48, x0:x0 + 48].sum(axis=(1, 2))
+        # an instance that fits the window (blocks 2, 3, 4) lies in it whole, or a bar fills it
+        fits = [k for k in (2, 3, 4) if inside[k] == whole[k]]
+        assert fits or any(inside[k] > 0 for k in (0, 1)), seed
+        assert np.array_equal(cut, masks[keep, y0:y0 + 48, x0:x0 + 48])
+        _, _, half = random_crop(array, masks, 48, np.random.default_rng(seed), on_instance=1.0,
+                                 min_area=1, around="instance", min_fraction=0.5)
+        assert np.array_equal(half, (inside >= 1) & (inside >= 0.5 * whole))
+    with pytest.raises(UserError, match="crop_around"):
+        random_crop(array, masks, 48, np.random.default_rng(0), around="box")
+
+
 def test_dataset_crops_are_consistent_and_deterministic(plants):
     ds = SegmentationDataset(plants, "train", crop_size=64, seed=3, augment="flip")
     whole = SegmentationDataset(plants, "train", seed=3)
