@@ -246,16 +246,20 @@ def _owned_names(folder: Path, kind: str, owned: Sequence[str], legacy: str | No
     return None
 
 
-def check_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool = False,
+def check_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool | None = None,
               overwrite: bool = False, inputs: Iterable[Path | str] = (),
               legacy: str | None = None, flag: str = "--out") -> str:
     """Check (without touching anything) that ``out`` may be claimed; return the state the
     claim would have (``"new"``, ``"resumed"``, ``"replaced"``) or raise :class:`UserError`.
 
     ``owned``: the top-level names this command writes in ``out`` (files and folders).
+    ``resume``: the command's ``--resume`` flag; None for a command that has none (its
+    refusal of a non-empty folder then offers only ``--overwrite``).
     ``legacy``: a file whose presence marks an output of this kind written before markers.
     """
     out = Path(out)
+    offer_resume = resume is not None
+    resume = bool(resume)
     if resume and overwrite:
         raise UserError("--resume and --overwrite exclude each other: pick one")
     _check_inputs(out, inputs, flag)
@@ -273,7 +277,8 @@ def check_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool 
     found = written_kind(out)
     if not resume and not overwrite:
         raise UserError(f"{flag} {out}: folder exists and is not empty; pass --overwrite to "
-                        "replace it" + (" or --resume to continue it" if found == kind else "")
+                        "replace it" + (" or --resume to continue it" if found == kind and offer_resume
+                           else "")
                         + " (or choose another folder)")
     if names is None:
         what = f"a clutterkit {found} folder" if found else "not a folder clutterkit wrote"
@@ -291,7 +296,7 @@ def check_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool 
     return "replaced"
 
 
-def claim_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool = False,
+def claim_dir(out: Path | str, kind: str, *, owned: Sequence[str], resume: bool | None = None,
               overwrite: bool = False, inputs: Iterable[Path | str] = (),
               legacy: str | None = None, flag: str = "--out") -> Claim:
     """Claim ``out`` for a command of ``kind`` (see the module doc): check, then lock, then
