@@ -31,7 +31,9 @@ from clutterkit.experiment.cli import register as register_experiment
 from clutterkit.grasp.cli import register as register_grasp
 from clutterkit.sim.cli import register as register_sim
 from clutterkit.synth.cli import register as register_synth
+from clutterkit.synth.export_cli import register_export as register_dataset_export
 from clutterkit.train.cli import register as register_train
+from clutterkit.train.export_cli import register_export as register_model_export
 
 
 def _usage_error_exit(err: click_exceptions.ClickException) -> typer.Exit:
@@ -99,10 +101,19 @@ def _plain_help(typer_app: typer.Typer) -> None:
             _plain_help(group.typer_instance)
 
 
+export_app = typer.Typer(no_args_is_help=True,
+                         help="Hand a dataset or a trained model on to other tools: ultralytics "
+                              "YOLO, LabelMe, ONNX (onnxruntime).")
+
+
 def _register_all() -> None:
     for register in (register_synth, register_train, register_evaluate, register_grasp,
                      register_experiment, register_sim):
         register(app)
+    # ``clutterkit export``: the dataset formats come from synth, the model file from train.
+    register_dataset_export(export_app)
+    register_model_export(export_app)
+    app.add_typer(export_app, name="export")
     _plain_help(app)
 
 

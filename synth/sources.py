@@ -307,7 +307,8 @@ def _polygons(seg: list, where: str) -> list[list[float]]:
 def _labelme_pending(path: Path, skipped: dict[str, int]):
     """The instances of a LabelMe folder (files sorted by name; per file, instances in the
     order of their first shape) and loaders of its images."""
-    files = [path] if path.is_file() else sorted(path.glob("*.json"))
+    files = [path] if path.is_file() else sorted(  # hidden ones: .clutterkit.json, macOS ._*
+        p for p in path.glob("*.json") if not p.name.startswith("."))
     if not files:
         raise UserError(f"labelme source {path}: no .json files")
     pending: list[_Pending] = []
