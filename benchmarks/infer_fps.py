@@ -20,6 +20,16 @@ part: the same model with DCN off and with re-scoring off.
     .venv/bin/python benchmarks/infer_fps.py --sizes 320 550 --detections 100 20 --iters 5
     .venv/bin/python benchmarks/infer_fps.py --device cuda --sizes 550 --iters 50
 
+``--onnx`` adds onnxruntime against torch eager (needs ``pip install 'clutterkit[onnx]'``):
+the same model (YOLACT++ without DCN and Mask R-CNN as above, and GR-ConvNet tiny on 4-channel
+RGB-D), exported with :mod:`clutterkit.train.onnx_export` (what ``clutterkit export onnx``
+writes), the same input, both on the CPU at ``--threads`` threads (onnxruntime's intra-op
+pool set to the same count), timed round-robin. Reported per model: ms per image for each
+and the ratio torch ms / onnxruntime ms (> 1: onnxruntime is faster), with the detection
+counts of both (they must agree: the same graph). ``--onnx-only`` skips the first table.
+
+    .venv/bin/python benchmarks/infer_fps.py --sizes 128 --backbone resnet18 --onnx-only
+
 ``--json FILE`` also writes the figures as JSON.
 """
 
@@ -108,6 +118,75 @@ def run(size: int, iters: int, warmup: int, num_classes: int, backbone: str,
             for name, t in times.items()}
 
 
+def onnx_models(size: int, num_classes: int, backbone: str,
+                detections: int) -> dict[str, tuple[str, torch.nn.Module]]:
+    """The models onnxruntime runs against torch: name → (model kind, eval-mode model)."""
+    from clutterkit.train.models import grconvnet
+
+    models = build_models(size, num_classes, backbone, detections)
+    return {"yolact++ no DCN": ("yolact", models["yolact++ no DCN"]),
+            "mask r-cnn": ("maskrcnn", models["mask r-cnn"]),
+            "gr-convnet tiny (rgbd)": ("grconvnet",
+                                       grconvnet.build(1, "rgbd", {"channels": 16}).eval())}
+
+
+def run_onnx(size: int, iters: int, warmup: int, num_classes: int, backbone: str,
+             detections: int, threads: int) -> dict:
+    """torch eager vs onnxruntime (CPU) on the same models and ``size``² input; returns
+    {name: {torch_ms, onnx_ms, torch_p50_ms, onnx_p50_ms, ratio, torch_dets, onnx_dets}}."""
+    import onnxruntime as ort
+
+    from clutterkit.train.onnx_export import export_graph, graph_of
+
+    torch.manual_seed(0)
+    rgb = synthetic_image(size)
+    depth = rgb.mean(0, keepdim=True)
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.log_severity_level = 3
+    runners = {}
+    for name, (kind, model) in onnx_models(size, num_classes, backbone, detections).items():
+        image = torch.cat([rgb, depth]) if kind == "grconvnet" else rgb
+        graph, outputs = graph_of(kind, model)
+        session = ort.InferenceSession(export_graph(graph, outputs, image[None]), options,
+                                       providers=["CPUExecutionProvider"])
+        runners[name] = (model, session, image, outputs[0])
+    times = {name: {"torch": [], "onnx": []} for name in runners}
+    counts = {name: {"torch": 0, "onnx": 0} for name in runners}
+    with torch.no_grad():
+        for step in range(warmup + iters):
+            for name, (model, session, image, first) in runners.items():
+                start = time.perf_counter()
+                out = model([image])[0]
+                middle = time.perf_counter()
+                got = session.run(None, {"image": image[None].numpy()})
+                end = time.perf_counter()
+                if step >= warmup:
+                    times[name]["torch"].append((middle - start) * 1000.0)
+                    times[name]["onnx"].append((end - middle) * 1000.0)
+                    counts[name]["torch"] = len(out[first]) if first == "boxes" else 1
+                    counts[name]["onnx"] = len(got[0]) if first == "boxes" else 1
+    report = {}
+    for name, t in times.items():
+        torch_ms, onnx_ms = float(np.mean(t["torch"])), float(np.mean(t["onnx"]))
+        report[name] = {"torch_ms": torch_ms, "onnx_ms": onnx_ms,
+                        "torch_p50_ms": percentile(t["torch"], 50),
+                        "onnx_p50_ms": percentile(t["onnx"], 50), "ratio": torch_ms / onnx_ms,
+                        "torch_dets": counts[name]["torch"], "onnx_dets": counts[name]["onnx"]}
+    return report
+
+
+def print_onnx(size: int, figures: dict) -> None:
+    """The torch-vs-onnxruntime table of one size."""
+    print(f"\n{size}×{size}: torch eager vs onnxruntime, same model and input, batch 1")
+    print(f"  {'model':<24} {'torch ms':>9} {'ort ms':>9} {'torch p50':>10} {'ort p50':>9} "
+          f"{'torch/ort':>10} {'dets':>9}")
+    for name, f in figures.items():
+        print(f"  {name:<24} {f['torch_ms']:>9.1f} {f['onnx_ms']:>9.1f} {f['torch_p50_ms']:>10.1f} "
+              f"{f['onnx_p50_ms']:>9.1f} {f['ratio']:>9.2f}× "
+              f"{f['torch_dets']:>4}/{f['onnx_dets']:<4}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[320, 550],
@@ -124,8 +203,13 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (1 is steadier on a shared machine)")
+    parser.add_argument("--onnx", action="store_true", help="also time onnxruntime against "
+                        "torch eager on the same models (needs clutterkit[onnx]; CPU)")
+    parser.add_argument("--onnx-only", action="store_true", help="only the onnxruntime table")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args()
+    if args.onnx_only:
+        args.onnx = True
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     where = (torch.cuda.get_device_name(device) if device.type == "cuda"
@@ -133,8 +217,11 @@ def main() -> None:
     print(f"YOLACT++ vs Mask R-CNN inference, {args.backbone}-FPN, batch 1, random weights, "
           f"{args.classes} classes, {args.iters} timed calls after {args.warmup} warm-up, "
           f"on {where} (torch {torch.__version__})")
-    report = {"device": where, "backbone": args.backbone, "iters": args.iters, "runs": []}
+    report = {"device": where, "backbone": args.backbone, "iters": args.iters, "runs": [],
+              "onnx": []}
     for size, cap in [(size, cap) for size in args.sizes for cap in args.detections]:
+        if args.onnx_only:
+            break
         figures = run(size, args.iters, args.warmup, args.classes, args.backbone, device, cap)
         yolact, rcnn = figures["yolact++"], figures["mask r-cnn"]
         ratio = figures["yolact++ no DCN"]["fps"] / rcnn["fps"]
@@ -158,6 +245,18 @@ def main() -> None:
                                "fps_ratio_no_dcn": ratio, "fps_ratio_dcn": ratio_dcn,
                                "dcn_cost_ms": dcn_cost,
                                "rescoring_cost_ms": rescoring_cost})
+    if args.onnx:
+        import onnxruntime
+
+        print(f"\nonnxruntime {onnxruntime.__version__} (CPUExecutionProvider, "
+              f"{args.threads} intra-op threads) vs torch {torch.__version__} eager, "
+              f"{args.backbone}-FPN detectors, ≤ {args.detections[0]} detections")
+        for size in args.sizes:
+            figures = run_onnx(size, args.iters, args.warmup, args.classes, args.backbone,
+                               args.detections[0], args.threads)
+            print_onnx(size, figures)
+            report["onnx"].append({"size": size, "max_detections": args.detections[0],
+                                   "models": figures})
     if args.json:
         args.json.write_text(json.dumps(report, indent=1) + "\n")
 

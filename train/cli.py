@@ -140,7 +140,9 @@ def _add_train_command(model_name: str) -> None:
 
 @handle_user_errors
 def predict_command(
-    run: Path = typer.Argument(..., help="Run folder written by `clutterkit train`."),
+    run: Path = typer.Argument(..., help="Run folder written by `clutterkit train`, or an "
+                               "ONNX file of `clutterkit export onnx` (M.onnx: run with "
+                               "onnxruntime; it holds one checkpoint, so no --checkpoint)."),
     data: Path | None = data_option("Dataset (default: the one the run trained on).",
                                     required=False),
     split: str = typer.Option("test", "--split", help="Split to predict."),
@@ -173,8 +175,19 @@ def predict_command(
     # start-up: defers numpy, torch, cv2, pycocotools
     from clutterkit.train.predict import predict_run
 
-    if is_grasp_run(run):
-        _predict_grasps(run, data, split, out, checkpoint, device, num, overwrite)
+    onnx_file = None
+    if run.suffix.lower() == ".onnx":
+        if checkpoint != "auto":
+            raise UserError(f"--checkpoint {checkpoint}: {run} is an ONNX file, which holds one "
+                            "set of weights (export another checkpoint with `clutterkit export "
+                            "onnx RUN --checkpoint …`)")
+        # start-up: defers numpy, torch, onnxruntime
+        from clutterkit.train.onnx_predict import open_onnx
+
+        onnx_file = open_onnx(run, device)
+    grasps = onnx_file.task == "grasp" if onnx_file is not None else is_grasp_run(run)
+    if grasps:
+        _predict_grasps(run, data, split, out, checkpoint, device, num, overwrite, onnx_file)
         return
 
     for flag, value in (("--score-threshold", score_threshold),
@@ -183,14 +196,23 @@ def predict_command(
             raise UserError(f"{flag} {value}: expected a finite number ≥ 0")
     if num < 0:
         raise UserError(f"--num {num}: expected ≥ 0 (0 = the whole split)")
-    summary = predict_run(run, data, split, out, checkpoint=checkpoint,
-                          score_threshold=score_threshold, panoptic_threshold=panoptic_threshold,
-                          device=device, overwrite=overwrite, max_images=num,
-                          progress=not quiet, ap=ap)
+    if onnx_file is not None:
+        # start-up: defers numpy, torch, onnxruntime
+        from clutterkit.train.onnx_predict import predict_onnx
+
+        summary = predict_onnx(onnx_file, data, split, out, score_threshold=score_threshold,
+                               panoptic_threshold=panoptic_threshold, overwrite=overwrite,
+                               max_images=num, progress=not quiet, ap=ap)
+    else:
+        summary = predict_run(run, data, split, out, checkpoint=checkpoint,
+                              score_threshold=score_threshold,
+                              panoptic_threshold=panoptic_threshold, device=device,
+                              overwrite=overwrite, max_images=num, progress=not quiet, ap=ap)
     timing = summary["timing"]
     fps = f"{timing['fps']:.1f} FPS" if timing["fps"] else "no images"
+    where = timing["device"] + (f", {timing['runtime']}" if "runtime" in timing else "")
     typer.echo(f"predicted {summary['images']} images, {summary['detections']} detections "
-               f"(score ≥ {summary['score_threshold']:g}; {fps} on {timing['device']}); "
+               f"(score ≥ {summary['score_threshold']:g}; {fps} on {where}); "
                f"results: {out / 'results.json'}")
     if ap:
         # start-up: defers numpy, cv2, pycocotools
@@ -205,15 +227,24 @@ def predict_command(
 
 
 def _predict_grasps(run: Path, data: Path | None, split: str, out: Path, checkpoint: str,
-                    device: str, num: int, overwrite: bool) -> None:
-    """``clutterkit predict`` of a GR-ConvNet run (:func:`clutterkit.train.grconv.evaluate_run`)."""
+                    device: str, num: int, overwrite: bool, onnx_file=None) -> None:
+    """``clutterkit predict`` of a GR-ConvNet run (:func:`clutterkit.train.grconv.evaluate_run`)
+    or of its exported ONNX file ``onnx_file`` (an opened
+    :class:`clutterkit.train.onnx_predict.OnnxModelFile`)."""
     from clutterkit.evaluate.grasps import grid_markdown  # start-up: defers numpy, cv2
     from clutterkit.train.grconv import evaluate_run  # start-up: defers numpy, cv2
 
     if num < 0:
         raise UserError(f"--num {num}: expected ≥ 0 (0 = the whole split)")
-    result = evaluate_run(run, data, split, checkpoint, device, max_images=num, out=out,
-                          overwrite=overwrite)
+    if onnx_file is not None:
+        # start-up: defers numpy, torch, onnxruntime
+        from clutterkit.train.onnx_predict import evaluate_onnx_grasps
+
+        result = evaluate_onnx_grasps(onnx_file, data, split, max_images=num, out=out,
+                                      overwrite=overwrite)
+    else:
+        result = evaluate_run(run, data, split, checkpoint, device, max_images=num, out=out,
+                              overwrite=overwrite)
     accuracy = result["rectangle_accuracy"]
     text = "n/a (no labelled instance)" if accuracy is None else f"{accuracy:.1%}"
     typer.echo(f"rectangle metric (IoU > 0.25, angle < 30°, top-1) on "

@@ -152,32 +152,44 @@ def evaluate_run(run: str | Path, data: str | Path | None = None, split: str = "
     """Score a GR-ConvNet run on split ``split`` of ``data`` (default: the dataset it trained
     on; its first ``max_images`` images, 0: all) with the rectangle metric: ``{"rectangle_
     accuracy"`` (IoU > 0.25, angle < 30°), ``"grid"`` (the full grid, its ``instances`` left
-    out), ``"run"``, ``"data"``, ``"split"``, ``"step"``, ``"images"}``. With ``out``
+    out), ``"run"``, ``"step"``, ``"data"``, ``"split"``, ``"images"}``. With ``out``
     (``clutterkit predict R --out P`` on a GR-ConvNet run) it also writes, claimed through
     :mod:`clutterkit.outdir` (kind ``grasp-predictions``), ``P/grasps.json`` (the
     :func:`grasp_predictions`, the rectangle metric's input format) and ``P/metrics.json``
     (this dict, with the per-instance records)."""
+    model, ckpt = load_run(run, checkpoint)
+    return evaluate_grasp_model(model, ckpt["meta"], data, split, device,
+                                record={"run": str(run), "step": int(ckpt["step"])},
+                                inputs=[run], max_images=max_images, out=out,
+                                overwrite=overwrite)
+
+
+def evaluate_grasp_model(model, meta: dict, data: str | Path | None, split: str, device: str,
+                         *, record: dict, inputs: list, max_images: int = 0,
+                         out: str | Path | None = None, overwrite: bool = False) -> dict:
+    """:func:`evaluate_run` of a model already loaded (a GraspModel, or an ONNX session in its
+    contract: :class:`clutterkit.train.onnx_predict.OnnxGrasper`): ``meta`` holds the run's
+    ``input`` and ``data``; ``record`` (``run``, ``step``, …) goes into the result;
+    ``inputs``: paths ``out`` must not be or hold."""
     from clutterkit.train.dist import resolve_device  # start-up: defers torch
     from clutterkit.train.grasp_data import GraspDataset  # start-up: defers torch, pycocotools
 
-    model, ckpt = load_run(run, checkpoint)
-    meta = ckpt["meta"]
     root = data if data is not None else meta["data"]
     dev = resolve_device(device)
     dataset = GraspDataset(root, split, input_kind=meta["input"],
                            width_scale=model.config.width_scale)
     if out is not None:
         check_dir(Path(out), PREDICT_KIND, owned=PREDICT_OWNED, overwrite=overwrite,
-                  inputs=[run, root])
+                  inputs=[*inputs, root])
     predictions, truth = grasp_predictions(model.to(dev), dataset, dev, max_images)
     grid = rectangle_metric_grid(predictions, truth)
     result = {"rectangle_accuracy": accuracy_at(grid),
               "grid": {k: v for k, v in grid.items() if k != "instances"},
-              "run": str(run), "data": str(root), "split": split, "step": int(ckpt["step"]),
+              **record, "data": str(root), "split": split,
               "images": len(dataset.images[: max_images or None])}
     if out is not None:
         claim = claim_dir(Path(out), PREDICT_KIND, owned=PREDICT_OWNED, overwrite=overwrite,
-                          inputs=[run, root])
+                          inputs=[*inputs, root])
         try:
             atomic_write_json(Path(out) / "grasps.json", predictions)
             atomic_write_json(Path(out) / "metrics.json",

@@ -28,6 +28,12 @@ autocast only on CUDA for a run trained with ``amp``) and computes AP with
 :func:`score_results`, the function validation uses; so ``predict --split val --ap`` on a
 checkpoint prints the AP ``train`` logged for that checkpoint's step.
 
+One path for every source: :func:`predict_source` runs a :class:`PredictSource` (the model and
+what it was trained with); :func:`predict_run` makes it from a checkpoint and
+``clutterkit predict M.onnx`` from an exported file (:mod:`clutterkit.train.onnx_predict`:
+an onnxruntime session behind the model's call), so both read, resize, threshold, write and
+time alike.
+
 Every check (checkpoint readable and intact, split readable, first image readable, categories
 as trained) runs before ``P`` is claimed (:func:`clutterkit.outdir.claim_dir`, kind
 ``predictions``); ``--overwrite`` replaces only a predictions folder.
@@ -36,8 +42,10 @@ as trained) runs before ``P`` is claimed (:func:`clutterkit.outdir.claim_dir`, k
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -285,6 +293,47 @@ def _write_panoptic(stream, out: Path, threshold: float, stuff_id: int | None,
     return results, times, pan_records
 
 
+@dataclass
+class PredictSource:
+    """What ``predict`` runs: a trained model and the facts about it that predict needs.
+
+    ``load()`` returns the model in torchvision's eval contract (``.eval()``, ``.to(device)``,
+    ``model([image (C, H, W) float in [0, 1]]) -> [{"boxes", "labels", "scores", "masks"}]``,
+    see :mod:`clutterkit.train.models`): a torch module or an onnxruntime session behind the
+    same interface (:class:`clutterkit.train.onnx_predict.OnnxDetector`); it is called after
+    the dataset is checked. ``meta``: the checkpoint meta fields predict reads
+    (``model_name``, ``input``, ``input_size``, ``categories``, ``crop_size``, ``data``).
+    ``score_threshold``: the default (:func:`default_score_threshold`). ``device``: where
+    inputs go; ``amp``: float16 autocast on CUDA. ``record``: predict.json's fields naming the
+    source (``checkpoint``, ``step``, …). ``inputs``: paths ``--out`` must not be or hold.
+    ``timing``: extra fields of timing.json (e.g. the ONNX runtime).
+    """
+
+    load: Callable[[], Any]
+    meta: dict
+    score_threshold: float
+    device: torch.device
+    record: dict
+    inputs: list[Path]
+    amp: bool = False
+    timing: dict = field(default_factory=dict)
+
+
+def checkpoint_source(run: str | Path, checkpoint: str = "auto",
+                      device: str = "auto") -> PredictSource:
+    """The :class:`PredictSource` of a run's checkpoint (``best|last|auto|FILE``, see
+    :func:`resolve_checkpoint`) on ``device`` (cpu|cuda|auto)."""
+    run = Path(run)
+    ckpt_path = resolve_checkpoint(run, checkpoint)
+    ckpt = load_checkpoint(ckpt_path)
+    torch_device = resolve_device(device)
+    amp = bool((ckpt.get("config") or {}).get("amp")) and torch_device.type == "cuda"
+    return PredictSource(load=lambda: model_from_checkpoint(ckpt), meta=ckpt.get("meta") or {},
+                         score_threshold=default_score_threshold(ckpt), device=torch_device,
+                         record={"checkpoint": str(ckpt_path), "step": ckpt.get("step")},
+                         inputs=[run, ckpt_path], amp=amp)
+
+
 def predict_run(run: str | Path, data: str | Path | None, split: str, out: str | Path, *,
                 checkpoint: str = "auto", score_threshold: float | None = None,
                 panoptic_threshold: float | None = None, device: str = "auto",
@@ -299,16 +348,22 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
     ``{"images", "detections", "timing", "out", "data", "score_threshold"}`` and, with ``ap``,
     ``"metrics"``: :func:`score_results` of the predicted images.
     """
-    run, out = Path(run), Path(out)
-    ckpt_path = resolve_checkpoint(run, checkpoint)
-    ckpt = load_checkpoint(ckpt_path)
-    meta = ckpt.get("meta") or {}
+    return predict_source(checkpoint_source(run, checkpoint, device), data, split, out,
+                          score_threshold=score_threshold, panoptic_threshold=panoptic_threshold,
+                          overwrite=overwrite, max_images=max_images, progress=progress, ap=ap)
+
+
+def predict_source(source: PredictSource, data: str | Path | None, split: str,
+                   out: str | Path, *, score_threshold: float | None = None,
+                   panoptic_threshold: float | None = None, overwrite: bool = False,
+                   max_images: int = 0, progress: bool = False, ap: bool = False) -> dict:
+    """:func:`predict_run` of any :class:`PredictSource` (a checkpoint, an ONNX file): the
+    one prediction path, from the dataset check to predict.json (same arguments and return)."""
+    out, meta = Path(out), source.meta
     data, dataset = _prediction_dataset(meta, data, split)
     if score_threshold is None:
-        score_threshold = default_score_threshold(ckpt)
-    torch_device = resolve_device(device)
-    amp = bool((ckpt.get("config") or {}).get("amp")) and torch_device.type == "cuda"
-    model = model_from_checkpoint(ckpt)
+        score_threshold = source.score_threshold
+    model = source.load()
     if panoptic_threshold is None:
         from clutterkit.train.models import model_info  # start-up: defers numpy, torch, torchvision
 
@@ -317,11 +372,12 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
     stuff_id = stuff[0] if len(stuff) == 1 else None
     dataset[0]  # the first image decodes: a broken dataset fails before --out is touched
     claim = claim_dir(out, "predictions", owned=PREDICTIONS_OWNED, overwrite=overwrite,
-                      inputs=[data, run, ckpt_path], legacy="results.json")
+                      inputs=[data, *source.inputs], legacy="results.json")
     try:
         count = len(dataset) if not max_images else min(max_images, len(dataset))
-        stream = iter_predictions(model, dataset, torch_device, score_threshold=score_threshold,
-                                  max_images=max_images, amp=amp, warmup=2)
+        stream = iter_predictions(model, dataset, source.device,
+                                  score_threshold=score_threshold, max_images=max_images,
+                                  amp=source.amp, warmup=2)
         with ProgressBar("predicting", count, enabled=progress) as bar:
             results, times, pan_records = _write_panoptic(stream, out, panoptic_threshold,
                                                           stuff_id, bar.advance)
@@ -330,14 +386,14 @@ def predict_run(run: str | Path, data: str | Path | None, split: str, out: str |
         atomic_write_json(out / "panoptic.json", {
             "info": {"description": "clutterkit predictions"}, "licenses": [], "images": images,
             "annotations": pan_records, "categories": dataset.ds.categories})
-        timing = timing_summary(times, torch_device, meta["input_size"])
+        timing = {**timing_summary(times, source.device, meta["input_size"]), **source.timing}
         atomic_write_json(out / "timing.json", timing)
         atomic_write_json(out / "predict.json", {
-            "checkpoint": str(ckpt_path), "step": ckpt.get("step"),
-            "model": meta.get("model_name"), "data": str(data), "split": split,
-            "score_threshold": score_threshold, "panoptic_threshold": panoptic_threshold,
-            "input": meta["input"], "input_size": meta["input_size"],
-            "crop_size": meta.get("crop_size"), "amp": amp})
+            **source.record, "model": meta.get("model_name"), "data": str(data),
+            "split": split, "score_threshold": score_threshold,
+            "panoptic_threshold": panoptic_threshold, "input": meta["input"],
+            "input_size": meta["input_size"], "crop_size": meta.get("crop_size"),
+            "amp": source.amp})
     finally:
         claim.release()
     summary = {"images": len(pan_records), "detections": len(results), "timing": timing,
