@@ -15,6 +15,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import onnx  # the dev extra installs onnx and onnxruntime: a missing one fails, never skips
+import onnxruntime  # noqa: F401
 import pytest
 import torch
 from pycocotools import mask as mask_utils
@@ -22,9 +24,6 @@ from typer.testing import CliRunner
 
 from clutterkit.cli import app
 from clutterkit.dataset import Instance, Sample, make_manifest, write_annotations, write_sample
-
-pytest.importorskip("onnxruntime")
-onnx = pytest.importorskip("onnx")
 
 REPO = Path(__file__).resolve().parents[2]
 
