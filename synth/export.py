@@ -410,18 +410,20 @@ class ExportCounts:
         return f"{sum(self.images.values())} images (train/val/test {per})"
 
 
-def _instance(ann: dict, counts: ExportCounts) -> tuple[np.ndarray, Traced] | None:
-    """The visible mask (bool (H, W)) and its trace of ``ann``; None, counted, for a crowd
-    annotation or an empty mask."""
-    if ann.get("iscrowd", 0):
-        counts.crowd += 1
-        return None
-    mask = decode_rle(ann["segmentation"])
-    traced = trace_mask(mask)
-    if traced is None:
-        counts.empty += 1
-        return None
-    return mask, traced
+def _instances(anns: list[dict], counts: ExportCounts
+               ) -> Iterator[tuple[dict, np.ndarray, Traced]]:
+    """``(annotation, visible mask bool (H, W), its trace)`` of each exportable annotation of
+    ``anns``; crowd annotations and empty masks are skipped and counted in ``counts``."""
+    for ann in anns:
+        if ann.get("iscrowd", 0):
+            counts.crowd += 1
+            continue
+        mask = decode_rle(ann["segmentation"])
+        traced = trace_mask(mask)
+        if traced is None:
+            counts.empty += 1
+            continue
+        yield ann, mask, traced
 
 
 def _place(source: Path, target: Path, how: str, within: Path) -> None:
@@ -487,11 +489,7 @@ def write_yolo(plan: ExportPlan, *, copy: bool = False,
             stem = Path(str(image["file_name"])).stem
             _place(source, out / "images" / split / f"{stem}{source.suffix}", how, out)
             lines = []
-            for ann in anns:
-                found = _instance(ann, counts)
-                if found is None:
-                    continue
-                mask, traced = found
+            for ann, mask, traced in _instances(anns, counts):
                 line = yolo_line(plan.classes[ann["category_id"]], join_parts(traced.parts),
                                  width, height)
                 counts.add(traced, mask_iou(yolo_line_mask(line, width, height), mask))
@@ -534,11 +532,7 @@ def write_labelme(plan: ExportPlan, *, link: bool = False,
             source = _source_file(plan.dataset, image, "rgb")
             _place(source, out / source.name, "link" if link else "copy", out)
             shapes = []
-            for ann in anns:
-                found = _instance(ann, counts)
-                if found is None:
-                    continue
-                mask, traced = found
+            for ann, mask, traced in _instances(anns, counts):
                 counts.add(traced, mask_iou(polygons_mask(traced.parts, shape), mask))
                 shapes += labelme_shapes(names[ann["category_id"]], ann["id"], traced)
             atomic_write_json(out / f"{source.stem}.json", labelme_record(image, shapes),
