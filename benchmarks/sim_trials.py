@@ -1,29 +1,42 @@
-"""``sim grasp`` throughput: trials/s per scenario with 1 and 2 worker processes, side by side.
+"""``sim grasp`` throughput: trials/s per scenario, this code beside an earlier commit's.
 
-For each worker count (1: in this process; 2: a spawned pool, as ``sim grasp --workers 2``)
-it runs ``--trials`` trials of every scenario with the oracle detector and grasper
-(``--detector gt --grasper gt``) through :func:`clutterkit.sim.batch.run_jobs` and prints,
-per scenario, trials/s (wall time between the scenario's first and last result; the first
-scenario of each worker count includes the workers' start-up: models, shape cache,
-renderer), simulation steps per trial (a load-independent measure), the speed-up of 2
-workers over 1, and the peak resident memory of this process and of the largest worker.
-The trials are the same ones for both worker counts (seeded per trial), so the ratio
-compares equal work. No pass/fail.
+It runs ``--trials`` trials of every scenario with the oracle detector and grasper
+(``--detector gt --grasper gt``) through :func:`clutterkit.sim.batch.run_jobs` with
+``--workers`` processes (1: in this process), here and, in a child process, on the code of
+git revision ``--baseline`` (:mod:`baseline`; default ``f8c5c90``, the code before issue 30
+made multi-piece collision one compound shape, settling a test of net motion and the
+gripper's free-air travel short). Per scenario it prints simulation steps per trial (a
+load-independent measure), trials/s (wall time from the previous scenario's last result to
+this one's last; one warm-up trial per worker first, not counted, takes the start-up: models,
+shape cache, renderer), the ratio new / old, successes, and the
+scene statistics the physics changes: mean target visibility after the scene was built (the
+trial's ``visibility``) and how many trials start with the target hidden (visibility < 10 %).
+The trials are the same ones on both sides (seeded per trial), so the ratio compares equal
+work; the settled poses differ, so the scenes do too. Peak resident memory is printed per
+side. No pass/fail.
 
     python benchmarks/sim_trials.py                     # 4 trials per scenario, stand-ins
     python benchmarks/sim_trials.py --trials 8 --scenarios isolated piled --objects YCB_ROOT
+    python benchmarks/sim_trials.py --baseline none     # this code only
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
+import sys
+import tempfile
 import time
+from pathlib import Path
 
-from clutterkit.sim.batch import plan, run_jobs
+from clutterkit.sim.batch import TrialJob, plan, run_jobs
 from clutterkit.sim.trial import TrialConfig
 from clutterkit.synth.grasp_world import SCENARIOS
+
+BASELINE = "f8c5c90"
+"""The commit before issue 30's physics work."""
 
 
 def peak_rss_mb(who: int) -> float:
@@ -32,28 +45,43 @@ def peak_rss_mb(who: int) -> float:
     return resource.getrusage(who).ru_maxrss / 1024.0
 
 
-def time_workers(scenarios: list[str], trials: int, seed: int, workers: int,
-                 objects: str | None) -> dict[str, dict]:
-    """Per scenario: ``{"trials", "seconds", "trials_per_s", "steps_per_trial", "successes"}``
-    of one pass over every scenario's trials with ``workers`` processes."""
+def time_trials(scenarios: list[str], trials: int, seed: int, workers: int,
+                objects: str | None) -> dict[str, dict]:
+    """Per scenario: ``{"trials", "seconds", "trials_per_s", "steps_per_trial", "successes",
+    "visibility", "hidden"}`` of one pass over every scenario's trials with ``workers``
+    processes; ``"all"``: totals and the peak RSS (MiB) of this process and its workers."""
     jobs = plan(scenarios, trials, seed)
+    warm_up = [TrialJob(scenarios[0], trials + k, seed) for k in range(workers)]
     out: dict[str, dict] = {}
-    start = previous = time.perf_counter()
-    for result in run_jobs(jobs, TrialConfig(), objects, workers):
+    start = previous = None
+    for k, result in enumerate(run_jobs(warm_up + jobs, TrialConfig(), objects, workers)):
         now = time.perf_counter()
+        if k < len(warm_up):  # the workers' start-up and first meshes: not counted
+            start = previous = now
+            continue
         entry = out.setdefault(result["scenario"], {"trials": 0, "seconds": 0.0, "steps": 0,
-                                                    "successes": 0})
+                                                    "successes": 0, "visible": 0.0,
+                                                    "hidden": 0})
         entry["trials"] += 1
         entry["seconds"] += now - previous
         entry["steps"] += result["sim_steps"]
         entry["successes"] += int(result["success"])
+        entry["visible"] += result["visibility"]
+        entry["hidden"] += int(result["visibility"] < 0.1)
         previous = now
     for entry in out.values():
         entry["trials_per_s"] = entry["trials"] / entry["seconds"]
         entry["steps_per_trial"] = entry.pop("steps") / entry["trials"]
+        entry["visibility"] = entry.pop("visible") / entry["trials"]
     out["all"] = {"trials": len(jobs), "seconds": previous - start,
-                  "trials_per_s": len(jobs) / (previous - start)}
+                  "trials_per_s": len(jobs) / (previous - start),
+                  "rss_mb": max(peak_rss_mb(resource.RUSAGE_SELF),
+                                peak_rss_mb(resource.RUSAGE_CHILDREN))}
     return out
+
+
+def _cell(entry: dict | None, key: str, spec: str) -> str:
+    return format(entry[key], spec) if entry and key in entry else "-"
 
 
 def main() -> None:
@@ -62,25 +90,46 @@ def main() -> None:
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
     parser.add_argument("--objects", default=None, help="YCB object folder (default stand-ins).")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=1, help="Worker processes per side.")
+    parser.add_argument("--baseline", default=BASELINE, help="git revision to compare with "
+                        "('none': this code only)")
+    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # the baseline child
     args = parser.parse_args()
-    if args.trials < 1:
-        parser.error("--trials must be at least 1")
+    if args.trials < 1 or args.workers < 1:
+        parser.error("--trials and --workers must be at least 1")
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    runs = {w: time_workers(args.scenarios, args.trials, args.seed, w, args.objects)
-            for w in (1, 2)}
+    if args.json:  # the child on the baseline's code: measure and hand the figures back
+        figures = time_trials(args.scenarios, args.trials, args.seed, args.workers, args.objects)
+        Path(args.json).write_text(json.dumps(figures))
+        return
+    old = None
+    if args.baseline != "none":
+        from baseline import run_baseline
+
+        child = list(sys.argv[1:])
+        with tempfile.TemporaryDirectory() as scratch:
+            old = run_baseline(args.baseline, Path(__file__).resolve(), child, Path(scratch))
+    new = time_trials(args.scenarios, args.trials, args.seed, args.workers, args.objects)
     print(f"sim grasp --detector gt --grasper gt, {args.trials} trials per scenario, seed "
-          f"{args.seed}, objects {args.objects or 'stand-ins'}, {os.cpu_count()} CPUs, load "
-          f"average {os.getloadavg()[0]:.2f}")
-    print(f"{'scenario':10s} {'steps/trial':>11s} {'1 worker t/s':>13s} {'2 workers t/s':>14s} "
-          f"{'speed-up':>9s} {'successes 1/2':>14s}")
+          f"{args.seed}, objects {args.objects or 'stand-ins'}, {args.workers} worker(s), "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; old = "
+          f"{args.baseline}, new = this checkout")
+    print(f"{'scenario':10s} {'steps old':>9s} {'steps new':>9s} {'t/s old':>8s} {'t/s new':>8s} "
+          f"{'new/old':>8s} {'wins old/new':>12s} {'visible old/new':>15s} "
+          f"{'hidden old/new':>14s}")
     for s in [*args.scenarios, "all"]:
-        one, two = runs[1][s], runs[2][s]
-        steps = f"{one['steps_per_trial']:11.0f}" if "steps_per_trial" in one else " " * 11
-        wins = f"{one['successes']}/{two['successes']}" if "successes" in one else ""
-        print(f"{s:10s} {steps} {one['trials_per_s']:13.3f} {two['trials_per_s']:14.3f} "
-              f"{two['trials_per_s'] / one['trials_per_s']:8.2f}x {wins:>14s}")
-    print(f"peak RSS: this process (1 worker) {peak_rss_mb(resource.RUSAGE_SELF):.0f} MiB, "
-          f"largest pool worker {peak_rss_mb(resource.RUSAGE_CHILDREN):.0f} MiB")
+        o, n = (old or {}).get(s), new[s]
+        ratio = f"{n['trials_per_s'] / o['trials_per_s']:7.2f}x" if o else "-"
+        wins = f"{_cell(o, 'successes', 'd')}/{_cell(n, 'successes', 'd')}" \
+            if "successes" in n else ""
+        vis = f"{_cell(o, 'visibility', '.2f')}/{_cell(n, 'visibility', '.2f')}" \
+            if "visibility" in n else ""
+        hidden = f"{_cell(o, 'hidden', 'd')}/{_cell(n, 'hidden', 'd')}" if "hidden" in n else ""
+        print(f"{s:10s} {_cell(o, 'steps_per_trial', '9.0f'):>9s} "
+              f"{_cell(n, 'steps_per_trial', '9.0f'):>9s} {_cell(o, 'trials_per_s', '8.3f'):>8s} "
+              f"{n['trials_per_s']:8.3f} {ratio:>8s} {wins:>12s} {vis:>15s} {hidden:>14s}")
+    print(f"peak RSS: old {_cell((old or {}).get('all'), 'rss_mb', '.0f')} MiB, new "
+          f"{new['all']['rss_mb']:.0f} MiB")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""YCB generator throughput per scene type, time shares, and our render stage vs bare pyrender.
+"""YCB generator throughput per scene type, time shares, our render stage vs bare pyrender, and
+this code beside an earlier commit's.
 
 For each scene type (single, isolated, packed, piled, cluttered) this makes ``--num`` images
 at 640×480 (the issue's default) in one process and times the stages of the recipe:
@@ -13,10 +14,16 @@ at 640×480 (the issue's default) in one process and times the stages of the rec
 
 and, on the very same scenes in the same run, a bare pyrender colour+depth render of the same
 meshes, camera and lights (``SceneRenderer.render_bare``). It prints images/s, the share of
-each stage and the ratio render / bare (the issue's target is ≤ 3×). No pass/fail.
+each stage, the ratio render / bare and the ratio of the whole image time to the bare render
+(issue 30's target for cluttered scenes of real meshes: ≤ 3×), and the scene statistics the
+physics shapes: mean amodal OoS and mean visible fraction of the objects in view. With
+``--baseline REV`` (default ``f8c5c90``, before issue 30's physics work: compound collision
+shapes, settling on net motion) the same measurement runs first on REV's code in a child
+process (:mod:`baseline`) and both are printed side by side with the speed-up. No pass/fail.
 
     python benchmarks/synth_ycb.py                      # 4 images per scene type
-    python benchmarks/synth_ycb.py --num 8 --scenes piled cluttered --background plain
+    python benchmarks/synth_ycb.py --num 8 --scenes piled cluttered --objects YCB_ROOT
+    python benchmarks/synth_ycb.py --baseline none --set physics.compound=false
 
 Measured on the 2-core development machine (shared, so absolute seconds drift; steps do not):
 
@@ -33,22 +40,38 @@ Measured on the 2-core development machine (shared, so absolute seconds drift; s
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from clutterkit.dataset import write_sample
+from clutterkit.masks import oos_from_regions
 from clutterkit.rng import image_rng
 from clutterkit.synth import ycb
 
+BASELINE = "f8c5c90"
+"""The commit before issue 30's physics work."""
 
-def bench_scene(scenes: str, num: int, background: str, out: Path) -> dict:
-    """Time ``num`` images of scene type ``scenes``; returns seconds per stage (lists)."""
-    gen = ycb.build_generator(None, [f"scenes={scenes}", f"background={background}"])
+
+def bench_scene(scenes: str, num: int, background: str, out: Path, objects: str | None = None,
+                sets: list[str] | tuple[str, ...] = ()) -> dict:
+    """Time ``num`` images of scene type ``scenes`` (real models from ``objects``, else the
+    stand-ins; ``sets``: more generator overrides); returns seconds per stage (lists),
+    simulation steps per image, and per image the amodal OoS and the mean visible fraction
+    of the objects in view."""
+    overrides = [f"scenes={scenes}", f"background={background}", *sets]
+    if objects:
+        overrides.append(f"objects.root={objects}")
+    gen = ycb.build_generator(None, overrides)
     gen.setup()
     plan = gen.plan(num, seed=0)
-    times = {"physics": [], "render": [], "masks": [], "write": [], "bare": [], "steps": []}
+    times = {"physics": [], "render": [], "masks": [], "write": [], "bare": [], "steps": [],
+             "oos": [], "visible": []}
     # warm-up: meshes uploaded once per worker in real runs too
     warm = gen.compose(image_rng(0, 10_000), plan[0])
     gen.render(warm)
@@ -63,6 +86,10 @@ def bench_scene(scenes: str, num: int, background: str, out: Path) -> dict:
         t2 = time.perf_counter()
         sample = gen.to_sample(scene, result)
         t3 = time.perf_counter()
+        seen = [i for i in sample.instances if i.visible.any()]
+        times["oos"].append(oos_from_regions([i.amodal for i in seen]))
+        times["visible"].append(float(np.mean([i.fields["visible_fraction"] for i in seen]))
+                                if seen else 0.0)
         write_sample(out / scenes, index, "train", sample)
         t4 = time.perf_counter()
         objects = gen.render_objects(scene) + list(scene.distractors)
@@ -76,31 +103,73 @@ def bench_scene(scenes: str, num: int, background: str, out: Path) -> dict:
     return times
 
 
+def summarise(t: dict, num: int) -> dict:
+    """Per-image figures of one :func:`bench_scene` result."""
+    stages = ("physics", "render", "masks", "write")
+    total = sum(sum(t[k]) for k in stages)
+    return {"images_per_s": num / total,
+            **{k: statistics.median(t[k]) for k in (*stages, "bare", "steps")},
+            "render_bare": statistics.median(r / b for r, b in zip(t["render"], t["bare"],
+                                                                   strict=True)),
+            "image_bare": statistics.median(sum(t[k][i] for k in stages) / t["bare"][i]
+                                            for i in range(num)),
+            "shares": [sum(t[k]) / total for k in stages],
+            "oos": float(np.mean(t["oos"])), "visible": float(np.mean(t["visible"]))}
+
+
+def measure(args) -> dict[str, dict]:
+    """:func:`summarise` per scene type of ``args.scenes``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        return {scenes: summarise(bench_scene(scenes, args.num, args.background, Path(tmp),
+                                              args.objects, args.set), args.num)
+                for scenes in args.scenes}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num", type=int, default=4, help="images per scene type")
     parser.add_argument("--scenes", nargs="+", default=list(ycb.SCENES), choices=ycb.SCENES)
     parser.add_argument("--background", default="textured", choices=("plain", "textured"))
+    parser.add_argument("--objects", default=None, help="YCB object folder (objects.root; "
+                        "default: the built-in stand-ins)")
+    parser.add_argument("--set", action="append", default=[], help="generator override "
+                        "key=value, both sides (repeatable)")
+    parser.add_argument("--baseline", default=BASELINE, help="git revision to compare with "
+                        "('none': this code only)")
+    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # the baseline child
     args = parser.parse_args()
+    if args.json:  # the child on the baseline's code
+        Path(args.json).write_text(json.dumps(measure(args)))
+        return
+    old = {}
+    if args.baseline != "none":
+        from baseline import run_baseline
+
+        with tempfile.TemporaryDirectory() as scratch:
+            old = run_baseline(args.baseline, Path(__file__).resolve(), list(sys.argv[1:]),
+                               Path(scratch))
+    new = measure(args)
     print(f"YCB generator at 640x480, background={args.background}, {args.num} images per scene "
-          "type, one process (seconds are medians per image)")
-    header = (f"{'scene':<10} {'objects':>7} {'img/s':>7} {'steps':>6} {'physics':>8} {'render':>8} "
-              f"{'masks':>7} {'write':>7} {'bare':>7} {'render/bare':>11}  shares phys/rend/mask/write")
-    print(header)
-    with tempfile.TemporaryDirectory() as tmp:
-        for scenes in args.scenes:
-            t = bench_scene(scenes, args.num, args.background, Path(tmp))
-            med = {k: statistics.median(v) for k, v in t.items()}
-            total = sum(sum(t[k]) for k in ("physics", "render", "masks", "write"))
-            per_image = total / args.num
-            shares = [sum(t[k]) / total for k in ("physics", "render", "masks", "write")]
-            ratio = statistics.median(r / b for r, b in zip(t["render"], t["bare"], strict=True))
-            n_obj = ycb.YcbConfig(scenes=scenes).objects_in(scenes)
-            print(f"{scenes:<10} {n_obj:>7} {1 / per_image:>7.2f} {med['steps']:>6.0f} "
-                  f"{med['physics']:>8.3f} "
-                  f"{med['render']:>8.3f} {med['masks']:>7.3f} {med['write']:>7.3f} "
-                  f"{med['bare']:>7.3f} {ratio:>10.2f}x  "
-                  + "/".join(f"{100 * s:.0f}%" for s in shares))
+          f"type, objects {args.objects or 'stand-ins'}, one process (seconds are medians per "
+          "image; image/bare = the whole image time over the bare pyrender render; OoS = amodal "
+          f"overlap-of-sum, vis = mean visible fraction); old = {args.baseline}, new = this "
+          "checkout")
+    print(f"{'scene':<10} {'code':>4} {'img/s':>6} {'steps':>6} {'physics':>8} {'render':>7} "
+          f"{'masks':>6} {'write':>6} {'bare':>6} {'rend/bare':>9} {'img/bare':>8} "
+          f"{'OoS':>5} {'vis':>5}  shares phys/rend/mask/write")
+    for scenes in args.scenes:
+        for code, m in (("old", old.get(scenes)), ("new", new[scenes])):
+            if m is None:
+                continue
+            print(f"{scenes:<10} {code:>4} {m['images_per_s']:>6.2f} {m['steps']:>6.0f} "
+                  f"{m['physics']:>8.3f} {m['render']:>7.3f} {m['masks']:>6.3f} "
+                  f"{m['write']:>6.3f} {m['bare']:>6.3f} {m['render_bare']:>8.2f}x "
+                  f"{m['image_bare']:>7.2f}x {m['oos']:>5.3f} {m['visible']:>5.2f}  "
+                  + "/".join(f"{100 * s:.0f}%" for s in m["shares"]))
+        if scenes in old:
+            print(f"{scenes:<10} {'new/old':>11} images/s "
+                  f"{new[scenes]['images_per_s'] / old[scenes]['images_per_s']:.2f}x, physics "
+                  f"seconds {new[scenes]['physics'] / old[scenes]['physics']:.2f}x")
 
 
 if __name__ == "__main__":

@@ -15,6 +15,13 @@ then per-image normalised as in training), ``rgbd`` (both) or ``fused`` (the F-R
 the colour and depth frames, :func:`clutterkit.synth.fusion.fuse_rgbd` with the default
 :class:`~clutterkit.synth.fusion.FusionConfig`).
 
+Full sizes (the learned push, :meth:`RunDetector.visible_share`): per sim object, the median
+full silhouette in pixels, ``area / visible_fraction``, of its nearly whole (visible fraction
+≥ :data:`WHOLE`) annotations in the training split of the dataset the run trained on
+(``meta["data"]``); a predicted mask's area over it estimates how much of the object is in
+view, the learned stand-in for the oracle's visible fraction. An object without such
+annotations, or a run whose dataset is gone, has no full size (no push).
+
 Category names: a run category maps to the sim object whose Table 4.1 name (``Banana``) or
 YCB id (``011_banana``) it equals, case-insensitively; :func:`check_categories` refuses a
 run with a category that maps to no sim object, or that lacks a target the trials need.
@@ -31,9 +38,29 @@ import numpy as np
 from clutterkit.errors import UserError
 from clutterkit.inputs import INPUT_KINDS
 
-"""Model inputs the simulated camera can supply."""
-
 _LOADED: dict = {}  # this process's detector, by run folder
+WHOLE = 0.9
+"""Annotations at least this visible give an object's full size (module doc)."""
+
+
+def full_sizes(data: str | Path, names: dict[int, str]) -> dict[str, float]:
+    """Sim object name → median full silhouette (pixels) in the train split of dataset
+    ``data`` (module doc); ``names``: category id → object name. Empty when the dataset or
+    its train split is gone."""
+    # start-up: defers numpy, cv2, pycocotools
+    from clutterkit.dataset import Dataset, DatasetError
+
+    try:
+        instances = Dataset(Path(data)).load("train")
+    except (OSError, DatasetError):
+        return {}
+    sizes: dict[str, list[float]] = {}
+    for ann in instances.get("annotations", []):
+        share = float(ann.get("visible_fraction") or 0.0)
+        name = names.get(int(ann["category_id"]))
+        if name is not None and share >= WHOLE:
+            sizes.setdefault(name, []).append(float(ann["area"]) / share)
+    return {name: float(np.median(v)) for name, v in sizes.items()}
 
 
 @dataclass
@@ -128,6 +155,16 @@ class RunDetector:
             ids = sorted(int(c["id"]) for c in meta["categories"])
             self.label_to_category = {k + 1: c for k, c in enumerate(ids)}
         self.model = model_from_checkpoint(ckpt).eval()
+        self.data = meta.get("data")
+        self._full_sizes: dict[str, float] | None = None
+
+    def visible_share(self, name: str, mask: np.ndarray) -> float | None:
+        """``mask`` (H, W bool, a detection of object ``name``)'s pixels over that object's
+        full size (module doc): about the visible fraction; None when the size is unknown."""
+        if self._full_sizes is None:
+            self._full_sizes = full_sizes(self.data, self.names) if self.data else {}
+        full = self._full_sizes.get(name)
+        return None if not full else float(np.count_nonzero(mask)) / full
 
     def model_input(self, color: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """The model's input float32 (S, S, C) in [0, 1] of a camera frame: ``color`` (H, W, 3)

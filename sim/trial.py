@@ -26,8 +26,11 @@ state becomes MovedToRecogArea. Nothing found again in that state lowers the thr
 ``threshold_step`` (0.1); below ``min_threshold`` (0.45) the trial fails with "Detection
 Confidence Too Low (< 0.45)". The *predicted* mask is the grasp region (the ``gt`` grasper
 samples its points there and tests the object most of the mask covers; GR-ConvNet keeps its
-peaks there) and its padded box is the push. The low-visibility push needs the target's full
-silhouette, which only the ``gt`` detector knows, so it runs with ``gt`` only.
+peaks there) and its padded box is the push. The low-visibility push compares the predicted
+target mask with the target class's full size on the detector's training frames
+(:meth:`clutterkit.sim.detector.RunDetector.visible_share`): a mask under ``push_visibility``
+of it is an object mostly hidden, so the loop pushes round it as the oracle does round a
+target under ``push_visibility`` visible (active segmentation without the oracle).
 
 Perception against grasping: every TargetGrasp records the mask IoU of the acted-on target
 detection with the target's true visible mask; a trial's ``perception`` is ``matched``
@@ -91,6 +94,9 @@ class TrialConfig:
     """Most pushes per trial for low visibility alone."""
     pad_px: float = field(default=17.0, metadata={"min": 0.0})
     """Box padding of a segmentation step at 640 px image width (§3.3)."""
+    push_speed: float = field(default=0.2, metadata={"min": 0.01})
+    """Speed of the sweep along each side of a segmentation step, m/s (the thesis states
+    none; 0.1 before issue 30, which doubled the steps of every push for the same sweep)."""
     max_segmentation_steps: int = field(default=10, metadata={"min": 0})
     """More segmentation steps than this fail the trial (Algorithm 1)."""
     max_find_failures: int = field(default=3, metadata={"min": 0})
@@ -98,7 +104,13 @@ class TrialConfig:
     max_iterations: int = field(default=30, metadata={"min": 1})
     """Safety cap on iterations (module doc)."""
     carry_height: float = field(default=0.3, metadata={"min": 0.05})
-    """Tool height while carrying to a tray, metres."""
+    """Most tool height while carrying to a tray, metres: the carry goes as high as the held
+    object's bottom needs to clear every other object and the tray walls by ``clearance``."""
+    lift_off: float = field(default=0.05, metadata={"min": 0.005})
+    """First lift after closing, metres: then the loop sees what the fingers hold."""
+    clearance: float = field(default=0.03, metadata={"min": 0.005})
+    """Fingertips this far above the highest object on free-air moves (going round a push's
+    box, coming to a grasp), metres."""
     grasper: str = "gt"
     """``gt`` (the best simulated label) or a GR-ConvNet run folder (``clutterkit train grconvnet``)."""
     detector: str = "gt"
@@ -261,6 +273,16 @@ class Trial:
         mask = seen.visible[obj] if cfg.grasper == "gt" and obj is not None else area
         return Aim("NothingFound", mask, obj)
 
+    def target_share(self, aim: Aim, seen: Seen) -> float | None:
+        """How much of the target the aimed region shows: the oracle's visible fraction of its
+        silhouette, or, for a learned detector, the predicted mask's pixels over the target
+        class's full size on the training frames (:meth:`RunDetector.visible_share`; None:
+        unknown, no push)."""
+        if self.config.detector == "gt":
+            return visibility(seen, 0)
+        return detector.load_detector(self.config.detector).visible_share(self.world.names[0],
+                                                                          aim.mask)
+
     def _target_iou(self, aim: Aim, seen: Seen) -> float:
         """Mask IoU of the aimed region with the target's true visible mask."""
         from clutterkit.evaluate.quality import mask_iou_matrix  # start-up: defers pycocotools
@@ -269,9 +291,11 @@ class Trial:
         return float(mask_iou_matrix([encode_rle(aim.mask)], [encode_rle(seen.visible[0])])[0, 0])
 
     # ------------------------------------------------------------------ modules
-    def grasps_for(self, aim: Aim, seen: Seen) -> tuple[list[GraspCandidate], bool]:
+    def grasps_for(self, aim: Aim, seen: Seen,
+                   wanted: int | None = None) -> tuple[list[GraspCandidate], bool]:
         """Grasps in ``aim``'s region (best first) and whether any candidate collided with
-        another object: the gt grasper's tested labels on the object the region covers, or
+        another object: the gt grasper's tested labels on the object the region covers
+        (testing stops after ``wanted`` labels: the loop tries the ``wanted``-th), or
         GR-ConvNet's peaks in the region."""
         w, cfg = self.world, self.config
         if cfg.grasper != "gt":
@@ -285,7 +309,7 @@ class Trial:
                                       cfg.labels, ignore=(self.gripper.body,))
         body = w.body(w.names[k])
         labels = label_grasps(body, w.physics.pose(handle), candidates, w.physics.shapes,
-                              cfg.gripper, cfg.labels)
+                              cfg.gripper, cfg.labels, limit=wanted)
         return labels, any(c.collides for c in candidates)
 
     def _network_grasps(self, mask: np.ndarray, seen: Seen) -> list[GraspCandidate]:
@@ -304,34 +328,53 @@ class Trial:
         corners = w.pixel_to_world(np.array([u1, u0, u0, u1, u1]), np.array([v1, v1, v0, v0, v1]),
                                    z=z)
         g.close(steps=30)
-        up = np.array([0.0, 0.0, self.config.carry_height - z])
-        for a, b in zip(corners[:-1], corners[1:], strict=True):
+        clear = self.clear_height()
+        for k, (a, b) in enumerate(zip(corners[:-1], corners[1:], strict=True)):
             # the palm's long axis along the side, turned above everything: the sweep is
             # the palm's narrow side, never its length
             yaw = float(np.arctan2(-(b - a)[0], (b - a)[1]))
-            g.move(a + up, yaw=yaw)
-            g.move(a, speed=0.15)
-            g.move(b, speed=0.1)
-            g.move(b + up)
+            if k == 0:  # free air above everything: no need to fly there
+                g.teleport(np.array([a[0], a[1], clear]), yaw)
+            g.move([a[0], a[1], clear], yaw=yaw)
+            g.descend(a, yaw, self.config.clearance)
+            g.move(b, speed=self.config.push_speed)
+            g.move([b[0], b[1], clear])
         g.teleport(HOME)
         w.settle(400)
         self.seg_steps += 1
 
+    def clear_height(self) -> float:
+        """Tool height (m) whose fingertips clear the top of every object by
+        ``clearance``: the gripper travels through free air there, and is put there at once
+        from its parking spot (nothing lies between, so flying there would only cost steps)."""
+        return self.world.physics.top() + self.config.clearance + self.config.gripper.tip_offset
+
     def pick_and_place(self, grasp: GraspCandidate, destination: tuple[float, float]) -> bool:
         """Execute ``grasp``, lift, carry to ``destination`` (world x, y, metres: a tray's or
         the recognition area's centre) and let go; True when the fingers held an object at
-        carrying height (whichever it was: the analysis checks where each object went)."""
+        carrying height (whichever it was: the analysis checks where each object went). The
+        carry height and the release height follow what is held (``carry_height``)."""
         w, g, cfg = self.world, self.gripper, self.config
         self.attempts += 1
-        execute_grasp(g, grasp)
-        lift = grasp.centre.copy()
-        lift[2] = cfg.carry_height
-        g.move(lift, speed=0.2)
-        held = bool(g.held(w.handles))
+        start = grasp.centre + [0.0, 0.0, 0.12]  # where execute_grasp comes down from
+        g.teleport([start[0], start[1], max(self.clear_height(), start[2])], grasp.yaw)
+        execute_grasp(g, grasp, clearance=cfg.clearance)
+        g.move(g.position + [0.0, 0.0, cfg.lift_off], speed=0.2)
+        held = g.held(w.handles)
         if held:
-            over = np.array([destination[0], destination[1], cfg.carry_height])
+            # the held object's bottom hangs this far below the tool point
+            hang = g.position[2] - min(w.physics.bottom(h) for h in held)
+            others = [h for h in w.handles if h not in held]
+            top = max([w.config.tray_wall, *(w.physics.top_of(h) for h in others)])
+            carry = min(max(g.position[2], top + cfg.clearance + hang), cfg.carry_height)
+            g.move([g.position[0], g.position[1], carry], speed=0.2)
+            held = g.held(w.handles)
+        if held:
+            over = np.array([destination[0], destination[1], g.position[2]])
             g.move(over, speed=0.25)
-            g.move(over - [0.0, 0.0, 0.12], speed=0.2)
+            # let go with the object's bottom a clearance above the tray's walls
+            release = max(w.config.tray_wall + cfg.clearance + hang, over[2] - 0.12)
+            g.move([over[0], over[1], min(release, over[2])], speed=0.2)
         g.open(steps=60)
         g.move(g.position + [0.0, 0.0, 0.1])
         g.teleport(HOME)
@@ -395,13 +438,13 @@ class Trial:
             self.states.append(aim.state)
             if aim.state == "TargetGrasp":
                 self.target_ious.append(round(self._target_iou(aim, seen), 4))
-            if (cfg.detector == "gt" and aim.state == "TargetGrasp"
-                    and visibility(seen, 0) < cfg.push_visibility
+            share = self.target_share(aim, seen) if aim.state == "TargetGrasp" else None
+            if (share is not None and share < cfg.push_visibility
                     and low_vis_pushes < cfg.visibility_pushes):
                 low_vis_pushes += 1
                 self.segmentation_step(aim.mask)
                 continue
-            grasps, collided = self.grasps_for(aim, seen)
+            grasps, collided = self.grasps_for(aim, seen, wanted=gidx + 1)
             if not grasps or gidx >= len(grasps):
                 find_failures += 1
                 gidx = 0

@@ -9,8 +9,12 @@ coefficients); :class:`ShapeCache` turns its collision geometry into what pybull
 
 from __future__ import annotations
 
+import shutil
+import tempfile
+import weakref
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pybullet
@@ -45,7 +49,8 @@ class RigidBody:
     ``mesh``: the visual mesh (metres, own frame). ``collision_parts``, in the same frame:
     all :class:`Capsule` (one compound shape: fast) or convex pieces given as (N, 3) vertex
     arrays (their hulls, thinned to ``MAX_HULL_VERTICES`` vertices each; several pieces
-    become a multibody with fixed links, so the body stays concave in contact); default:
+    become one body with one compound shape of convex hulls, so the body stays concave in
+    contact, see :attr:`clutterkit.synth.physics.SettleOptions.compound`); default:
     the mesh's convex hull. ``shape_key``: any hashable naming this geometry (e.g.
     ``("ycb", "Banana")``), so the :class:`ShapeCache` prepares it once per worker; None:
     prepared per body. ``mass`` kg (None: ``density`` kg/m³ × the collision volume).
@@ -78,6 +83,9 @@ class PreparedShape:
     extent: float
     capsules: list[Capsule] = field(default_factory=list)
     hulls: list[np.ndarray] = field(default_factory=list)
+    obj_file: str | None = None
+    """The hulls, centred on ``com``, as one Wavefront OBJ with one object per hull (what
+    pybullet turns into one compound shape); written by :meth:`ShapeCache.obj_file`."""
 
 
 class ShapeCache:
@@ -87,6 +95,8 @@ class ShapeCache:
 
     def __init__(self) -> None:
         self._shapes: dict[Hashable, PreparedShape] = {}
+        self._folder: Path | None = None
+        self._files = 0
 
     def __len__(self) -> int:
         return len(self._shapes)
@@ -100,6 +110,32 @@ class ShapeCache:
         if key is not None:
             self._shapes[key] = shape
         return shape
+
+    def obj_file(self, shape: PreparedShape) -> str:
+        """Path of ``shape``'s hulls as one OBJ (see :attr:`PreparedShape.obj_file`), written
+        once into this cache's temporary folder (removed with the cache)."""
+        if shape.obj_file is None:
+            if self._folder is None:
+                self._folder = Path(tempfile.mkdtemp(prefix="clutterkit-shapes-"))
+                weakref.finalize(self, shutil.rmtree, self._folder, True)
+            path = self._folder / f"{self._files:05d}.obj"
+            self._files += 1
+            path.write_text(hulls_obj(shape.hulls, shape.com), encoding="ascii")
+            shape.obj_file = str(path)
+        return shape.obj_file
+
+
+def hulls_obj(hulls: Sequence[np.ndarray], origin: np.ndarray) -> str:
+    """Wavefront OBJ text of convex pieces ``hulls`` ((N, 3) vertex arrays, metres), shifted
+    by −``origin`` (3,): one ``o`` object per piece with its convex hull's triangles."""
+    lines, offset = [], 1
+    for k, points in enumerate(hulls):
+        hull = trimesh.convex.convex_hull(np.asarray(points, float) - origin)
+        lines.append(f"o piece{k}")
+        lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in hull.vertices]
+        lines += [f"f {a + offset} {b + offset} {c + offset}" for a, b, c in hull.faces]
+        offset += len(hull.vertices)
+    return "\n".join(lines) + "\n"
 
 
 def hull_vertices(points: np.ndarray, max_points: int = MAX_HULL_VERTICES) -> np.ndarray:

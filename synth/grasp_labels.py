@@ -123,12 +123,15 @@ def grasp_candidates(client: int, body: int, points_xy: np.ndarray, com: np.ndar
     return out
 
 
-def execute_grasp(gripper: Gripper, grasp: GraspCandidate, approach: float = 0.12) -> None:
-    """Come down on ``grasp`` from ``approach`` m above, jaws open, and close."""
+def execute_grasp(gripper: Gripper, grasp: GraspCandidate, approach: float = 0.12,
+                  clearance: float = 0.02) -> None:
+    """Come down on ``grasp`` from ``approach`` m above, jaws open, and close: quickly to
+    where the open jaws clear what is under them by ``clearance`` m, slowly (0.15 m/s) the
+    rest (:meth:`Gripper.descend`)."""
     above = grasp.centre + [0.0, 0.0, approach]
     gripper.open(steps=10)
     gripper.move(above, yaw=grasp.yaw)
-    gripper.move(grasp.centre, speed=0.15)
+    gripper.descend(grasp.centre, grasp.yaw, clearance)
     gripper.close()
 
 
@@ -156,16 +159,16 @@ def test_grasp(body: RigidBody, pose: np.ndarray, grasp: GraspCandidate, shapes:
 
 def label_grasps(body: RigidBody, pose: np.ndarray, candidates: list[GraspCandidate],
                  shapes: ShapeCache, gripper_config: GripperConfig,
-                 config: LabelConfig, first_only: bool = False) -> list[GraspCandidate]:
+                 config: LabelConfig, limit: int | None = None) -> list[GraspCandidate]:
     """The candidates (tested in order, at most ``config.tests``, colliding ones skipped)
-    that pass :func:`test_grasp`: the simulated grasp labels, best first; with
-    ``first_only`` testing stops at the first that passes (what the gt grasper needs)."""
+    that pass :func:`test_grasp`: the simulated grasp labels, best first; with ``limit``
+    testing stops once that many passed (the gt grasper needs only the one it tries)."""
     labels = []
     for grasp in [g for g in candidates if not g.collides][: config.tests]:
+        if limit is not None and len(labels) >= limit:
+            break
         if test_grasp(body, pose, grasp, shapes, gripper_config, config):
             labels.append(grasp)
-            if first_only:
-                break
     return labels
 
 

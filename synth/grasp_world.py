@@ -64,6 +64,9 @@ class WorldConfig:
     """Tray wall height."""
     scene: SceneConfig = field(default_factory=SceneConfig)
     """Scenario counts and box sizes, shared with the YCB generator."""
+    physics: SettleOptions = field(default_factory=lambda: SettleOptions(
+        spawn_margin=0.02, max_settle_steps=1500))
+    """Stepping, dropping and settling of the world's physics."""
 
 
 def upright_pose(model: ObjectModel, xy: Sequence[float], yaw: float) -> np.ndarray:
@@ -92,7 +95,7 @@ class GraspWorld:
         self.config = config
         self.models = models
         self.renderer = renderer
-        self.physics = World(SettleOptions(spawn_margin=0.02, max_settle_steps=1500), shapes)
+        self.physics = World(config.physics, shapes)
         self.names: list[str] = []
         self.handles: list[int] = []
         self.cam_to_world = look_at((0.0, 0.0, config.camera_height), (0.0, 0.0, 0.0))

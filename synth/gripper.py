@@ -128,6 +128,37 @@ class Gripper:
             self._step()
         self.wait(10)
 
+    def free_height(self, xy: Sequence[float], yaw: float, clearance: float) -> float:
+        """Lowest tool height (m) at world ``xy`` (2,) and ``yaw`` (rad) at which the palm's
+        and open fingers' footprint clears everything under it by ``clearance``: the
+        highest hit of rays cast straight down over that footprint (5 × 3 points across the
+        palm's length and width, from just under the fingertips' current height, so the
+        gripper sees what lies below it), plus ``clearance`` and the tool point's
+        ``tip_offset``; the table's own height when nothing is hit."""
+        along = np.array([-np.sin(yaw), np.cos(yaw)])  # the closing axis = the palm's length
+        across = np.array([along[1], -along[0]])
+        half = max(PALM_HALF[1], self.config.max_opening / 2 + self.config.finger_thickness)
+        points = [np.asarray(xy, float)[:2] + a * along + b * across
+                  for a in np.linspace(-half, half, 5) for b in (-PALM_HALF[0], 0.0, PALM_HALF[0])]
+        start = self.position[2] - self.config.tip_offset - 1e-3  # just under the fingertips
+        starts = [[p[0], p[1], start] for p in points]
+        ends = [[p[0], p[1], -0.05] for p in points]
+        top = 0.0
+        for hit in pybullet.rayTestBatch(starts, ends, physicsClientId=self.client):
+            if hit[0] >= 0 and hit[0] != self.body:
+                top = max(top, float(hit[3][2]))
+        return top + clearance + self.config.tip_offset
+
+    def descend(self, target: Sequence[float], yaw: float, clearance: float,
+                speed: float = 0.15) -> None:
+        """Come down onto ``target`` (3,): at travel speed to :meth:`free_height` over it
+        (nothing to meet on the way), then at ``speed`` the rest."""
+        goal = np.asarray(target, float)
+        free = max(self.free_height(goal[:2], yaw, clearance), goal[2])
+        if free < self.position[2]:
+            self.move([goal[0], goal[1], free], yaw=yaw)
+        self.move(goal, yaw=yaw, speed=speed)
+
     def teleport(self, target: Sequence[float], yaw: float = 0.0) -> None:
         """Put the tool point at ``target`` with ``yaw`` at once (nothing in between)."""
         self.position, self.yaw = np.asarray(target, float), float(yaw)

@@ -22,10 +22,15 @@ World frame: z up, metres; the container's floor top is the plane z = 0 and its 
 is centred on the origin. A pose is the 4×4 transform from the body's mesh frame to the
 world (pybullet itself tracks the centre of mass; the offset is handled here).
 
-Settling: every ``check_every`` steps each body's linear and angular speed is compared with
+Settling: every ``check_every`` steps each body's *net* motion since the last check (centre
+of mass displacement and rotation angle over the interval's seconds) is compared with
 ``settle_speed`` and ``settle_spin``; a body *rests* after ``rest_checks`` checks in a row
 below both, and the world has settled when every body rests (bodies that fell below
 ``FALLEN_Z`` no longer count), or after ``max_settle_steps`` (then ``settled`` is False).
+Net motion, not the instantaneous velocity: the contact jitter of a resting pile (speeds of
+1–2 cm/s that reverse from step to step) moves nothing, and a pile counts as settled as soon
+as its objects stop going anywhere (about 40 % fewer settling steps for cluttered YCB piles
+than the velocity test, which waited for the jitter to die down or the cap).
 
 Determinism: a world is its own DIRECT client, so its result is a pure function of what is
 added, in which order, and the draws from ``rng`` (no global state, no module-level RNG).
@@ -85,17 +90,22 @@ class SettleOptions:
     spawn_margin: float = field(default=0.03, metadata={"min": 0.0})
     """Drop points keep this far from the drop area's edge, metres."""
     settle_speed: float = field(default=0.005, metadata={"min": 0.0})
-    """A body rests below this linear speed, m/s ..."""
+    """A body rests below this net linear speed (displacement between checks / time), m/s ..."""
     settle_spin: float = field(default=0.05, metadata={"min": 0.0})
-    """... and below this angular speed, rad/s."""
-    check_every: int = field(default=20, metadata={"min": 1})
+    """... and below this net angular speed (rotation between checks / time), rad/s."""
+    check_every: int = field(default=10, metadata={"min": 1})
     """Steps between two rest checks."""
-    rest_checks: int = field(default=3, metadata={"min": 1})
+    rest_checks: int = field(default=2, metadata={"min": 1})
     """Checks in a row below both speeds before a body counts as resting."""
     remove_walls: bool = False
     """Remove the container's walls after settling and settle again."""
     solver_iterations: int = field(default=30, metadata={"min": 1})
     """pybullet constraint-solver iterations per step."""
+    compound: bool = True
+    """A body of several convex pieces is one rigid body with one compound shape (Bullet's
+    btCompoundShape, from an OBJ of the pieces); False: one fixed link per piece on a
+    multibody (the older, slower way: the solver carries every link; kept so
+    ``benchmarks/sim_trials.py`` and ``benchmarks/synth_ycb.py`` measure both)."""
 
 
 @dataclass
@@ -243,6 +253,10 @@ class World:
                 collisionFramePositions=[(p.center() - com).tolist() for p in caps],
                 collisionFrameOrientations=[rotation_z_to(np.subtract(p.p1, p.p0)) for p in caps],
                 physicsClientId=c)]
+        if len(shape.hulls) > 1 and self.options.compound:
+            return [pybullet.createCollisionShape(pybullet.GEOM_MESH,
+                                                  fileName=self.shapes.obj_file(shape),
+                                                  physicsClientId=c)]
         return [pybullet.createCollisionShape(pybullet.GEOM_MESH, vertices=(p - com).tolist(),
                                               physicsClientId=c) for p in shape.hulls]
 
@@ -309,22 +323,36 @@ class World:
         opt = self.options
         cap = opt.max_settle_steps if max_steps is None else max_steps
         quiet = dict.fromkeys(self._coms, 0)
+        last = {h: self._base_state(h) for h in quiet}
+        seconds = opt.check_every * opt.time_step
         taken = 0
         while taken < cap:
             self.step(opt.check_every)
             taken += opt.check_every
             for handle in quiet:
-                quiet[handle] = quiet[handle] + 1 if self._resting(handle) else 0
+                now = self._base_state(handle)
+                quiet[handle] = quiet[handle] + 1 if self._resting(last[handle], now,
+                                                                   seconds) else 0
+                last[handle] = now
             if all(n >= opt.rest_checks for n in quiet.values()):
                 return True, taken
         return False, taken
 
-    def _resting(self, handle: int) -> bool:
-        c, opt = self.client, self.options
-        if pybullet.getBasePositionAndOrientation(handle, physicsClientId=c)[0][2] < FALLEN_Z:
+    def _base_state(self, handle: int) -> tuple[np.ndarray, np.ndarray]:
+        """Centre of mass (3,) and xyzw quaternion (4,) of body ``handle``."""
+        position, quaternion = pybullet.getBasePositionAndOrientation(handle,
+                                                                      physicsClientId=self.client)
+        return np.asarray(position), np.asarray(quaternion)
+
+    def _resting(self, before: tuple[np.ndarray, np.ndarray],
+                 after: tuple[np.ndarray, np.ndarray], seconds: float) -> bool:
+        """Whether a body that went from state ``before`` to ``after`` (see
+        :meth:`_base_state`) in ``seconds`` rests (module doc)."""
+        if after[0][2] < FALLEN_Z:
             return True  # fell off the container: it keeps falling and no longer counts
-        v, w = pybullet.getBaseVelocity(handle, physicsClientId=c)
-        return bool(np.linalg.norm(v) < opt.settle_speed and np.linalg.norm(w) < opt.settle_spin)
+        angle = 2.0 * np.arccos(min(1.0, abs(float(before[1] @ after[1]))))
+        speed = float(np.linalg.norm(after[0] - before[0])) / seconds
+        return bool(speed < self.options.settle_speed and angle / seconds < self.options.settle_spin)
 
     def push(self, handle: int, direction: Sequence[float], distance: float,
              speed: float = 0.1, max_steps: int | None = None) -> float:
@@ -396,14 +424,21 @@ class World:
         return np.array(pybullet.getBasePositionAndOrientation(
             handle, physicsClientId=self.client)[0])
 
+    def top_of(self, handle: int) -> float:
+        """Highest z of body ``handle``'s bounding box (every link), metres."""
+        c = self.client
+        return max(pybullet.getAABB(handle, link, physicsClientId=c)[1][2]
+                   for link in range(-1, pybullet.getNumJoints(handle, physicsClientId=c)))
+
+    def bottom(self, handle: int) -> float:
+        """Lowest z of body ``handle``'s bounding box (every link), metres."""
+        c = self.client
+        return min(pybullet.getAABB(handle, link, physicsClientId=c)[0][2]
+                   for link in range(-1, pybullet.getNumJoints(handle, physicsClientId=c)))
+
     def top(self) -> float:
         """Highest z of any body's bounding box (0 = floor top when there are none)."""
-        top = 0.0
-        c = self.client
-        for handle in self._coms:
-            for link in range(-1, pybullet.getNumJoints(handle, physicsClientId=c)):
-                top = max(top, pybullet.getAABB(handle, link, physicsClientId=c)[1][2])
-        return top
+        return max([0.0, *(self.top_of(h) for h in self._coms)])
 
 
 def drop_and_settle(bodies: Sequence[RigidBody], container: Container,

@@ -292,7 +292,7 @@ class YcbGenerator:
             bodies_per_wave=ph.bodies_per_wave, steps_per_wave=ph.steps_per_wave,
             max_settle_steps=ph.max_settle_steps, spawn_margin=0.02,
             solver_iterations=ph.solver_iterations, settle_speed=ph.settle_speed,
-            settle_spin=ph.settle_spin)
+            settle_spin=ph.settle_spin, compound=ph.compound)
         with World(options, self._shapes) as world:
             world.add_container(container)
             if kind == "single":

@@ -110,8 +110,10 @@ class PhysicsConfig:
     """Most steps per settling phase (240 Hz)."""
     steps_per_wave: int = field(default=60, metadata={"min": 0})
     """Steps after each wave of dropped bodies."""
-    bodies_per_wave: int = field(default=3, metadata={"min": 1})
-    """Bodies dropped per wave in piled/cluttered scenes."""
+    bodies_per_wave: int = field(default=5, metadata={"min": 1})
+    """Bodies dropped per wave in piled/cluttered scenes (5: a pile's others in one wave, a
+    clutter's 14 in three; 3 before issue 30, whose five waves of a clutter took 40 % more
+    physics time for the same scene statistics, benchmarks/synth_ycb.py)."""
     push_steps: int = field(default=150, metadata={"min": 0})
     """Packed: steps during which the objects are pushed towards the centre."""
     friction: float = field(default=0.8, metadata={"min": 0.0})
@@ -124,6 +126,10 @@ class PhysicsConfig:
     """A pile rests when every object moves slower than this, m/s."""
     settle_spin: float = field(default=0.15, metadata={"min": 0.0})
     """… and turns slower than this, rad/s."""
+    compound: bool = True
+    """A real model's convex pieces (V-HACD) are one body with one compound shape; False:
+    one fixed link per piece, the older and slower way
+    (:attr:`clutterkit.synth.physics.SettleOptions.compound`)."""
 
 
 @dataclass

@@ -40,8 +40,11 @@ class Scripted:
     """A detector that reports object ``shown``'s rendered mask as the target with ``score``
     (``world`` is set before the trial builds its scene)."""
 
-    def __init__(self, shown: int, score: float):
-        self.shown, self.score, self.world = shown, score, None
+    def __init__(self, shown: int, score: float, full: float | None = None):
+        self.shown, self.score, self.world, self.full = shown, score, None, full
+
+    def visible_share(self, name, mask):
+        return None if self.full is None else float(mask.sum()) / self.full
 
     def __call__(self, color, depth):
         ids = self.world.render().instance_ids
@@ -69,6 +72,16 @@ def test_a_confident_target_detection_is_grasped_and_matches(worker, monkeypatch
     assert result.success, result
     assert result.states[0] == "TargetGrasp" and result.perception == "matched"
     assert result.target_ious[0] > 0.99 and result.threshold == 0.8
+
+
+def test_a_target_mask_far_below_its_class_size_is_pushed_round_first(worker, monkeypatch):
+    # the learned push: the predicted mask covers under push_visibility of the class's full
+    # size, so the loop goes round it (at most visibility_pushes times) before grasping
+    pushed = _trial(worker, monkeypatch, Scripted(0, 0.95, full=1e9))
+    assert pushed.segmentation_moves == TrialConfig().visibility_pushes, pushed
+    assert pushed.states[:3] == ["TargetGrasp"] * 3 and pushed.success, pushed
+    whole = _trial(worker, monkeypatch, Scripted(0, 0.95, full=1.0))  # share >> 1: no push
+    assert whole.segmentation_moves == 0 and whole.success, whole
 
 
 def test_a_non_target_taken_for_the_target_is_a_perception_failure(worker, monkeypatch):

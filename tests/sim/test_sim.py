@@ -15,7 +15,7 @@ from clutterkit.sim.report import summarise
 from clutterkit.sim.trial import FAILURES, TrialConfig, run_trial
 from clutterkit.synth.grasp_labels import LabelConfig, grasp_candidates, label_grasps
 from clutterkit.synth.grasp_world import GraspWorld, make_renderer
-from clutterkit.synth.gripper import GripperConfig
+from clutterkit.synth.gripper import Gripper, GripperConfig
 from clutterkit.synth.physics import RigidBody, ShapeCache, World, make_box_container
 from clutterkit.synth.ycb_meshes import load_models
 
@@ -45,8 +45,31 @@ def test_antipodal_candidates_on_a_box_hold_when_lifted_and_shaken():
     assert best.width == pytest.approx(0.05, abs=2e-3)
     assert abs(abs(np.sin(best.yaw)) - 1.0) < 1e-6
     assert best.centre[2] == pytest.approx(0.06 - cfg.grasp_depth, abs=1e-3)
-    labels = label_grasps(body, pose, candidates, ShapeCache(), gcfg, cfg, first_only=True)
+    labels = label_grasps(body, pose, candidates, ShapeCache(), gcfg, cfg, limit=1)
     assert labels and labels[0] is best
+
+
+def test_label_testing_stops_at_the_limit():
+    world, body, pose, handle = _box_world((0.05, 0.12, 0.06))
+    cfg, gcfg = LabelConfig(tests=3), GripperConfig()
+    with world:
+        candidates = grasp_candidates(world.client, handle, _grid(0.02), np.zeros(3), gcfg, cfg)
+    every = label_grasps(body, pose, candidates, ShapeCache(), gcfg, cfg)
+    assert len(every) >= 2
+    assert label_grasps(body, pose, candidates, ShapeCache(), gcfg, cfg, limit=2) == every[:2]
+
+
+def test_the_gripper_sees_the_free_height_under_its_footprint():
+    world, _body, _pose, _handle = _box_world((0.05, 0.12, 0.06))
+    with world:
+        g = Gripper(world.client, world.step, world.options.time_step, home=(0.0, 0.0, 0.4))
+        tip = g.config.tip_offset
+        assert g.free_height((0.0, 0.0), 0.0, 0.02) == pytest.approx(0.06 + 0.02 + tip, abs=2e-3)
+        # beside the box the footprint (the palm's 15 cm along the closing axis) still meets it
+        assert g.free_height((0.08, 0.0), np.pi / 2, 0.02) == pytest.approx(0.08 + tip, abs=2e-3)
+        assert g.free_height((0.3, 0.3), 0.0, 0.02) == pytest.approx(0.02 + tip, abs=2e-3)
+        g.descend((0.3, 0.3, 0.03), 0.0, 0.02)  # nothing under it: all the way down
+        assert g.position == pytest.approx([0.3, 0.3, 0.03])
 
 
 def test_an_object_wider_than_the_opening_has_no_candidate():

@@ -106,3 +106,52 @@ def test_drop_is_deterministic_inside_the_box_and_the_cache_changes_nothing():
     for a, b, c in zip(first.poses, cached.poses, again.poses, strict=True):
         assert np.array_equal(a, b) and np.array_equal(b, c)
         assert a[2, 3] < 0.1 and box.contains_xy(a[None, :3, 3])[0]
+
+
+def u_shape_parts():
+    """A U of three boxes (floor 10 × 4 × 1 cm, two 1-cm walls rising 4 cm above it) as
+    convex vertex sets; the mesh spans z −0.5 to 4.5 cm."""
+    floor = trimesh.creation.box(extents=(0.10, 0.04, 0.01))
+    walls = []
+    for x in (-0.045, 0.045):
+        wall = trimesh.creation.box(extents=(0.01, 0.04, 0.04))
+        wall.apply_translation((x, 0.0, 0.025))
+        walls.append(wall)
+    parts = [floor, *walls]
+    return trimesh.util.concatenate(parts), [np.asarray(p.vertices) for p in parts]
+
+
+@pytest.mark.parametrize("compound", [True, False])
+def test_a_body_of_convex_pieces_stays_concave_as_one_compound_or_linked(compound):
+    """Several pieces: one body with a compound shape (no links), or the older fixed links;
+    either way a ball dropped into the U rests inside it, below the walls' tops."""
+    mesh, parts = u_shape_parts()
+    with World(SettleOptions(compound=compound)) as world:
+        world.add_container(make_box_container((0.4, 0.3), 0.0))
+        cup = world.place(RigidBody(mesh, collision_parts=parts, mass=0.3, shape_key="u"),
+                          at(0.0, 0.0, 0.005))
+        ball = world.place(RigidBody(trimesh.creation.icosphere(radius=0.012), mass=0.01),
+                           at(0.0, 0.0, 0.08))
+        world.settle()
+        import pybullet
+
+        assert (pybullet.getNumJoints(cup, physicsClientId=world.client) == 0) is compound
+        # resting on the table: the U spans z 0-5 cm (Bullet's AABBs add a few mm of margin)
+        assert world.top_of(cup) == pytest.approx(0.05, abs=0.005)
+        assert world.bottom(cup) == pytest.approx(0.0, abs=0.005)
+        z = world.centre_of_mass(ball)[2]
+        assert 0.01 + 0.012 - 0.003 < z < 0.05  # on the U's floor, between its walls
+
+
+def test_a_resting_world_settles_after_the_fewest_checks_and_jitter_is_not_motion():
+    opt = SettleOptions()
+    with World(opt) as world:
+        world.add_container(make_box_container((0.4, 0.3), 0.0))
+        handle = world.place(box_body(), at(0.0, 0.0, 0.05))
+        world.settle()
+        assert world.settle() == (True, opt.check_every * opt.rest_checks)
+        # a body rocking in place (speeds that reverse every check) moves nothing on the net
+        state = world._base_state(handle)
+        assert world._resting(state, state, 0.04)
+        moved = (state[0] + [0.01, 0.0, 0.0], state[1])
+        assert not world._resting(state, moved, 0.04)  # 1 cm in 40 ms: 0.25 m/s
