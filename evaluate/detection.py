@@ -43,3 +43,22 @@ def detection_score(gt: dict, results: list[dict], confidence: float,
     n = counts["instances"]
     return {**counts, "performance": counts["correct"] / n if n else None,
             "confidence": confidence, "min_iou": min_iou}
+
+
+def detection_by_image_field(gt: dict, results: list[dict], confidence: float,
+                             key: str = "scenario", min_iou: float = 0.5) -> dict[str, dict]:
+    """:func:`detection_score` per value of image field ``key`` of ``gt`` (e.g. the sim
+    frames' ``scenario``): ``{value: score}``, values in first-seen order; empty when no
+    image has the field. ``performance`` is then the recall at IoU ``min_iou`` and
+    ``confidence`` of that group's instances."""
+    groups: dict[str, set[int]] = {}
+    for image in gt.get("images", []):
+        if key in image:
+            groups.setdefault(str(image[key]), set()).add(int(image["id"]))
+    out = {}
+    for value, ids in groups.items():
+        part = {**gt, "images": [i for i in gt["images"] if int(i["id"]) in ids],
+                "annotations": [a for a in gt["annotations"] if int(a["image_id"]) in ids]}
+        out[value] = detection_score(part, [r for r in results if int(r["image_id"]) in ids],
+                                     confidence, min_iou)
+    return out

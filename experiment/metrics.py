@@ -1,7 +1,9 @@
 """Numbers of an experiment's targets: the metric expressions of recipes, evaluated.
 
-A target is an arm (its evaluation ``X/eval/<arm>/metrics.json`` and its detection score)
-or a grasps entry (its rectangle-metric grid and CIP timing, ``X/scores/<name>.json``).
+A target is an arm (its evaluation ``X/eval/<arm>/metrics.json`` and its detection score; a
+GR-ConvNet arm: its rectangle metric), a grasps entry (its rectangle-metric grid and CIP
+timing, ``X/scores/<name>.json``) or a trials entry (success, binomial interval and target
+recall per scenario, ``X/scores/<name>.json``).
 :func:`metric_value` evaluates one expression of :mod:`clutterkit.experiment.recipe` on
 them; a number the data cannot give (no complex-occlusion test image, no grab lines) is
 None, never a made-up 0.
@@ -26,7 +28,11 @@ class Target:
     detection: dict | None = None
     """:func:`clutterkit.evaluate.detection.detection_score` of the arm's predictions."""
     grasps: dict | None = None
-    """``{"grid": rectangle_metric_grid, "timing": CIP timing}`` (grasps entries)."""
+    """``{"grid": rectangle_metric_grid, "timing": CIP timing}`` (grasps entries), or
+    ``{"rectangle", "grid", "images", "step"}`` (GR-ConvNet arms)."""
+    trials: dict | None = None
+    """``{"scenarios": {name: {"trials", "successes", "success", "success_low",
+    "success_high", "target_recall", ...}}, ...}`` (trials entries)."""
     extra: dict = field(default_factory=dict)
 
 
@@ -110,6 +116,10 @@ def raw_metric(target: Target, name: str, args: list[str]):
         return _grid_cell(_dig(target.grasps, "grid"), float(args[0]), float(args[1]))
     if name == "grasp_ms_per_image":
         return _dig(target.grasps, "timing", "ms_per_image")
+    if name == "rectangle":
+        return _dig(target.grasps, "rectangle")
+    if name in ("success", "success_low", "success_high", "trials", "target_recall"):
+        return _dig(target.trials, "scenarios", args[0], name)
     raise KeyError(name)
 
 

@@ -35,6 +35,9 @@ from clutterkit.errors import UserError
 from clutterkit.inputs import INPUT_KINDS
 
 SCALES = ("smoke", "cpu", "paper")
+TRIAL_SCENARIOS = ("isolated", "packed", "piled", "cluttered")
+"""The scenarios of seed 001 §4.4 (:data:`clutterkit.synth.grasp_world.SCENARIOS`, named
+here so loading a recipe needs no physics)."""
 """``--scale``: seconds per stage (tests), ≤ 30 min per experiment on 2 CPU cores, the seed's."""
 
 METRIC_ARGS: dict[str, tuple[int, int]] = {
@@ -55,6 +58,12 @@ METRIC_ARGS: dict[str, tuple[int, int]] = {
     "detection": (1, 1),        # performance|correct|wrong|empty|instances (001 Table 4.4)
     "grasp": (2, 2),            # rectangle metric at IoU, angle° (002 Table 3)
     "grasp_ms_per_image": (0, 0),  # CIP runtime (timing)
+    "rectangle": (0, 0),        # GR-ConvNet rectangle metric (IoU > 0.25, angle < 30°)
+    "success": (1, 1),          # trials: success rate of a scenario (001 Table 4.3)
+    "success_low": (1, 1),      # trials: its binomial 95 % interval (Wilson), low end
+    "success_high": (1, 1),     # ... and high end
+    "trials": (1, 1),           # trials: how many ran in a scenario
+    "target_recall": (1, 1),    # trials: share whose target detections all had IoU >= 0.5
 }
 """Metric names of an expression and their (min, max) argument counts."""
 
@@ -100,7 +109,8 @@ class DatasetSpec:
 
     name: str = ""
     """Folder name under ``X/data/`` and how arms refer to it."""
-    generator: str = field(default="plants", metadata={"choices": ("plants", "cucumbers", "ycb")})
+    generator: str = field(default="plants",
+                           metadata={"choices": ("plants", "cucumbers", "ycb", "sim")})
     """The generator (``clutterkit synth <generator>``)."""
     seed: int = field(default=0, metadata={"min": 0})
     """Master seed of the dataset."""
@@ -141,7 +151,8 @@ class ArmSpec:
 
     name: str = ""
     """Row name (e.g. YRGBD) and folder name under ``X/runs``, ``X/pred``, ``X/eval``."""
-    model: str = field(default="maskrcnn", metadata={"choices": ("maskrcnn", "yolact", "adaptis")})
+    model: str = field(default="maskrcnn",
+                       metadata={"choices": ("maskrcnn", "yolact", "adaptis", "grconvnet")})
     data: str = ""
     """Training dataset (a ``datasets`` name)."""
     input: str = field(default="rgb", metadata={"choices": INPUT_KINDS})
@@ -157,7 +168,9 @@ class ArmSpec:
     split: str = field(default="test", metadata={"choices": ("train", "val", "test")})
     """Split of ``test`` to predict and evaluate."""
     evaluate: bool = True
-    """Predict and evaluate this arm (off for an intermediate stage such as AdaptIS stage 1)."""
+    """Predict and evaluate this arm (off for an intermediate stage such as AdaptIS stage 1);
+    a GR-ConvNet arm is scored with the rectangle metric instead (``clutterkit predict`` of a
+    grasp run)."""
     smoke: ArmScale = field(default_factory=ArmScale)
     cpu: ArmScale = field(default_factory=lambda: ArmScale(steps=300))
     paper: ArmScale = field(default_factory=lambda: ArmScale(steps=20000))
@@ -190,6 +203,41 @@ class GraspSpec:
     smoke: GraspScale = field(default_factory=GraspScale)
     cpu: GraspScale = field(default_factory=GraspScale)
     paper: GraspScale = field(default_factory=GraspScale)
+
+
+@dataclass
+class TrialsScale:
+    """A trials entry at one scale."""
+
+    trials: int = field(default=1, metadata={"min": 1})
+    """Trials per scenario."""
+
+
+@dataclass
+class TrialsSpec:
+    """Seed 001's target-driven grasping trials in simulation (``clutterkit sim grasp``) with
+    oracle or learned parts."""
+
+    name: str = ""
+    """Folder name under ``X/trials/`` and the target name of claims and seed tables."""
+    detector: str = "gt"
+    """``gt`` (the oracle) or the name of a Mask R-CNN arm (its run is the detector)."""
+    grasper: str = "gt"
+    """``gt`` (the best simulated label) or the name of a GR-ConvNet arm."""
+    scenarios: list[str] = field(default_factory=lambda: ["isolated", "packed", "piled",
+                                                          "cluttered"])
+    """Scenarios to run (§4.4), each with the scale's trial count."""
+    objects: str | None = None
+    """Folder of real YCB models (``sim grasp --objects``); None: the built-in stand-ins.
+    Relative paths start at the recipe's folder, then the repository."""
+    seed: int = field(default=0, metadata={"min": 0})
+    threshold: float = field(default=0.8, metadata={"min": 0.0, "max": 1.0})
+    """Starting detection confidence of a learned detector (Algorithm 2)."""
+    workers: int = field(default=2, metadata={"min": 1})
+    """Trial worker processes."""
+    smoke: TrialsScale = field(default_factory=TrialsScale)
+    cpu: TrialsScale = field(default_factory=lambda: TrialsScale(trials=50))
+    paper: TrialsScale = field(default_factory=lambda: TrialsScale(trials=160))
 
 
 @dataclass
@@ -288,18 +336,24 @@ class Recipe:
     """Confidence a detection needs in the ``detection`` metric (001 §4.6: 0.8)."""
     scale_notes: dict = field(default_factory=dict)
     """Per scale, a sentence for the report (e.g. paper: the expected GPU time)."""
+    objects: str | None = None
+    """Folder of real YCB models for every ``sim`` dataset (its ``objects_root``) and trials
+    entry that names none (``--set objects=DIR``); None: the built-in stand-ins. Relative
+    paths start at the recipe's folder, then the repository."""
     uses: UsesSpec | None = None
     """Datasets and arms taken from another recipe (placed before this recipe's own)."""
     datasets: list[DatasetSpec] = field(default_factory=list)
     arms: list[ArmSpec] = field(default_factory=list)
     grasps: list[GraspSpec] = field(default_factory=list)
+    trials: list[TrialsSpec] = field(default_factory=list)
     claims: list[ClaimSpec] = field(default_factory=list)
     seed_tables: list[SeedTable] = field(default_factory=list)
 
     def check(self) -> None:
         """Names unique and references resolvable; metric expressions parse."""
         for kind, items in (("datasets", self.datasets), ("arms", self.arms),
-                            ("grasps", self.grasps), ("claims", self.claims)):
+                            ("grasps", self.grasps), ("trials", self.trials),
+                            ("claims", self.claims)):
             names = [getattr(i, "name", None) or getattr(i, "id", "") for i in items]
             if any(not n or "/" in n or n.startswith(".") for n in names):
                 raise UserError(f"recipe {self.name!r}: every item of {kind} needs a plain "
@@ -308,9 +362,11 @@ class Recipe:
                 raise UserError(f"recipe {self.name!r}: {kind} names repeat: {names}")
         data = {d.name for d in self.datasets}
         arms = {a.name: a for a in self.arms}
-        targets = set(arms) | {g.name for g in self.grasps}
-        if len(targets) != len(arms) + len(self.grasps):
-            raise UserError(f"recipe {self.name!r}: an arm and a grasps entry share a name")
+        targets = set(arms) | {g.name for g in self.grasps} | {t.name for t in self.trials}
+        if len(targets) != len(arms) + len(self.grasps) + len(self.trials):
+            raise UserError(f"recipe {self.name!r}: arms, grasps and trials entries share a "
+                            "name")
+        self._check_trials(arms)
         for i, arm in enumerate(self.arms):
             for ref in (arm.data, arm.test or arm.data):
                 if ref not in data:
@@ -331,8 +387,8 @@ class Recipe:
                 if op is None:
                     continue
                 if op.target not in targets:
-                    raise UserError(f"claims.{c.id}.{side}.target: {op.target!r} is not an arm "
-                                    "or grasps name")
+                    raise UserError(f"claims.{c.id}.{side}.target: {op.target!r} is not an arm, "
+                                    "grasps or trials name")
                 parse_metric(op.metric, f"claims.{c.id}.{side}")
             if c.kind != "at_least" and (c.b is None or c.seed_b is None):
                 raise UserError(f"claims.{c.id}: kind {c.kind} needs b and seed_b")
@@ -347,7 +403,7 @@ class Recipe:
                 if r.target is not None:
                     if r.target not in targets:
                         raise UserError(f"seed_tables.{t.id}: row {r.label!r} target "
-                                        f"{r.target!r} is not an arm or grasps name")
+                                        f"{r.target!r} is not an arm, grasps or trials name")
                     if len(metrics) != len(t.header):
                         raise UserError(f"seed_tables.{t.id}: row {r.label!r} needs one metric "
                                         f"per column ({len(t.header)})")
@@ -357,6 +413,20 @@ class Recipe:
         for scale in self.scale_notes:
             if scale not in SCALES:
                 raise UserError(f"scale_notes: {scale!r} is not a scale ({', '.join(SCALES)})")
+
+    def _check_trials(self, arms: dict[str, ArmSpec]) -> None:
+        """Each trials entry's detector is gt or a Mask R-CNN arm, its grasper gt or a
+        GR-ConvNet arm, its scenarios the four of §4.4."""
+        for t in self.trials:
+            for role, ref, model in (("detector", t.detector, "maskrcnn"),
+                                     ("grasper", t.grasper, "grconvnet")):
+                if ref != "gt" and (ref not in arms or arms[ref].model != model):
+                    raise UserError(f"trials.{t.name}.{role}: {ref!r} is neither gt nor a "
+                                    f"{model} arm")
+            unknown = [s for s in t.scenarios if s not in TRIAL_SCENARIOS]
+            if unknown or not t.scenarios:
+                raise UserError(f"trials.{t.name}.scenarios: {unknown or 'none'}; expected some "
+                                f"of {', '.join(TRIAL_SCENARIOS)}")
 
 
 # ----------------------------------------------------------------------------- loading

@@ -30,10 +30,17 @@ def load_targets(ctx: Context) -> dict[str, Target]:
         if not arm.evaluate:
             continue
         score = read_json(ctx.score_file(arm.name))
+        if arm.model == "grconvnet":
+            targets[arm.name] = Target(grasps=score)
+            continue
         targets[arm.name] = Target(evaluation=read_evaluation(ctx.eval_dir(arm.name)),
-                                   detection=score.get("detection"))
+                                   detection=score.get("detection"),
+                                   extra={"detection_by_scenario":
+                                          score.get("detection_by_scenario") or {}})
     for g in ctx.recipe.grasps:
         targets[g.name] = Target(grasps=read_json(ctx.score_file(g.name)))
+    for t in ctx.recipe.trials:
+        targets[t.name] = Target(trials=read_json(ctx.score_file(t.name)))
     return targets
 
 
@@ -125,6 +132,58 @@ def _grasp_section(ctx: Context, targets: dict[str, Target]) -> Section | None:
     return section
 
 
+THESIS_TABLE_4_3 = {"isolated": (94, 160), "packed": (89, 160), "piled": (85, 150),
+                    "cluttered": (80, 30)}
+"""Seed 001 Table 4.3: success % and experiments per scenario (the thesis's learned loop)."""
+
+
+def _trials_section(ctx: Context, targets: dict[str, Target]) -> Section | None:
+    """Per trials entry, every scenario's success with its binomial 95 % interval beside
+    Table 4.3, target recall (perception) and the failures split by cause."""
+    if not ctx.recipe.trials:
+        return None
+    rows = []
+    for t in ctx.recipe.trials:
+        score = targets[t.name].trials
+        for scenario, m in score["scenarios"].items():
+            thesis, thesis_n = THESIS_TABLE_4_3[scenario]
+            rows.append([t.name, f"{t.detector} / {t.grasper}", scenario, str(m["trials"]),
+                         f"{100 * m['success']:.0f} [{100 * m['success_low']:.0f}, "
+                         f"{100 * m['success_high']:.0f}]", f"{thesis}", str(thesis_n),
+                         f"{100 * m['target_recall']:.0f}", str(m["perception_failures"]),
+                         str(m["grasping_failures"])])
+    section = Section("Target-driven grasping trials beside seed 001 Table 4.3", (
+        "Success % with its binomial 95 % interval (Wilson score) per scenario; target recall: "
+        "the share of trials whose every acted-on target detection had mask IoU ≥ 0.5 with "
+        "the target's true visible mask (the oracle detector's is its visibility); a failed "
+        "trial is a perception failure unless that held, else a grasping failure. Each trials "
+        "folder (X/trials/<name>) holds the full sim grasp report."))
+    section.tables.append(Table("table-trials", "Success per scenario beside Table 4.3", [
+        "Trials", "Detector / grasper", "Scenario", "Trials run", "Success % [95 % CI]",
+        "Thesis %", "Thesis trials", "Target recall %", "Perception failures",
+        "Grasping failures"], rows))
+    held_out = []
+    for arm in ctx.recipe.arms:
+        target = targets.get(arm.name)
+        if target is None:
+            continue
+        if arm.model == "grconvnet":
+            held_out.append([arm.name, "all", str(target.grasps.get("images")),
+                             "rectangle metric (IoU > 0.25, angle < 30°)",
+                             f"{100 * target.grasps['rectangle']:.1f}"])
+        for scenario, s in target.extra.get("detection_by_scenario", {}).items():
+            held_out.append([arm.name, scenario, str(s["instances"]),
+                             f"recall (class and mask IoU ≥ {s['min_iou']}, confidence ≥ "
+                             f"{s['confidence']})", "-" if s["performance"] is None
+                             else f"{100 * s['performance']:.1f}"])
+    if held_out:
+        section.tables.append(Table("table-held-out", "Perception alone on held-out frames "
+                                    "(the test split of the training frames)", [
+                                        "Arm", "Scenario", "Instances (detector) / images "
+                                        "(grasper)", "Measure", "%"], held_out))
+    return section
+
+
 def write_results_and_report(ctx: Context, records: dict) -> dict:
     """Judge the claims, write ``X/results.json`` and the report; return the results."""
     recipe = ctx.recipe
@@ -141,6 +200,7 @@ def write_results_and_report(ctx: Context, records: dict) -> dict:
                         "mask_mean_050": (((t.evaluation or {}).get("ap") or {}).get("segm")
                                           or {}).get("overall", {}).get("mean_050")}
                  for name, t in targets.items() if t.evaluation is not None},
+        "trials": {t.name: targets[t.name].trials for t in recipe.trials},
         "stages": {k: {"seconds": v.get("seconds"), "reused": v.get("reused"),
                        "from": v.get("from")} for k, v in records.items()},
     }
@@ -149,15 +209,15 @@ def write_results_and_report(ctx: Context, records: dict) -> dict:
                 _claims_section(claims)]
     sections += [_seed_table_section(t, tables[t.id]["rows"]) for t in recipe.seed_tables]
     sections.append(size_section)
-    evaluated = [a.name for a in recipe.arms if a.evaluate]
+    evaluated = [a.name for a in recipe.arms if a.evaluate and a.model != "grconvnet"]
     if evaluated:
         compared = compare_evaluations([ctx.eval_dir(n) for n in evaluated], evaluated)
         grasp_title = "Grasp rectangle metric"  # ours below holds the grids of the grasps
         sections += [s for s in compared.sections
                      if not (recipe.grasps and s.title.startswith(grasp_title))]
-    grasp = _grasp_section(ctx, targets)
-    if grasp is not None:
-        sections.append(grasp)
+    for extra in (_grasp_section(ctx, targets), _trials_section(ctx, targets)):
+        if extra is not None:
+            sections.append(extra)
     report = Report(f"clutterkit experiment {recipe.name} (scale {ctx.scale})",
                     {"kind": "experiment", "results": "results.json",
                      "clutterkit_version": __version__}, sections)

@@ -43,7 +43,8 @@ from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
 KIND = "experiment"
 """The outdir kind of an experiment folder."""
 OWNED = ("experiment.json", "results.json", "report.md", "report.html", "metrics.json",
-         "figures", "data", "runs", "pred", "eval", "grasps", SCORES_DIR, STAGES_DIR)
+         "figures", "data", "runs", "pred", "eval", "grasps", "trials", SCORES_DIR,
+         STAGES_DIR)
 """Everything an experiment writes in ``X`` (``--overwrite`` deletes these only)."""
 
 

@@ -7,7 +7,9 @@ Layout of the experiment folder ``X``::
     X/pred/<arm>         clutterkit.train.predict.predict_run       (kind predictions)
     X/eval/<arm>         clutterkit.evaluate.report.evaluate_predictions + render.write_report
     X/grasps/<name>      clutterkit.grasp.plants.grasp_plants (GT or an arm's predicted masks)
-    X/scores/<target>.json   detection score (arms) or rectangle-metric grid (grasps)
+    X/trials/<name>      clutterkit.sim.cli.run_grasp (seed 001's trials, oracle or arms' runs)
+    X/scores/<target>.json   detection score (arms), rectangle metric (GR-ConvNet arms and
+                         grasps entries) or trial metrics with binomial intervals (trials)
     X/.stages/<stage>.json   written when a stage has finished: the stage is then reused
 
 A stage read from another experiment folder Y (``--reuse``, :mod:`clutterkit.experiment.reuse`)
@@ -34,7 +36,15 @@ from pathlib import Path
 
 from clutterkit.config import build, load_config, to_dict
 from clutterkit.errors import UserError
-from clutterkit.experiment.recipe import ArmSpec, DatasetSpec, GraspSpec, Recipe, resolve_file
+from clutterkit.experiment.recipe import (
+    ArmSpec,
+    DatasetSpec,
+    GraspSpec,
+    Recipe,
+    TrialsSpec,
+    repo_root,
+    resolve_file,
+)
 from clutterkit.grasp.cip_config import CIPConfig
 from clutterkit.outdir import atomic_write_json
 from clutterkit.synth.cli import GENERATORS
@@ -81,11 +91,18 @@ class Context:
         """``X/grasps/<name>``: CIP grasps of grasps entry ``name``."""
         return self.root(f"grasps/{name}") / "grasps" / name
 
+    def trials_dir(self, name: str) -> Path:
+        """``X/trials/<name>``: the ``sim grasp`` folder of trials entry ``name``."""
+        return self.root(f"trials/{name}") / "trials" / name
+
     def score_file(self, target: str) -> Path:
         """``X/scores/<target>.json``: detection score (an arm's, written by its evaluation
-        stage) or rectangle-metric grid (a grasps entry's)."""
+        stage), rectangle metric (a GR-ConvNet arm's, a grasps entry's grid) or trial
+        metrics (a trials entry's)."""
         arms = {a.name for a in self.recipe.arms}
-        stage = f"eval/{target}" if target in arms else f"grasps/{target}"
+        trials = {t.name for t in self.recipe.trials}
+        stage = (f"eval/{target}" if target in arms else
+                 f"trials/{target}" if target in trials else f"grasps/{target}")
         return self.root(stage) / SCORES_DIR / f"{target}.json"
 
 
@@ -105,10 +122,14 @@ def done_file(ctx: Context, stage_id: str) -> Path:
 
 
 def make_generator(ctx: Context, spec: DatasetSpec):
-    """The generator of dataset ``spec`` at the context's scale (its config file ← its
-    overrides ← the scale's)."""
+    """The generator of dataset ``spec`` at the context's scale (its config file ← the
+    recipe's ``objects`` for a sim dataset ← its overrides ← the scale's)."""
+    objects = []
+    if spec.generator == "sim" and ctx.recipe.objects is not None:  # first: the spec may override
+        objects = [f"objects_root={resolve_dir(ctx.recipe.objects, ctx.recipe_file)}"]
     return GENERATORS[spec.generator](resolve_file(spec.config, ctx.recipe_file),
-                                      [*spec.overrides, *getattr(spec, ctx.scale).overrides])
+                                      [*objects, *spec.overrides,
+                                       *getattr(spec, ctx.scale).overrides])
 
 
 def _dataset_stage(spec: DatasetSpec) -> Stage:
@@ -154,6 +175,8 @@ def train_config(ctx: Context, arm: ArmSpec):
                       [*arm.overrides, *scale.overrides])
     tree = to_dict(cfg)
     for key in ("weights", "backbone_weights"):  # the scale's starting point, or none at all
+        if key not in tree["model"]:  # a model without that setting (GR-ConvNet's backbone)
+            continue
         if not ctx.recipe.pretrained:
             tree["model"][key] = None
         elif getattr(scale, key) is not None:
@@ -200,7 +223,9 @@ def _predict_stage(arm: ArmSpec) -> Stage:
 def _evaluate_stage(arm: ArmSpec) -> Stage:
     def run(ctx: Context) -> dict:
         from clutterkit.dataset import Dataset  # start-up: defers numpy, cv2, pycocotools
-        from clutterkit.evaluate.detection import detection_score  # start-up: defers numpy
+
+        # start-up: defers numpy
+        from clutterkit.evaluate.detection import detection_by_image_field, detection_score
         from clutterkit.evaluate.render import report_into  # start-up: defers numpy
 
         # start-up: defers numpy, cv2, pycocotools
@@ -212,13 +237,86 @@ def _evaluate_stage(arm: ArmSpec) -> Stage:
         report = report_into(out, [pred, data], out.exists(), lambda: evaluate_predictions(
             pred, data, arm.split, EvaluateConfig(), run_dir=ctx.run_dir(arm.name)))
         gt = Dataset(data).load(arm.split)
-        score = detection_score(gt, read_results(pred / "results.json", gt),
-                                ctx.recipe.detection_confidence)
-        atomic_write_json(ctx.score_file(arm.name), {"detection": score})
+        results = read_results(pred / "results.json", gt)
+        score = detection_score(gt, results, ctx.recipe.detection_confidence)
+        by_scenario = detection_by_image_field(gt, results, ctx.recipe.detection_confidence)
+        atomic_write_json(ctx.score_file(arm.name), {"detection": score,
+                                                     "detection_by_scenario": by_scenario})
         segm = report.metrics["ap"].get("segm", {}).get("overall", {})
         return {"mask_mean_050": segm.get("mean_050"), "detection": score["performance"]}
 
     return Stage(f"eval/{arm.name}", f"evaluate → eval/{arm.name}", run)
+
+
+def _grasp_eval_stage(arm: ArmSpec) -> Stage:
+    """A GR-ConvNet arm's score: the rectangle metric on its test split (``clutterkit predict``
+    of a grasp run, :func:`clutterkit.train.grconv.evaluate_run`)."""
+    def run(ctx: Context) -> dict:
+        from clutterkit.train.grconv import evaluate_run  # start-up: defers numpy, torch, cv2
+
+        out = ctx.pred_dir(arm.name)
+        scored = evaluate_run(ctx.run_dir(arm.name), ctx.data_dir(arm.test or arm.data),
+                              arm.split, device=ctx.device, out=out, overwrite=out.exists())
+        atomic_write_json(ctx.score_file(arm.name), {
+            "rectangle": scored["rectangle_accuracy"], "grid": scored["grid"],
+            "images": scored["images"], "step": scored["step"]})
+        return {"rectangle": scored["rectangle_accuracy"], "images": scored["images"]}
+
+    return Stage(f"eval/{arm.name}", f"rectangle metric → pred/{arm.name}", run)
+
+
+def wilson_interval(successes: int, trials: int) -> tuple[float, float]:
+    """Binomial 95 % interval (Wilson score) of ``successes`` in ``trials``, as fractions
+    (scipy's :meth:`~scipy.stats.BinomTestResult.proportion_ci`)."""
+    from scipy.stats import binomtest  # start-up: defers scipy
+
+    ci = binomtest(successes, trials).proportion_ci(0.95, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def _trials_stage(spec: TrialsSpec) -> Stage:
+    def run(ctx: Context) -> dict:
+        # start-up: defers numpy, cv2, pycocotools, pyrender, pybullet, trimesh, scipy
+        from clutterkit.sim.cli import check_detector, run_grasp
+
+        out = ctx.trials_dir(spec.name)
+        detector = "gt" if spec.detector == "gt" else str(ctx.run_dir(spec.detector))
+        grasper = "gt" if spec.grasper == "gt" else str(ctx.run_dir(spec.grasper))
+        folder = spec.objects if spec.objects is not None else ctx.recipe.objects
+        objects = None if folder is None else resolve_dir(folder, ctx.recipe_file)
+        checkpoint = None if detector == "gt" else check_detector(Path(detector), spec.scenarios)
+        metrics = run_grasp(out, list(spec.scenarios), getattr(spec, ctx.scale).trials, detector,
+                            grasper, objects, spec.seed, spec.workers, out.exists(), ctx.quiet,
+                            spec.threshold, checkpoint)
+        scenarios = {}
+        for name, m in metrics["scenarios"].items():
+            low, high = wilson_interval(m["successes"], m["trials"])
+            scenarios[name] = {"trials": m["trials"], "successes": m["successes"],
+                               "success": m["success_rate"], "success_low": low,
+                               "success_high": high, "target_recall": m["detection_match_rate"],
+                               "perception_failures": m["perception_failures"],
+                               "grasping_failures": m["grasping_failures"]}
+        atomic_write_json(ctx.score_file(spec.name), {
+            "detector": spec.detector, "grasper": spec.grasper, "scenarios": scenarios,
+            "trials_per_second": metrics["trials_per_second"]})
+        return {"trials": sum(m["trials"] for m in scenarios.values()),
+                "success": {k: round(v["success"], 4) for k, v in scenarios.items()}}
+
+    return Stage(f"trials/{spec.name}", f"sim grasp ({spec.detector} / {spec.grasper}) → "
+                 f"trials/{spec.name}", run)
+
+
+def resolve_dir(value: str, recipe_file: Path) -> Path:
+    """A recipe's folder ``value``: absolute, else from the working folder, beside the recipe,
+    or under the repository, the first that exists."""
+    path = Path(value).expanduser()
+    candidates = [path] if path.is_absolute() else [Path.cwd() / path, recipe_file.parent / path,
+                                                    repo_root() / path]
+    for candidate in candidates:
+        if candidate.is_dir():
+            return candidate.resolve()
+    raise UserError(f"recipe {recipe_file}: folder {value!r} not found (looked in "
+                    f"{', '.join(str(c) for c in candidates)})")
 
 
 def cip_config(ctx: Context, spec: GraspSpec):
@@ -249,13 +347,17 @@ def _grasps_stage(spec: GraspSpec) -> Stage:
 
 def plan_stages(recipe: Recipe) -> list[Stage]:
     """Every stage of ``recipe`` in the order it runs: datasets, then per arm train →
-    predict → evaluate, then grasps."""
+    predict → evaluate (a GR-ConvNet arm: train → rectangle metric), then grasps, then
+    trials."""
     stages = [_dataset_stage(d) for d in recipe.datasets]
     for arm in recipe.arms:
         stages.append(_train_stage(arm))
-        if arm.evaluate:
+        if arm.evaluate and arm.model == "grconvnet":
+            stages.append(_grasp_eval_stage(arm))
+        elif arm.evaluate:
             stages += [_predict_stage(arm), _evaluate_stage(arm)]
     stages += [_grasps_stage(g) for g in recipe.grasps]
+    stages += [_trials_stage(t) for t in recipe.trials]
     return stages
 
 

@@ -66,7 +66,7 @@ def grasp_command(
     """Run target-driven grasping trials and write their metrics and report."""
     _check_scenarios(scenario)
     scenarios = list(dict.fromkeys(scenario))
-    checkpoint = None if detector in MODES else _check_detector(Path(detector), scenarios)
+    checkpoint = None if detector in MODES else check_detector(Path(detector), scenarios)
     if grasper not in MODES:
         from clutterkit.train.grconv import is_grasp_run  # start-up: defers numpy, cv2
 
@@ -132,7 +132,7 @@ def _mode(value: str) -> str:
     return value if value in MODES else str(Path(value).resolve())
 
 
-def _check_detector(run: Path, scenarios: list[str]) -> dict:
+def check_detector(run: Path, scenarios: list[str]) -> dict:
     """One-line UserError unless ``run`` is a training run whose categories cover the sim's
     objects and the scenarios' targets (before anything is written or simulated); returns
     its checkpoint's ``{"path", "step"}``."""

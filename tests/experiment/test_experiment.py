@@ -1,9 +1,9 @@
-"""`clutterkit experiment`: the four built-in recipes at smoke scale, resume after a crash,
+"""`clutterkit experiment`: the five built-in recipes at smoke scale, resume after a crash,
 ``--reuse`` of another experiment's finished stages, bad recipes as one line.
 
 One module-scoped set of smoke runs (:func:`smoke_runs`) serves every test that needs a
-finished experiment: frgbd, dr and occlusion once each, cip once on its own and once reading
-the occlusion run's stages (``--reuse``).
+finished experiment: frgbd, dr, occlusion and grasp-loop once each, cip once on its own and
+once reading the occlusion run's stages (``--reuse``).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from clutterkit.cli import app
 from clutterkit.experiment.recipe import builtin_names, load_recipe
 from clutterkit.experiment.runner import run_experiment
 
-EXPERIMENTS = ("frgbd", "dr", "occlusion", "cip")
+EXPERIMENTS = ("frgbd", "dr", "occlusion", "cip", "grasp-loop")
 
 
 def _run_cli(*args: str):
@@ -83,7 +83,7 @@ def smoke_runs(tmp_path_factory):
     return outs
 
 
-def test_list_names_the_four_experiments():
+def test_list_names_the_five_experiments():
     result = _run_cli("list")
     assert result.exit_code == 0, result.output
     assert set(EXPERIMENTS) <= set(builtin_names())
@@ -117,8 +117,11 @@ def test_smoke_run_writes_results_and_a_report_with_the_seed_tables(smoke_runs, 
     assert "Claims: the seed" in report and "Claims: the seed" in html
     for arm in recipe.arms:
         assert (out / "runs" / arm.name / "checkpoints" / "last.pt").is_file()
-        if arm.evaluate:
-            assert (out / "eval" / arm.name / "metrics.json").is_file()
+        if arm.evaluate:  # a GR-ConvNet arm: clutterkit predict's rectangle metric
+            folder = "pred" if arm.model == "grconvnet" else "eval"
+            assert (out / folder / arm.name / "metrics.json").is_file()
+    for trials in recipe.trials:
+        assert (out / "trials" / trials.name / "trials.jsonl").is_file()
     for d in recipe.datasets:
         assert (out / "data" / d.name / "dataset.json").is_file()
 
@@ -348,6 +351,11 @@ def test_resume_with_another_recipe_is_refused(smoke_runs):
      "AdaptIS starts from 'AdaptIS-stage1', which uses.arms does not take; add it"),
     ("name: bad\nuses: {recipe: occlusion, datasets: [plants]}\ndatasets: [{name: plants}]\n",
      "also declared in this recipe's datasets"),
+    ("name: bad\ndatasets: [{name: d, generator: sim}]\narms: [{name: G, model: grconvnet, "
+     "data: d}]\ntrials: [{name: T, detector: G}]\n",
+     "trials.T.detector: 'G' is neither gt nor a maskrcnn arm"),
+    ("name: bad\ntrials: [{name: T, scenarios: [isolated, heaped]}]\n",
+     "trials.T.scenarios: ['heaped']"),
 ])
 def test_a_bad_recipe_is_one_line(tmp_path, text, message):
     recipe = tmp_path / "bad.yaml"
@@ -412,6 +420,36 @@ def _target(mean_050=None, pq_normal=None, pq_complex=None):
                               "panoptic": {"applicable": True, "by_occlusion": levels}})
 
 
+def test_grasp_loop_reports_every_cell_of_table_4_3_with_binomial_intervals(smoke_runs):
+    from clutterkit.experiment.stages import wilson_interval
+
+    out = smoke_runs["grasp-loop"]
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["trials"]) == {"Oracle", "LearnedDetector", "Learned"}
+    for name, score in results["trials"].items():
+        assert list(score["scenarios"]) == ["isolated", "packed", "piled", "cluttered"], name
+        for m in score["scenarios"].values():
+            assert m["trials"] == 1 and m["success"] in (0.0, 1.0)
+            low, high = wilson_interval(m["successes"], m["trials"])
+            assert (m["success_low"], m["success_high"]) == (low, high)
+            assert low <= m["success"] <= high
+    rows = results["seed_tables"]["table4_3"]["rows"]
+    assert rows[0]["seed"] == [94, 89, 85, 80] and len(rows[0]["ours"]) == 4
+    report = (out / "report.md").read_text()
+    assert "Success % [95 % CI]" in report and "Perception alone on held-out frames" in report
+    for scenario, thesis in (("isolated", 94), ("packed", 89), ("piled", 85), ("cluttered", 80)):
+        assert f"| Learned | Detector / Grasper | {scenario} | 1 |" in report
+        assert f"| {thesis} |" in report
+
+
+def test_wilson_intervals_match_the_textbook_values():
+    from clutterkit.experiment.stages import wilson_interval
+
+    low, high = wilson_interval(45, 50)  # 90 % of 50: Wilson 95 % interval 78.6-95.7 %
+    assert (round(100 * low, 1), round(100 * high, 1)) == (78.6, 95.7)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+
+
 @pytest.mark.parametrize("claim, targets, ours, reproduced", [
     ({"kind": "difference", "a": {"target": "A", "metric": "mask_mean_050"},
       "b": {"target": "B", "metric": "mask_mean_050"}, "seed_a": 0.61, "seed_b": 0.57},
@@ -457,21 +495,24 @@ def test_every_paper_arm_starts_from_the_seeds_pretrained_weights(name, tmp_path
     recipe, path = load_recipe(name)
     expected = {"maskrcnn": ("model.weights", "COCO_V1"),
                 "yolact": ("model.backbone_weights", "IMAGENET1K_V1"),
-                "adaptis": ("model.backbone_weights", "IMAGENET1K_V1")}
+                "adaptis": ("model.backbone_weights", "IMAGENET1K_V1"),
+                "grconvnet": None}  # the thesis's Cornell weights are not torchvision's
     for arm in recipe.arms:
         paper = train_config(Context(recipe, path, tmp_path, "paper"), arm).model
         named = [(setting, w.name) for setting, w in pretrained_weights(arm.model, paper)]
         if arm.weights_from is not None:
             assert named == [] and paper.weights.endswith("last.pt"), arm.name
         else:
-            assert named == [expected[arm.model]], arm.name
+            assert named == ([] if expected[arm.model] is None else [expected[arm.model]]), \
+                arm.name
         for scale in ("smoke", "cpu"):
             cfg = train_config(Context(recipe, path, tmp_path, scale), arm).model
             assert pretrained_weights(arm.model, cfg) == [], (arm.name, scale)
     random, _ = load_recipe(name, ["pretrained=false"])
     for arm in random.arms:
         paper = train_config(Context(random, path, tmp_path, "paper"), arm).model
-        assert pretrained_weights(arm.model, paper) == [] and paper.backbone_weights is None
+        assert pretrained_weights(arm.model, paper) == []
+        assert getattr(paper, "backbone_weights", None) is None
 
 
 def test_offline_the_paper_scale_stops_before_any_stage(tmp_path, monkeypatch):
