@@ -21,7 +21,7 @@ summary: >-
 detection_confidence: 0.8
 scale_notes:
   smoke: "Smoke scale: 8 sim frames (one grasp test per object), 2 training steps per model, 1 trial per scenario; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: 480 sim frames (384 train / 48 val / 48 test) at the sim's 320x240 camera, grasp-labelled; Mask R-CNN tiny at 320 px 1500 steps and GR-ConvNet tiny at 128-px crops 600 steps, both from random weights; trials: 50 per scenario for both learned arms, 20 for the oracle. Budget: 60 min on 2 idle cores (the note of issue 30 gives the measured stage times)."
+  cpu: "CPU scale: 480 sim frames (384 train / 48 val / 48 test) at the sim's 320x240 camera, grasp-labelled; Mask R-CNN tiny at 320 px 1500 steps and GR-ConvNet tiny at 128-px crops 600 steps, both from random weights; trials: 50 per scenario for both learned arms, 20 for the oracle. Measured with real meshes (objects set) on 2 idle cores: 53:55 wall (frames 536 s, detector 991 s, grasper 314 s, trials 79 + 507 + 786 s at 2 workers); the stand-ins are faster."
   paper: "Paper scale: 4000 frames, Mask R-CNN ResNet-50 at 448 px from torchvision's MS-COCO model (the thesis retrains the heads, Appendix A.1) 20000 steps, GR-ConvNet (C = 32) 20000 steps, and the thesis's trial counts (160 / 160 / 150 / 30, Table 4.3); a GPU for the training, many CPU workers for the trials (an estimate, not measured)."
 datasets:
   - name: frames
