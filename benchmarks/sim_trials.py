@@ -18,6 +18,11 @@ side. No pass/fail.
     python benchmarks/sim_trials.py                     # 4 trials per scenario, stand-ins
     python benchmarks/sim_trials.py --trials 8 --scenarios isolated piled --objects YCB_ROOT
     python benchmarks/sim_trials.py --baseline none     # this code only
+
+Measured on the idle 2-core machine, ``--trials 8 --objects
+../shared/data/pybullet-object-models-ycb``, 1 worker, old = f8c5c90: trials/s isolated
+0.963 → 1.677 (1.74×), packed 0.273 → 0.593 (2.17×), piled 0.309 → 0.808 (2.61×), cluttered
+0.071 → 0.288 (4.04×), all 3.14×; steps per trial 2233/7669/5575/10722 → 1703/4456/2811/3905.
 """
 
 from __future__ import annotations

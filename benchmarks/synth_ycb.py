@@ -35,6 +35,10 @@ Measured on the 2-core development machine (shared, so absolute seconds drift; s
   images/s (×1.5), physics 3.58 → 2.14 and 2.60 → 1.60 s per image, 1965 → 1630 steps per
   image (the settling rule is the same; the scenes differ since the target is now placed by
   its footprint centre).
+- issue 30 (compound shapes, net-motion settling, waves of 5), ``--num 6 --objects
+  ../shared/data/pybullet-object-models-ycb`` on the idle machine, old = f8c5c90: cluttered
+  0.63 → 1.08 images/s, physics 0.887 → 0.339 s per image, image/bare 8.19× → 4.52× (the
+  target, 3×, missed); packed physics 0.228 → 0.095 s; single and isolated unchanged.
 """
 
 from __future__ import annotations

@@ -34,6 +34,7 @@ from clutterkit.experiment.stages import (
     SCORES_DIR,
     STAGES_DIR,
     Context,
+    check_folders,
     fetch_pretrained,
     plan_stages,
     run_stage,
@@ -127,6 +128,7 @@ def run_experiment(name_or_file: str, out: Path, *, scale: str = "smoke",
     previous = _check_resume(out, resolved, scale) if resume else None
     reuse = _reuse_folder(out, previous, reuse)
     ctx = Context(recipe, recipe_file, out, scale, device=recipe.device, quiet=quiet)
+    check_folders(ctx)
     if reuse is not None:
         try:
             ctx.sources = plan_reuse(ctx, Path(reuse), echo)

@@ -319,6 +319,14 @@ def resolve_dir(value: str, recipe_file: Path) -> Path:
                     f"{', '.join(str(c) for c in candidates)})")
 
 
+def check_folders(ctx: Context) -> None:
+    """One-line UserError, before anything is written, when the recipe's ``objects`` or a
+    trials entry's ``objects`` names no folder."""
+    for value in [ctx.recipe.objects, *(t.objects for t in ctx.recipe.trials)]:
+        if value is not None:
+            resolve_dir(value, ctx.recipe_file)
+
+
 def cip_config(ctx: Context, spec: GraspSpec):
     """The resolved CIPConfig of grasps entry ``spec`` at the context's scale (defaults ←
     the entry's overrides ← the scale's)."""

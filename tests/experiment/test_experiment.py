@@ -370,6 +370,8 @@ def test_a_bad_recipe_is_one_line(tmp_path, text, message):
 
 def test_unknown_experiment_and_bad_set_are_one_line(tmp_path):
     for args, message in ((["nosuch"], "not a built-in experiment"),
+                          (["grasp-loop", "--set", "objects=no/such/folder"],
+                           "folder 'no/such/folder' not found"),
                           (["occlusion", "--set", "arms.Nope.smoke.steps=2"],
                            "no item named 'Nope'"),
                           (["occlusion", "--scale", "huge"], "--scale 'huge'")):
