@@ -10,17 +10,22 @@ The child gets the same arguments plus ``--json FILE`` and writes its figures th
 
 from __future__ import annotations
 
+import argparse
 import io
 import json
 import os
 import subprocess
 import sys
 import tarfile
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import tomllib
 
 REPO = Path(__file__).resolve().parent.parent
+BASELINE = "f8c5c90"
+"""The default revision to compare with: the commit before issue 30's physics work."""
 
 
 def baseline_tree(rev: str, into: Path) -> Path:
@@ -54,3 +59,27 @@ def run_baseline(rev: str, script: Path, args: list[str], scratch: Path) -> dict
     subprocess.run([sys.executable, str(script), *args, "--json", str(out)], env=env,
                    check=True, cwd=scratch)
     return json.loads(out.read_text())
+
+
+def add_options(parser: argparse.ArgumentParser) -> None:
+    """``--baseline REV`` (default :data:`BASELINE`; ``none``: this code only) and the
+    child's hidden ``--json FILE``."""
+    parser.add_argument("--baseline", default=BASELINE, help="git revision to compare with "
+                        "('none': this code only)")
+    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # the baseline child
+
+
+def side_by_side(args: argparse.Namespace, script: str | Path,
+                 measure: Callable[[], dict]) -> tuple[dict, dict] | None:
+    """(old, new) figures of benchmark ``script``: ``measure()`` on ``args.baseline``'s code
+    in a child process ({} with ``none``), then here. In the child itself (``--json``) it
+    writes ``measure()`` there and returns None: the caller stops."""
+    if args.json:
+        Path(args.json).write_text(json.dumps(measure()))
+        return None
+    old: dict = {}
+    if args.baseline != "none":
+        with tempfile.TemporaryDirectory() as scratch:
+            old = run_baseline(args.baseline, Path(script).resolve(), list(sys.argv[1:]),
+                               Path(scratch))
+    return old, measure()

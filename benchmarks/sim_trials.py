@@ -28,20 +28,15 @@ Measured on the idle 2-core machine, ``--trials 8 --objects
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
-import sys
-import tempfile
 import time
-from pathlib import Path
+
+from baseline import add_options, side_by_side
 
 from clutterkit.sim.batch import TrialJob, plan, run_jobs
 from clutterkit.sim.trial import TrialConfig
 from clutterkit.synth.grasp_world import SCENARIOS
-
-BASELINE = "f8c5c90"
-"""The commit before issue 30's physics work."""
 
 
 def peak_rss_mb(who: int) -> float:
@@ -96,25 +91,16 @@ def main() -> None:
     parser.add_argument("--objects", default=None, help="YCB object folder (default stand-ins).")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=1, help="Worker processes per side.")
-    parser.add_argument("--baseline", default=BASELINE, help="git revision to compare with "
-                        "('none': this code only)")
-    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # the baseline child
+    add_options(parser)
     args = parser.parse_args()
     if args.trials < 1 or args.workers < 1:
         parser.error("--trials and --workers must be at least 1")
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    if args.json:  # the child on the baseline's code: measure and hand the figures back
-        figures = time_trials(args.scenarios, args.trials, args.seed, args.workers, args.objects)
-        Path(args.json).write_text(json.dumps(figures))
+    figures = side_by_side(args, __file__, lambda: time_trials(
+        args.scenarios, args.trials, args.seed, args.workers, args.objects))
+    if figures is None:  # the baseline child: its figures are written
         return
-    old = None
-    if args.baseline != "none":
-        from baseline import run_baseline
-
-        child = list(sys.argv[1:])
-        with tempfile.TemporaryDirectory() as scratch:
-            old = run_baseline(args.baseline, Path(__file__).resolve(), child, Path(scratch))
-    new = time_trials(args.scenarios, args.trials, args.seed, args.workers, args.objects)
+    old, new = figures
     print(f"sim grasp --detector gt --grasper gt, {args.trials} trials per scenario, seed "
           f"{args.seed}, objects {args.objects or 'stand-ins'}, {args.workers} worker(s), "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; old = "
@@ -123,7 +109,7 @@ def main() -> None:
           f"{'new/old':>8s} {'wins old/new':>12s} {'visible old/new':>15s} "
           f"{'hidden old/new':>14s}")
     for s in [*args.scenarios, "all"]:
-        o, n = (old or {}).get(s), new[s]
+        o, n = old.get(s), new[s]
         ratio = f"{n['trials_per_s'] / o['trials_per_s']:7.2f}x" if o else "-"
         wins = f"{_cell(o, 'successes', 'd')}/{_cell(n, 'successes', 'd')}" \
             if "successes" in n else ""
@@ -133,7 +119,7 @@ def main() -> None:
         print(f"{s:10s} {_cell(o, 'steps_per_trial', '9.0f'):>9s} "
               f"{_cell(n, 'steps_per_trial', '9.0f'):>9s} {_cell(o, 'trials_per_s', '8.3f'):>8s} "
               f"{n['trials_per_s']:8.3f} {ratio:>8s} {wins:>12s} {vis:>15s} {hidden:>14s}")
-    print(f"peak RSS: old {_cell((old or {}).get('all'), 'rss_mb', '.0f')} MiB, new "
+    print(f"peak RSS: old {_cell(old.get('all'), 'rss_mb', '.0f')} MiB, new "
           f"{new['all']['rss_mb']:.0f} MiB")
 
 

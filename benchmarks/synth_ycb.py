@@ -44,22 +44,18 @@ Measured on the 2-core development machine (shared, so absolute seconds drift; s
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from baseline import add_options, side_by_side
 
 from clutterkit.dataset import write_sample
 from clutterkit.masks import oos_from_regions
 from clutterkit.rng import image_rng
 from clutterkit.synth import ycb
-
-BASELINE = "f8c5c90"
-"""The commit before issue 30's physics work."""
 
 
 def bench_scene(scenes: str, num: int, background: str, out: Path, objects: str | None = None,
@@ -138,21 +134,12 @@ def main() -> None:
                         "default: the built-in stand-ins)")
     parser.add_argument("--set", action="append", default=[], help="generator override "
                         "key=value, both sides (repeatable)")
-    parser.add_argument("--baseline", default=BASELINE, help="git revision to compare with "
-                        "('none': this code only)")
-    parser.add_argument("--json", default=None, help=argparse.SUPPRESS)  # the baseline child
+    add_options(parser)
     args = parser.parse_args()
-    if args.json:  # the child on the baseline's code
-        Path(args.json).write_text(json.dumps(measure(args)))
+    figures = side_by_side(args, __file__, lambda: measure(args))
+    if figures is None:  # the baseline child: its figures are written
         return
-    old = {}
-    if args.baseline != "none":
-        from baseline import run_baseline
-
-        with tempfile.TemporaryDirectory() as scratch:
-            old = run_baseline(args.baseline, Path(__file__).resolve(), list(sys.argv[1:]),
-                               Path(scratch))
-    new = measure(args)
+    old, new = figures
     print(f"YCB generator at 640x480, background={args.background}, {args.num} images per scene "
           f"type, objects {args.objects or 'stand-ins'}, one process (seconds are medians per "
           "image; image/bare = the whole image time over the bare pyrender render; OoS = amodal "

@@ -224,8 +224,7 @@ class TrialsSpec:
     """``gt`` (the oracle) or the name of a Mask R-CNN arm (its run is the detector)."""
     grasper: str = "gt"
     """``gt`` (the best simulated label) or the name of a GR-ConvNet arm."""
-    scenarios: list[str] = field(default_factory=lambda: ["isolated", "packed", "piled",
-                                                          "cluttered"])
+    scenarios: list[str] = field(default_factory=lambda: list(TRIAL_SCENARIOS))
     """Scenarios to run (§4.4), each with the scale's trial count."""
     objects: str | None = None
     """Folder of real YCB models (``sim grasp --objects``); None: the built-in stand-ins.
@@ -594,17 +593,33 @@ def load_recipe(name_or_file: str, sets: list[str] | tuple[str, ...] = ()) -> tu
     return recipe, path
 
 
+def _look_in(value: str, recipe_file: Path, cwd: bool) -> list[Path]:
+    """Where a recipe's path ``value`` may be, in order: itself when absolute, else (from
+    the working folder when ``cwd``,) beside the recipe, under the repository."""
+    path = Path(value).expanduser()
+    if path.is_absolute():
+        return [path]
+    return [*([Path.cwd() / path] if cwd else []), recipe_file.parent / path, repo_root() / path]
+
+
 def resolve_file(value: str | None, recipe_file: Path) -> Path | None:
     """A recipe's relative file path: beside the recipe first, else under the repository."""
     if value is None:
         return None
-    path = Path(value).expanduser()
-    if path.is_absolute():
-        candidates = [path]
-    else:
-        candidates = [recipe_file.parent / path, repo_root() / path]
+    candidates = _look_in(value, recipe_file, cwd=False)
     for candidate in candidates:
         if candidate.is_file():
             return candidate
     raise UserError(f"recipe {recipe_file}: file {value!r} not found (looked in "
                     f"{', '.join(str(c.parent) for c in candidates)})")
+
+
+def resolve_dir(value: str, recipe_file: Path) -> Path:
+    """A recipe's folder ``value``: absolute, else from the working folder, beside the recipe,
+    or under the repository, the first that exists."""
+    candidates = _look_in(value, recipe_file, cwd=True)
+    for candidate in candidates:
+        if candidate.is_dir():
+            return candidate.resolve()
+    raise UserError(f"recipe {recipe_file}: folder {value!r} not found (looked in "
+                    f"{', '.join(str(c) for c in candidates)})")

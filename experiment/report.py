@@ -132,24 +132,22 @@ def _grasp_section(ctx: Context, targets: dict[str, Target]) -> Section | None:
     return section
 
 
-THESIS_TABLE_4_3 = {"isolated": (94, 160), "packed": (89, 160), "piled": (85, 150),
-                    "cluttered": (80, 30)}
-"""Seed 001 Table 4.3: success % and experiments per scenario (the thesis's learned loop)."""
-
-
 def _trials_section(ctx: Context, targets: dict[str, Target]) -> Section | None:
     """Per trials entry, every scenario's success with its binomial 95 % interval beside
     Table 4.3, target recall (perception) and the failures split by cause."""
     if not ctx.recipe.trials:
         return None
+    # start-up: defers numpy, cv2, pycocotools, pyrender, pybullet, trimesh, scipy
+    from clutterkit.sim.report import THESIS_SUCCESS, THESIS_TRIALS
+
     rows = []
     for t in ctx.recipe.trials:
         score = targets[t.name].trials
         for scenario, m in score["scenarios"].items():
-            thesis, thesis_n = THESIS_TABLE_4_3[scenario]
             rows.append([t.name, f"{t.detector} / {t.grasper}", scenario, str(m["trials"]),
                          f"{100 * m['success']:.0f} [{100 * m['success_low']:.0f}, "
-                         f"{100 * m['success_high']:.0f}]", f"{thesis}", str(thesis_n),
+                         f"{100 * m['success_high']:.0f}]",
+                         f"{100 * THESIS_SUCCESS[scenario]:.0f}", str(THESIS_TRIALS[scenario]),
                          f"{100 * m['target_recall']:.0f}", str(m["perception_failures"]),
                          str(m["grasping_failures"])])
     section = Section("Target-driven grasping trials beside seed 001 Table 4.3", (

@@ -42,7 +42,7 @@ from clutterkit.experiment.recipe import (
     GraspSpec,
     Recipe,
     TrialsSpec,
-    repo_root,
+    resolve_dir,
     resolve_file,
 )
 from clutterkit.grasp.cip_config import CIPConfig
@@ -304,19 +304,6 @@ def _trials_stage(spec: TrialsSpec) -> Stage:
 
     return Stage(f"trials/{spec.name}", f"sim grasp ({spec.detector} / {spec.grasper}) → "
                  f"trials/{spec.name}", run)
-
-
-def resolve_dir(value: str, recipe_file: Path) -> Path:
-    """A recipe's folder ``value``: absolute, else from the working folder, beside the recipe,
-    or under the repository, the first that exists."""
-    path = Path(value).expanduser()
-    candidates = [path] if path.is_absolute() else [Path.cwd() / path, recipe_file.parent / path,
-                                                    repo_root() / path]
-    for candidate in candidates:
-        if candidate.is_dir():
-            return candidate.resolve()
-    raise UserError(f"recipe {recipe_file}: folder {value!r} not found (looked in "
-                    f"{', '.join(str(c) for c in candidates)})")
 
 
 def check_folders(ctx: Context) -> None:

@@ -55,6 +55,7 @@ import numpy as np
 from clutterkit.grasp.rects import GraspCandidate, rect_grasp
 from clutterkit.sim import detector
 from clutterkit.synth.grasp_labels import (
+    APPROACH,
     LabelConfig,
     execute_grasp,
     grasp_candidates,
@@ -356,16 +357,16 @@ class Trial:
         carry height and the release height follow what is held (``carry_height``)."""
         w, g, cfg = self.world, self.gripper, self.config
         self.attempts += 1
-        start = grasp.centre + [0.0, 0.0, 0.12]  # where execute_grasp comes down from
+        start = grasp.centre + [0.0, 0.0, APPROACH]  # where execute_grasp comes down from
         g.teleport([start[0], start[1], max(self.clear_height(), start[2])], grasp.yaw)
         execute_grasp(g, grasp, clearance=cfg.clearance)
         g.move(g.position + [0.0, 0.0, cfg.lift_off], speed=0.2)
         held = g.held(w.handles)
         if held:
             # the held object's bottom hangs this far below the tool point
-            hang = g.position[2] - min(w.physics.bottom(h) for h in held)
+            hang = g.position[2] - min(w.physics.z_range(h)[0] for h in held)
             others = [h for h in w.handles if h not in held]
-            top = max([w.config.tray_wall, *(w.physics.top_of(h) for h in others)])
+            top = max([w.config.tray_wall, *(w.physics.z_range(h)[1] for h in others)])
             carry = min(max(g.position[2], top + cfg.clearance + hang), cfg.carry_height)
             g.move([g.position[0], g.position[1], carry], speed=0.2)
             held = g.held(w.handles)

@@ -123,7 +123,11 @@ def grasp_candidates(client: int, body: int, points_xy: np.ndarray, com: np.ndar
     return out
 
 
-def execute_grasp(gripper: Gripper, grasp: GraspCandidate, approach: float = 0.12,
+APPROACH = 0.12
+"""Height above a grasp from which the open jaws come down onto it, metres."""
+
+
+def execute_grasp(gripper: Gripper, grasp: GraspCandidate, approach: float = APPROACH,
                   clearance: float = 0.02) -> None:
     """Come down on ``grasp`` from ``approach`` m above, jaws open, and close: quickly to
     where the open jaws clear what is under them by ``clearance`` m, slowly (0.15 m/s) the
@@ -144,8 +148,8 @@ def test_grasp(body: RigidBody, pose: np.ndarray, grasp: GraspCandidate, shapes:
         handle = world.place(body, pose)
         z0 = float(world.centre_of_mass(handle)[2])
         gripper = Gripper(world.client, world.step, world.options.time_step, gripper_config,
-                          home=grasp.centre + [0.0, 0.0, 0.12])
-        gripper.teleport(grasp.centre + [0.0, 0.0, 0.12], grasp.yaw)
+                          home=grasp.centre + [0.0, 0.0, APPROACH])
+        gripper.teleport(grasp.centre + [0.0, 0.0, APPROACH], grasp.yaw)
         execute_grasp(gripper, grasp)
         up = grasp.centre + [0.0, 0.0, config.lift]
         gripper.move(up)

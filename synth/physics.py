@@ -104,8 +104,8 @@ class SettleOptions:
     compound: bool = True
     """A body of several convex pieces is one rigid body with one compound shape (Bullet's
     btCompoundShape, from an OBJ of the pieces); False: one fixed link per piece on a
-    multibody (the older, slower way: the solver carries every link; kept so
-    ``benchmarks/sim_trials.py`` and ``benchmarks/synth_ycb.py`` measure both)."""
+    multibody (the older, slower way: the solver carries every link; ``python
+    benchmarks/synth_ycb.py --set physics.compound=false`` measures it alone)."""
 
 
 @dataclass
@@ -424,21 +424,16 @@ class World:
         return np.array(pybullet.getBasePositionAndOrientation(
             handle, physicsClientId=self.client)[0])
 
-    def top_of(self, handle: int) -> float:
-        """Highest z of body ``handle``'s bounding box (every link), metres."""
+    def z_range(self, handle: int) -> tuple[float, float]:
+        """Lowest and highest z of body ``handle``'s bounding box (every link), metres."""
         c = self.client
-        return max(pybullet.getAABB(handle, link, physicsClientId=c)[1][2]
-                   for link in range(-1, pybullet.getNumJoints(handle, physicsClientId=c)))
-
-    def bottom(self, handle: int) -> float:
-        """Lowest z of body ``handle``'s bounding box (every link), metres."""
-        c = self.client
-        return min(pybullet.getAABB(handle, link, physicsClientId=c)[0][2]
-                   for link in range(-1, pybullet.getNumJoints(handle, physicsClientId=c)))
+        boxes = [pybullet.getAABB(handle, link, physicsClientId=c)
+                 for link in range(-1, pybullet.getNumJoints(handle, physicsClientId=c))]
+        return min(b[0][2] for b in boxes), max(b[1][2] for b in boxes)
 
     def top(self) -> float:
         """Highest z of any body's bounding box (0 = floor top when there are none)."""
-        return max([0.0, *(self.top_of(h) for h in self._coms)])
+        return max([0.0, *(self.z_range(h)[1] for h in self._coms)])
 
 
 def drop_and_settle(bodies: Sequence[RigidBody], container: Container,

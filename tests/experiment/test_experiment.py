@@ -444,6 +444,13 @@ def test_grasp_loop_reports_every_cell_of_table_4_3_with_binomial_intervals(smok
         assert f"| {thesis} |" in report
 
 
+def test_the_recipes_scenarios_are_the_grasping_worlds():
+    from clutterkit.experiment.recipe import TRIAL_SCENARIOS
+    from clutterkit.synth.grasp_world import SCENARIOS
+
+    assert TRIAL_SCENARIOS == SCENARIOS
+
+
 def test_wilson_intervals_match_the_textbook_values():
     from clutterkit.experiment.stages import wilson_interval
 

@@ -137,8 +137,9 @@ def test_a_body_of_convex_pieces_stays_concave_as_one_compound_or_linked(compoun
 
         assert (pybullet.getNumJoints(cup, physicsClientId=world.client) == 0) is compound
         # resting on the table: the U spans z 0-5 cm (Bullet's AABBs add a few mm of margin)
-        assert world.top_of(cup) == pytest.approx(0.05, abs=0.005)
-        assert world.bottom(cup) == pytest.approx(0.0, abs=0.005)
+        bottom, top = world.z_range(cup)
+        assert top == pytest.approx(0.05, abs=0.005)
+        assert bottom == pytest.approx(0.0, abs=0.005)
         z = world.centre_of_mass(ball)[2]
         assert 0.01 + 0.012 - 0.003 < z < 0.05  # on the U's floor, between its walls
 
