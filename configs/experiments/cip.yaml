@@ -21,7 +21,7 @@ scale_notes:
 uses:
   recipe: occlusion
   datasets: [plants, plants_test]
-  arms: [AdaptIS-stage1, AdaptIS]
+  arms: [AdaptIS-stage1, AdaptIS, MaskRCNN]
 # CIP's pixel sizes are set for 640-px images and clutterkit.grasp.cip_config scales them by
 # s = image size / 640 (kernels rounded to odd sizes, at least 1 px). The generator scales its
 # stems the same way (3.5-7 px at 640) but draws them at least 1 px and in whole pixels, so
@@ -62,6 +62,14 @@ grasps:
     smoke: {overrides: ["stem_width_range_px=[2,20]", gripper_opening_px=57, leaf_kernel_px=22, smoothing_kernel_px=1]}
     cpu: {overrides: []}
     paper: {overrides: []}
+  # Not in the seed: the same CIP on the occlusion recipe's Mask R-CNN masks and roles (its
+  # plant preset learns the cuttings' masks from their pixels, issue 28), beside AdaptIS's.
+  - name: maskrcnn_masks
+    data: plants_test
+    masks: MaskRCNN
+    smoke: {overrides: ["stem_width_range_px=[2,20]", gripper_opening_px=57, leaf_kernel_px=22, smoothing_kernel_px=1]}
+    cpu: {overrides: []}
+    paper: {overrides: []}
 claims:
   - id: rectangle_metric_gt_masks
     statement: "CIP reaches 94 % on the rectangle metric at (30 deg, IoU 0.5) on GT masks (at least 89 %)"
@@ -90,6 +98,7 @@ seed_tables:
       - {label: "IoU 0.50", values: [67, 92, 94, 94, 15]}
       - {label: "IoU 0.50 GT masks", target: gt_masks, values: [null, null, null, null, null], metrics: ["grasp:0.5:5*100", "grasp:0.5:15*100", "grasp:0.5:30*100", "grasp:0.5:45*100", grasp_ms_per_image]}
       - {label: "IoU 0.50 predicted masks", target: predicted_masks, values: [null, null, null, null, null], metrics: ["grasp:0.5:5*100", "grasp:0.5:15*100", "grasp:0.5:30*100", "grasp:0.5:45*100", grasp_ms_per_image]}
+      - {label: "IoU 0.50 Mask R-CNN masks", target: maskrcnn_masks, values: [null, null, null, null, null], metrics: ["grasp:0.5:5*100", "grasp:0.5:15*100", "grasp:0.5:30*100", "grasp:0.5:45*100", grasp_ms_per_image]}
       - {label: "IoU 0.75", values: [50, 66, 67, 67, null]}
       - {label: "IoU 0.75 GT masks", target: gt_masks, values: [null, null, null, null, null], metrics: ["grasp:0.75:5*100", "grasp:0.75:15*100", "grasp:0.75:30*100", "grasp:0.75:45*100", grasp_ms_per_image]}
       - {label: "IoU 0.75 predicted masks", target: predicted_masks, values: [null, null, null, null, null], metrics: ["grasp:0.75:5*100", "grasp:0.75:15*100", "grasp:0.75:30*100", "grasp:0.75:45*100", grasp_ms_per_image]}

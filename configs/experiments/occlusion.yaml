@@ -12,7 +12,7 @@ summary: >-
   (the seed's 50/50 test split) and scored with PQ/SQ/RQ per class and occlusion level.
 scale_notes:
   smoke: "Smoke scale: 96x96 px composites, 3 training and 2 test images, 2 steps; the numbers only prove the pipeline runs."
-  cpu: "CPU scale: 120 composites at the seed's 640x640 (108 train, 12 val) and a test set of 20 images (10 normal, 10 complex); the plant presets that train at native resolution (random 256/384 px crops, whole 640 px images at inference): AdaptIS-like on ResNet-18 FPN (configs/train/adaptis_plants.yaml) 450 + 90 steps, Mask R-CNN (configs/train/maskrcnn_plants.yaml) 500 steps, from random weights; about 30 min on 2 idle cores. Far from the seed's schedule (230 epochs on 5500 images): expect low PQ."
+  cpu: "CPU scale: 120 composites at the seed's 640x640 (108 train, 12 val) and a test set of 20 images (10 normal, 10 complex); the plant presets that train at native resolution (random 256/384 px crops, whole 640 px images at inference): AdaptIS-like on ResNet-18 FPN (configs/train/adaptis_plants.yaml) 450 + 90 steps, Mask R-CNN (configs/train/maskrcnn_plants.yaml: the mask head reads the RoI's pixels, the backbone half scale) 900 steps, from random weights; about 30 min on 2 idle cores. Far from the seed's schedule (230 epochs on 5500 images): expect low PQ."
   paper: "Paper scale: 5500 training composites at 640x640 and a 100-image test set (50 normal, 50 complex, as the seed), AdaptIS ResNet-50 150000 + 10000 steps at batch 8 (the seed's 230 + 15 epochs), Mask R-CNN ResNet-50 40000 steps; AdaptIS from an ImageNet ResNet-50, Mask R-CNN from torchvision's MS-COCO model; expected about 1-2 GPU days for AdaptIS and 6 GPU hours for Mask R-CNN on one A100/H100-class GPU (an estimate, not measured)."
 # Starting weights at the paper scale: seed 002 (§4.1) trains AdaptIS on a ResNet-50 without
 # naming its start; AdaptIS's own recipe starts from an ImageNet ResNet, so stage 1 takes
@@ -59,7 +59,7 @@ arms:
     test: plants_test
     preset: configs/train/tiny.yaml
     smoke: {steps: 2, overrides: [input_size=64, "model.anchor_sizes=[8,16,32,64,128]", model.rpn_batch_size_per_image=64, model.box_batch_size_per_image=32, model.box_score_thresh=0.0, workers=0, val_every=0, warmup_steps=1, schedule=constant, lr=0.03, batch_size=1]}
-    cpu: {preset: configs/train/maskrcnn_plants.yaml, steps: 500, overrides: [workers=1, val_every=0]}
+    cpu: {preset: configs/train/maskrcnn_plants.yaml, steps: 900, overrides: [workers=1, val_every=0]}
     paper: {steps: 40000, weights: COCO_V1, overrides: [model.backbone=resnet50, input_size=640, model.fpn_channels=256, model.head_norm=false, model.box_representation_size=1024, model.mask_head_convs=4, model.mask_head_channels=256, lr=0.001, batch_size=4]}
 claims:
   - id: pq_complex_close_to_normal

@@ -13,9 +13,12 @@ augment: flip
 lr: 0.02
 warmup_steps: 50
 schedule: cosine
-# 1.9 CPU-s per step at 1 thread (measured, data loading included): 500 steps = 16 min at one
-# thread, ~11 min with benchmarks/learning.py's 2 threads + 2 loader workers on 2 idle cores.
-max_steps: 500
+# Issue 28: with the backbone at half scale (model.input_stride) a step costs 0.45 s at 2
+# threads (0.78 s at native scale; measured on the same machine, data loading excluded):
+# 900 steps took 772 s in `experiment run occlusion --scale cpu` (2 idle cores, 1 loader
+# worker); 850 took 781 s in benchmarks/learning.py with another job on the cores (README,
+# "Plant cuttings: finding vs naming").
+max_steps: 900
 log_every: 10
 val_every: 100
 ckpt_every: 100
@@ -24,6 +27,17 @@ model:
   backbone: resnet18
   fpn_channels: 64
   head_norm: true           # BatchNorm in FPN + mask head: steady from random weights
+  # Issue 28's ablation (README, "Plant cuttings: finding vs naming"): three changes that took
+  # class-agnostic test mask AP50 from 0.001 to ~0.2:
+  # - the mask head reads the RoI's own pixels beside the FPN features (a 4-6 px stem is under
+  #   one FPN cell; with GT boxes, median mask IoU 0.04 -> 0.52 at 500 steps);
+  # - the backbone sees the crops at half scale (the boxes of 23-270 px cuttings need no more)
+  #   while the mask head's pixels stay native: 1.7x the steps in the same time;
+  # - one box regression and one mask for all four roles (the roles name relations, not
+  #   shapes), the classifier alone names the role.
+  mask_pixels: true
+  input_stride: 2
+  shared_heads: true
   # Anchors sized to the cuttings at native scale: visible boxes of the default plant set
   # (clutterkit synth plants --num 100 --seed 0, 425 train boxes) have sqrt(w*h) 23-200 px
   # (median 135, 1st-99th percentile) and longest sides up to ~270 px; one size per P2..P6.

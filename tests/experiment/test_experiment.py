@@ -57,7 +57,7 @@ def _tree_state(root: Path) -> dict[str, tuple]:
 
 
 USED_STAGES = ["data/plants", "data/plants_test", "runs/AdaptIS-stage1", "runs/AdaptIS",
-               "pred/AdaptIS", "eval/AdaptIS"]
+               "pred/AdaptIS", "eval/AdaptIS", "runs/MaskRCNN", "pred/MaskRCNN", "eval/MaskRCNN"]
 """The occlusion recipe's stages the cip recipe takes (``uses``)."""
 
 
@@ -218,7 +218,7 @@ def test_reuse_reads_the_other_folder_in_place_and_never_writes_it(smoke_runs):
     occlusion, out = smoke_runs["occlusion"].resolve(), smoke_runs["cip_reuse"]
     assert used_stage_ids(load_recipe("cip")[0]) == USED_STAGES
     assert smoke_runs["occlusion_after"] == smoke_runs["occlusion_before"]
-    assert "reading 6 finished stages from" in smoke_runs["cip_reuse_output"]
+    assert "reading 9 finished stages from" in smoke_runs["cip_reuse_output"]
     experiment = json.loads((out / "experiment.json").read_text())
     assert experiment["reused"] == {stage: str(occlusion) for stage in USED_STAGES}
     results = json.loads((out / "results.json").read_text())

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import pytest
 import torch
 import torchvision
+from torch import nn
 
 from clutterkit.errors import UserError
 from clutterkit.train.models import BUILDERS, model_module
@@ -147,3 +151,116 @@ def test_mask_roi_levels_pick_the_feature_maps_the_mask_head_reads(tiny_model):
     for bad in ([], [1, 2], [2, 2]):
         with pytest.raises(UserError, match="mask_roi_levels"):
             BUILDERS["maskrcnn"](2, 3, {**tiny_model, "mask_roi_levels": bad})
+
+
+def test_mask_pixels_head_reads_the_rois_own_pixels(tiny_model):
+    torch.manual_seed(0)
+    model = BUILDERS["maskrcnn"](3, 3, {**tiny_model, "mask_pixels": True}).eval()
+    pool, head = model.roi_heads.mask_roi_pool, model.roi_heads.mask_head
+    features = {k: torch.rand(1, 64, 64 // s, 64 // s) for k, s in
+                zip(["0", "1", "2", "3"], [4, 8, 16, 32], strict=True)}
+    box = [torch.tensor([[16.0, 16.0, 48.0, 48.0]])]
+
+    def logits(batch):
+        pool.batch = batch
+        with torch.no_grad():
+            return head(pool(features, box, [(64, 64)]))
+
+    image = torch.rand(1, 3, 64, 64)
+    base = logits(image)
+    assert base.shape == (1, 3, 28, 28)                 # K classes at 2 × mask_roi_size
+    outside, inside = image.clone(), image.clone()
+    outside[..., :10, :] = 0.0
+    inside[..., 30:34, 30:34] = 5.0
+    assert torch.equal(logits(outside), base)         # pixels outside the RoI: no effect
+    assert not torch.allclose(logits(inside), base)   # inside: the mask follows them
+    model.train()
+    mask = torch.zeros(1, 64, 64, dtype=torch.uint8)
+    mask[0, 8:56, 30:34] = 1
+    target = {"boxes": torch.tensor([[30.0, 8.0, 34.0, 56.0]]), "labels": torch.tensor([2]),
+              "masks": mask}
+    losses = model([torch.rand(3, 64, 64)], [target])
+    assert 0.6 < losses["loss_mask"].item() < 0.8          # starts near p = 0.5 (BCE 0.69)
+    sum(losses.values()).backward()
+    assert head.fuse[0].weight.grad[:, -3:].abs().sum() > 0          # the pixel channels learn
+    with pytest.raises(UserError, match="mask_pixels"):
+        BUILDERS["maskrcnn"](4, 3, {"variant": "v2", "mask_pixels": True})
+
+
+def test_input_stride_pools_what_the_backbone_sees_and_keeps_input_pixels(tiny_model):
+    torch.manual_seed(0)
+    model = BUILDERS["maskrcnn"](2, 3, {**tiny_model, "input_stride": 2, "mask_pixels": True,
+                                        "box_score_thresh": 0.0}).eval()
+    seen = []
+    model.backbone.body.register_forward_hook(lambda m, args, out: seen.append(
+        (tuple(args[0].shape), tuple(out["0"].shape))))
+    with torch.no_grad():
+        det = model([torch.rand(3, 80, 96)])[0]
+    assert seen == [((1, 3, 64, 64), (1, 64, 16, 16))]  # padded to 128, pooled to 64: stride 8
+    assert det["masks"].shape[-2:] == (80, 96) and float(det["boxes"][:, 2].max()) <= 96
+    assert model.roi_heads.mask_roi_pool.batch.shape == (1, 3, 128, 128)  # the pixels: native
+
+
+@pytest.fixture(scope="module")
+def cutting_images(tmp_path_factory) -> Path:
+    """Six 256-px plant composites (train split): cuttings with 2–3 px stems."""
+    from typer.testing import CliRunner
+
+    from clutterkit.cli import app
+
+    root = tmp_path_factory.mktemp("cuttings") / "D"
+    result = CliRunner().invoke(app, ["synth", "plants", "--out", str(root), "--num", "6",
+                                      "--seed", "3", "--set", "size=[256,256]", "--set",
+                                      "splits=[1,0,0]", "--workers", "1", "--quiet"])
+    assert result.exit_code == 0, result.output
+    return root
+
+
+MASK_HEAD_STEPS = 300
+"""Adam steps of the mask head alone in the learning test below (about 10 s at one thread)."""
+
+
+@pytest.mark.learning
+def test_mask_pixels_learn_a_cuttings_thin_mask_where_fpn_features_alone_do_not(
+        cutting_images, tiny_model, expect, learning_seed, test_threads):
+    """The mask head alone (backbone frozen at its random init, GT boxes as the RoIs) learns
+    the cuttings' masks from the RoI's pixels: median mask IoU on its 6 training images after
+    300 steps 0.64–0.66 with ``mask_pixels`` (seeds 0, 1), 0.34–0.43 with torchvision's head
+    on the same features; a head that cannot learn stays near 0."""
+    from torchvision.models.detection.roi_heads import paste_masks_in_image, project_masks_on_boxes
+
+    from clutterkit.train.data import SegmentationDataset
+
+    torch.set_num_threads(test_threads)
+    torch.manual_seed(learning_seed)
+    data = SegmentationDataset(cutting_images, "train")
+    model = BUILDERS["maskrcnn"](data.num_classes, 3, {**tiny_model, "mask_pixels": True,
+                                                       "shared_heads": True}).eval()
+    rois = []
+    with torch.no_grad():
+        for sample in (data[i] for i in range(len(data))):
+            batch, _ = model.transform([sample["image"]])
+            features = model.backbone(batch.tensors)
+            rois.append((model.roi_heads.mask_roi_pool(features, [sample["target"]["boxes"]],
+                                                       batch.image_sizes), sample["target"]))
+    head = nn.Sequential(model.roi_heads.mask_head, model.roi_heads.mask_predictor).train()
+    optimizer = torch.optim.Adam(head.parameters(), lr=3e-3)
+    for step in range(MASK_HEAD_STEPS):
+        pooled, target = rois[step % len(rois)]
+        logits = head(pooled)[:, 0]
+        wanted = project_masks_on_boxes(target["masks"], target["boxes"],
+                                        torch.arange(len(logits)), logits.shape[-1])
+        loss = nn.functional.binary_cross_entropy_with_logits(logits, wanted)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    head.eval()
+    ious = []
+    with torch.no_grad():
+        for pooled, target in rois:
+            probs = head(pooled)[:, :1].sigmoid()
+            masks = paste_masks_in_image(probs, target["boxes"], target["masks"].shape[-2:])[:, 0]
+            found, truth = masks > 0.5, target["masks"].bool()
+            ious += ((found & truth).flatten(1).sum(1)
+                     / (found | truth).flatten(1).sum(1).clamp(min=1)).tolist()
+    expect("median mask IoU, GT boxes", float(np.median(ious)), above=0.5)

@@ -21,6 +21,11 @@ the config names torchvision weights.
   multiple of 32, and returns boxes and masks in input pixels.
 - Masks are 2·``mask_roi_size`` px square per RoI (default 28×28: torchvision's mask head,
   the thesis's ``MASK_SHAPE``).
+- Thin parts (issue 28, the plant preset): ``mask_pixels`` gives the mask head the RoI's own
+  input pixels beside the FPN features (:class:`PixelMaskRoIPool`, :class:`PixelMaskHead`);
+  ``input_stride`` runs the backbone on the input average-pooled by 2 (or more) while boxes,
+  masks and those pixels stay at input resolution. Both are plain torchvision modules and
+  hooks, so training, ``predict`` and the ONNX export run unchanged.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ from torchvision.models.detection.mask_rcnn import MaskRCNNHeads, MaskRCNNPredic
 from torchvision.models.detection.roi_heads import RoIHeads, project_masks_on_boxes
 from torchvision.models.detection.rpn import RPNHead
 from torchvision.models.detection.transform import GeneralizedRCNNTransform
-from torchvision.ops import MultiScaleRoIAlign
+from torchvision.ops import MultiScaleRoIAlign, roi_align
 from torchvision.ops.misc import FrozenBatchNorm2d
 
 from clutterkit.errors import UserError
@@ -140,6 +145,18 @@ class Config:
     classes that name roles of one kind of object (the plant seed's Target, Occluded,
     Singularized cutting): the shape is learnt from every instance, the classifier alone
     names the role."""
+    mask_pixels: bool = False
+    """The mask head also sees the RoI's own input pixels (v1 only): the normalised image,
+    RoIAligned at the mask's 2·``mask_roi_size`` side, joins the upsampled mask features
+    before two 3×3 convolutions and the per-class logits (:class:`PixelMaskHead`). FPN
+    features at stride 4–32 hold a 4–6 px stem in under one cell; the pixels hold it, so the
+    head learns *where* the object's edge runs from colour instead of from coarse features."""
+    input_stride: int = field(default=1, metadata={"min": 1, "max": 4})
+    """The backbone sees the input average-pooled by this factor (FPN strides 4–64 become
+    8–128 at 2), at a quarter of the cost per image at 2; anchors, boxes and masks stay in
+    input pixels, and with ``mask_pixels`` the mask head still reads the input's own pixels.
+    For large objects with thin parts: the detector needs no more than half the pixels, the
+    mask edge gets them all."""
 
 
 def mask_roi_featmaps(cfg: Config) -> list[str]:
@@ -193,6 +210,83 @@ class SharedMaskPredictor(MaskRCNNPredictor):
         return super().forward(x).expand(-1, self.num_classes, -1, -1)
 
 
+class InputPool:
+    """Forward pre-hook (picklable) that average-pools a module's input by ``stride``:
+    (B, C, H, W) → (B, C, H/stride, W/stride)."""
+
+    def __init__(self, stride: int):
+        self.stride = int(stride)
+
+    def __call__(self, module: nn.Module, args: tuple) -> tuple:
+        return (nn.functional.avg_pool2d(args[0], self.stride), *args[1:])
+
+
+class PixelMaskRoIPool(nn.Module):
+    """The mask RoIAlign of ``fpn_pool`` plus the RoI's input pixels, as one tensor.
+
+    ``forward(features, proposals, image_shapes)`` → (N, C + 4·P, M, M), M = ``output_size``:
+    the FPN RoI features (N, C, M, M) and, pixel-unshuffled by 2, the (N, P, 2M, 2M) RoIAlign
+    (aligned, boxes xyxy in input pixels) of the normalised, padded (B, P, H, W) input batch
+    the backbone last saw (:meth:`remember_input`, a forward pre-hook on the backbone)."""
+
+    def __init__(self, fpn_pool: MultiScaleRoIAlign, output_size: int):
+        super().__init__()
+        self.fpn_pool, self.output_size = fpn_pool, int(output_size)
+        self.batch: Tensor | None = None
+
+    def remember_input(self, module: nn.Module, args: tuple) -> None:
+        """Forward pre-hook of the backbone: keep its input (B, P, H, W) for :meth:`forward`."""
+        self.batch = args[0]
+
+    def forward(self, features, proposals: list[Tensor], image_shapes) -> Tensor:
+        pooled = self.fpn_pool(features, proposals, image_shapes)
+        if self.batch is None:
+            raise RuntimeError("PixelMaskRoIPool: the backbone's input was not seen")
+        pixels = roi_align(self.batch, proposals, 2 * self.output_size, spatial_scale=1.0,
+                           sampling_ratio=2, aligned=True)
+        return torch.cat([pooled, nn.functional.pixel_unshuffle(pixels, 2)], 1)
+
+
+class PixelMaskHead(nn.Module):
+    """torchvision's mask head and predictor with the RoI's pixels joined at mask resolution.
+
+    Input (N, C + 4·P, M, M) from :class:`PixelMaskRoIPool`. The first C channels pass
+    ``MaskRCNNHeads`` (``convs`` 3×3 convolutions of ``width``) and a 2× deconvolution; the
+    pixels, shuffled back to (N, P, 2M, 2M), join them; two 3×3 convolutions of ``width`` and
+    a 1×1 give (N, K, 2M, 2M) logits (K = ``num_classes``, or 1 expanded to them with
+    ``shared``). Used as ``mask_head``; the ``mask_predictor`` is then ``nn.Identity``.
+    """
+
+    def __init__(self, in_channels: int, pixel_channels: int, width: int, convs: int,
+                 num_classes: int, *, norm: bool, shared: bool):
+        super().__init__()
+        self.in_channels, self.num_classes, self.shared = in_channels, num_classes, shared
+        norm_layer = nn.BatchNorm2d if norm else None
+        self.features = MaskRCNNHeads(in_channels, [width] * convs, 1, norm_layer=norm_layer)
+        self.upsample = nn.ConvTranspose2d(width, width, 2, 2)
+        layers: list[nn.Module] = []
+        for k in range(2):
+            layers.append(nn.Conv2d((width + pixel_channels) if k == 0 else width, width, 3,
+                                    padding=1, bias=not norm))
+            layers += [nn.BatchNorm2d(width)] if norm else []
+            layers.append(nn.ReLU(inplace=True))
+        self.fuse = nn.Sequential(*layers)
+        self.logits = nn.Conv2d(width, 1 if shared else num_classes, 1)
+        for m in [self.upsample, *self.fuse]:
+            if isinstance(m, nn.Conv2d | nn.ConvTranspose2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
+        nn.init.normal_(self.logits.weight, std=0.01)  # start at p ≈ 0.5 everywhere
+        nn.init.zeros_(self.logits.bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        features = nn.functional.relu(self.upsample(self.features(x[:, :self.in_channels])))
+        pixels = nn.functional.pixel_shuffle(x[:, self.in_channels:], 2)
+        logits = self.logits(self.fuse(torch.cat([features, pixels], 1)))
+        return logits.expand(-1, self.num_classes, -1, -1) if self.shared else logits
+
+
 def mask_dice_loss(mask_logits: Tensor, proposals: list[Tensor], gt_masks: list[Tensor],
                    gt_labels: list[Tensor], matched: list[Tensor]) -> Tensor:
     """Soft Dice loss of the mask head, on torchvision's ``maskrcnn_loss`` arguments.
@@ -239,10 +333,12 @@ class DiceMaskRoIHeads(RoIHeads):
             torchvision_roi_heads.maskrcnn_loss = bce
 
 
-def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int) -> dict:
+def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int,
+           pixel_channels: int) -> dict:
     """The RPN, box and mask heads of ``cfg.variant`` on ``channels``-wide FPN levels, built in
     torchvision's order (their random init follows it). v2 leaves the box predictor to
-    torchvision's ``MaskRCNN`` (``num_classes`` given there)."""
+    torchvision's ``MaskRCNN`` (``num_classes`` given there). ``cfg.mask_pixels``: the mask
+    head of :class:`PixelMaskHead` on ``pixel_channels`` input channels."""
     if cfg.variant == "v2":
         return {
             "rpn_head": RPNHead(channels, num_anchors, conv_depth=2),
@@ -254,9 +350,15 @@ def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int) -> di
     resolution = 7  # torchvision's box RoIAlign output side
     box, mask = ((SharedBoxPredictor, SharedMaskPredictor) if cfg.shared_heads
                  else (FastRCNNPredictor, MaskRCNNPredictor))
-    return {"rpn_head": RPNHead(channels, num_anchors),
-            "box_head": TwoMLPHead(channels * resolution**2, cfg.box_representation_size),
-            "box_predictor": box(cfg.box_representation_size, num_classes),
+    heads = {"rpn_head": RPNHead(channels, num_anchors),
+             "box_head": TwoMLPHead(channels * resolution**2, cfg.box_representation_size),
+             "box_predictor": box(cfg.box_representation_size, num_classes)}
+    if cfg.mask_pixels:
+        return {**heads, "mask_predictor": nn.Identity(),
+                "mask_head": PixelMaskHead(channels, pixel_channels, cfg.mask_head_channels,
+                                           cfg.mask_head_convs, num_classes,
+                                           norm=cfg.head_norm, shared=cfg.shared_heads)}
+    return {**heads,
             "mask_head": MaskRCNNHeads(channels, [cfg.mask_head_channels] * cfg.mask_head_convs,
                                        1, norm_layer=nn.BatchNorm2d if cfg.head_norm else None),
             "mask_predictor": mask(cfg.mask_head_channels, cfg.mask_head_channels, num_classes)}
@@ -274,8 +376,9 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
     spec = as_input_spec(input_spec)
     if num_classes < 2:
         raise UserError(f"Mask R-CNN needs at least one thing class (num_classes {num_classes})")
-    if cfg.variant == "v2" and cfg.shared_heads:
-        raise UserError("model.shared_heads: v1 heads only (v2 builds its own box predictor)")
+    if cfg.variant == "v2" and (cfg.shared_heads or cfg.mask_pixels):
+        raise UserError("model.shared_heads and model.mask_pixels: v1 heads only (v2 builds "
+                        "its own box predictor and mask head)")
     if cfg.variant == "v2" and cfg.backbone != "resnet50":
         raise UserError(f"model.variant v2 exists only for backbone resnet50, not {cfg.backbone}")
     if not 0 <= cfg.trainable_layers <= 5:
@@ -306,7 +409,7 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
     ratios = (tuple(float(r) for r in cfg.aspect_ratios),) * levels
     anchors = AnchorGenerator(sizes, ratios)
     extra = _heads(cfg, backbone.out_channels, anchors.num_anchors_per_location()[0],
-                   num_classes)
+                   num_classes, spec.num_channels)
     # torchvision's mask RoI pooling (its feature names "0".."3" are P2..P5) with a
     # configurable output side and levels
     extra["mask_roi_pool"] = MultiScaleRoIAlign(featmap_names=mask_roi_featmaps(cfg),
@@ -329,6 +432,13 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
     model.transform = InputSizeTransform(min_size=800, max_size=1333, image_mean=mean,
                                          image_std=std)
     model.input_spec = spec
+    if cfg.input_stride > 1:
+        model.transform.size_divisible = 32 * cfg.input_stride  # whole cells at every level
+        model.backbone.body.register_forward_pre_hook(InputPool(cfg.input_stride))
+    if cfg.mask_pixels:  # after MaskRCNN(), which accepts only a MultiScaleRoIAlign here
+        pool = PixelMaskRoIPool(model.roi_heads.mask_roi_pool, cfg.mask_roi_size)
+        model.roi_heads.mask_roi_pool = pool
+        model.backbone.register_forward_pre_hook(pool.remember_input)
     if cfg.mask_dice_weight:
         model.roi_heads.__class__ = DiceMaskRoIHeads  # same state, the loss added in forward
         model.roi_heads.dice_weight = float(cfg.mask_dice_weight)
