@@ -224,9 +224,11 @@ MASK_HEAD_STEPS = 300
 def test_mask_pixels_learn_a_cuttings_thin_mask_where_fpn_features_alone_do_not(
         cutting_images, tiny_model, expect, learning_seed, test_threads):
     """The mask head alone (backbone frozen at its random init, GT boxes as the RoIs) learns
-    the cuttings' masks from the RoI's pixels: median mask IoU on its 6 training images after
-    300 steps 0.64–0.66 with ``mask_pixels`` (seeds 0, 1), 0.34–0.43 with torchvision's head
-    on the same features; a head that cannot learn stays near 0."""
+    the cuttings' masks from the RoI's pixels. Median mask IoU on its 6 training images after
+    300 steps, measured: 0.53–0.66 with ``mask_pixels`` over 6 cells of
+    ``tests/cpu_matrix.py`` (seed 2 lowest: 0.53–0.57), 0.18 with no learning (null cell);
+    torchvision's head on the same features 0.34–0.44 (seeds 0–2, 300 or 600 steps). The bound
+    0.48 lies between the worst learning cell and the best head without pixels."""
     from torchvision.models.detection.roi_heads import paste_masks_in_image, project_masks_on_boxes
 
     from clutterkit.train.data import SegmentationDataset
@@ -263,4 +265,4 @@ def test_mask_pixels_learn_a_cuttings_thin_mask_where_fpn_features_alone_do_not(
             found, truth = masks > 0.5, target["masks"].bool()
             ious += ((found & truth).flatten(1).sum(1)
                      / (found | truth).flatten(1).sum(1).clamp(min=1)).tolist()
-    expect("median mask IoU, GT boxes", float(np.median(ious)), above=0.5)
+    expect("median mask IoU, GT boxes", float(np.median(ious)), above=0.48)
