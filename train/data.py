@@ -9,7 +9,10 @@ A sample is a plain dict (DESIGN.md, "Training contract")::
                 "masks": uint8 (N, H, W) visible masks,
                 "image_id": int64 scalar (the dataset's image id),
                 "area": float32 (N,) mask pixel counts, "iscrowd": int64 (N,) zeros,
-                "orig_size": int64 (2,) (H0, W0) of the stored image}}
+                "orig_size": int64 (2,) (H0, W0) of the stored image,
+                "occluded_by": bool (N, N), datasets of the plant seed's four roles only:
+                               [i, j] True when instance j lies on top of instance i and their
+                               masks touch in this image or crop (:func:`touching_occlusions`)}}
 
 Labels are contiguous indices of the dataset's *thing* categories in id order; the mapping
 back to the dataset's category ids is :attr:`SegmentationDataset.label_to_category`.
@@ -363,31 +366,45 @@ ROLE_CONTACT_PX = 2
 the other's (the occluder's visible pixels border the occluded one's where it covers it)."""
 
 
+def touching_occlusions(masks: np.ndarray, occluded_by: list[list[int]]) -> np.ndarray:
+    """Which stored occlusions hold in the pixels at hand: bool (N, N), ``[i, j]`` True when
+    instance j lies on top of instance i (j in ``occluded_by[i]``, indices into these N) and
+    their visible masks touch (:data:`ROLE_CONTACT_PX`). ``masks``: bool (N, h, w) visible
+    masks of the image or crop."""
+    kernel = np.ones((2 * ROLE_CONTACT_PX + 1,) * 2, np.uint8)
+    holds = np.zeros((len(masks), len(masks)), bool)
+    for i, above in enumerate(occluded_by):
+        if not above:
+            continue
+        grown = cv2.dilate(masks[i].astype(np.uint8), kernel).astype(bool)
+        for j in above:
+            holds[i, j] = bool(np.any(grown & masks[j]))
+    return holds
+
+
+def roles_of(holds: np.ndarray, remains: np.ndarray) -> list[str]:
+    """The seed's occlusion roles (002 §3.1, :data:`SEED_CLASS_NAMES`) from occlusions:
+    ``holds`` bool (N, N), ``[i, j]`` = j lies on top of i; ``remains`` bool (N,), the pieces
+    that are Remains whatever lies on them. Returns the N role names: Remains; Occluded when
+    something lies on it; Target when it lies on another; Singularized otherwise."""
+    target, occluded, singularized, remains_name = SEED_CLASS_NAMES
+    holds = np.asarray(holds, bool).reshape(len(remains), len(remains))
+    return [remains_name if remains[i] else occluded if holds[i].any()
+            else target if holds[:, i].any() else singularized for i in range(len(remains))]
+
+
 def window_roles(masks: np.ndarray, roles: list[str], occluded_by: list[list[int]]) -> list[str]:
-    """The seed's occlusion roles (002 §3.1, :data:`SEED_CLASS_NAMES`) of the instances left in
-    a crop window, from the window's own pixels.
+    """The seed's occlusion roles of the instances left in a crop window, from the window's own
+    pixels.
 
     ``masks``: bool (N, h, w) visible masks clipped to the window; ``roles``: each instance's
     stored role name; ``occluded_by``: per instance, indices (into these N) of the instances
     the dataset says lie on top of it. A relation holds in the window when both masks are in
-    it and touch (:data:`ROLE_CONTACT_PX`). Returns the N role names: Remains stays Remains;
-    an instance with a holding occluder is Occluded; one that holds over another is Target;
-    the rest Singularized.
+    it and touch (:func:`touching_occlusions`). Returns the N role names (:func:`roles_of`):
+    Remains stays Remains.
     """
-    target, occluded, singularized, remains = SEED_CLASS_NAMES
-    kernel = np.ones((2 * ROLE_CONTACT_PX + 1,) * 2, np.uint8)
-    grown = [cv2.dilate(m.astype(np.uint8), kernel).astype(bool) for m in masks]
-    holds = {(i, j) for i, above in enumerate(occluded_by) for j in above
-             if np.any(grown[i] & masks[j])}
-    out = []
-    for i, role in enumerate(roles):
-        if role == remains:
-            out.append(remains)
-        elif any(a == i for a, _ in holds):
-            out.append(occluded)
-        else:
-            out.append(target if any(b == i for _, b in holds) else singularized)
-    return out
+    remains = np.array([r == SEED_CLASS_NAMES[3] for r in roles], bool)
+    return roles_of(touching_occlusions(masks, occluded_by), remains)
 
 
 class SegmentationDataset(torch.utils.data.Dataset):
@@ -458,8 +475,9 @@ class SegmentationDataset(torch.utils.data.Dataset):
         self.crop_on_instance, self.crop_min_area = float(crop_on_instance), int(crop_min_area)
         self.crop_around, self.crop_min_fraction = crop_around, float(crop_min_fraction)
         names = {c["id"]: c["name"] for c in things}
-        self.role_names = names if (crop_roles == "recompute"
-                                    and set(SEED_CLASS_NAMES) <= set(names.values())) else None
+        seed_roles = set(SEED_CLASS_NAMES) <= set(names.values())
+        self.role_names = names if (crop_roles == "recompute" and seed_roles) else None
+        self.occlusions = seed_roles  # targets carry "occluded_by" (module docstring)
         self.seed = int(seed)
         self.epoch = 0
 
@@ -483,6 +501,7 @@ class SegmentationDataset(torch.utils.data.Dataset):
         masks = np.stack([decode_rle(a["segmentation"]) for a in anns]) if anns else \
             np.zeros((0, height, width), bool)
         labels = np.array([self.category_to_label[a["category_id"]] for a in anns], np.int64)
+        kept = np.arange(len(anns))  # stored index of each instance still in the sample
         if self.augment != "none":
             rng = np.random.default_rng([self.seed, self.epoch, index])
             colour, depth, masks = self._augment(colour, depth, masks, rng)
@@ -494,9 +513,9 @@ class SegmentationDataset(torch.utils.data.Dataset):
                                              min_area=self.crop_min_area,
                                              around=self.crop_around,
                                              min_fraction=self.crop_min_fraction)
-            labels = labels[keep]
+            labels, kept = labels[keep], kept[keep]
             if self.role_names is not None and len(masks):
-                labels = self._window_labels(masks, [a for a, k in zip(anns, keep, strict=True) if k])
+                labels = self._window_labels(masks, [anns[k] for k in kept])
         if self.input_size > 0:
             array = resize_input(array, self.input_size)
             masks = np.stack([cv2.resize(m.astype(np.uint8), (self.input_size,) * 2,
@@ -505,7 +524,7 @@ class SegmentationDataset(torch.utils.data.Dataset):
         masks = masks.astype(np.uint8)
         areas = masks.sum(axis=(1, 2)).astype(np.float32)
         keep = areas > 0
-        masks, labels, areas = masks[keep], labels[keep], areas[keep]
+        masks, labels, areas, kept = masks[keep], labels[keep], areas[keep], kept[keep]
         target = {
             "boxes": torch.from_numpy(masks_to_boxes_xyxy(masks)),
             "labels": torch.from_numpy(labels),
@@ -515,14 +534,16 @@ class SegmentationDataset(torch.utils.data.Dataset):
             "iscrowd": torch.zeros(len(masks), dtype=torch.int64),
             "orig_size": torch.tensor([image["height"], image["width"]], dtype=torch.int64),
         }
+        if self.occlusions:
+            holds = touching_occlusions(masks.astype(bool), _above([anns[k] for k in kept]))
+            target["occluded_by"] = torch.from_numpy(holds)
         return {"image": to_tensor(array), "target": target}
 
     def _window_labels(self, masks: np.ndarray, anns: list[dict]) -> np.ndarray:
         """Labels (int64 (N,)) of the instances ``anns`` kept in a crop, their roles re-derived
         from the window by :func:`window_roles`."""
-        index = {a["id"]: k for k, a in enumerate(anns)}
-        above = [[index[j] for j in a.get("occluded_by", ()) if j in index] for a in anns]
-        roles = window_roles(masks, [self.role_names[a["category_id"]] for a in anns], above)
+        roles = window_roles(masks, [self.role_names[a["category_id"]] for a in anns],
+                             _above(anns))
         by_name = {name: cat for cat, name in self.role_names.items()}
         return np.array([self.category_to_label[by_name[r]] for r in roles], np.int64)
 
@@ -542,6 +563,13 @@ class SegmentationDataset(torch.utils.data.Dataset):
                              seed=int(rng.integers(2**31)))
         return (out.image if colour is not None else None, out.channels.get("depth"),
                 out.visible.astype(bool))
+
+
+def _above(anns: list[dict]) -> list[list[int]]:
+    """Per annotation of ``anns``, the indices (into ``anns``) of its ``occluded_by`` ids that
+    are among them."""
+    index = {a["id"]: k for k, a in enumerate(anns)}
+    return [[index[j] for j in a.get("occluded_by", ()) if j in index] for a in anns]
 
 
 def _flip(array: np.ndarray | None) -> np.ndarray | None:

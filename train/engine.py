@@ -62,6 +62,7 @@ from clutterkit.errors import UserError
 from clutterkit.evaluate.records import read_log
 from clutterkit.inputs import InputKind
 from clutterkit.outdir import atomic_write_json, check_dir, claim_dir
+from clutterkit.synth.sources import SEED_CLASS_NAMES
 from clutterkit.train import dist, grasp_data
 from clutterkit.train.checkpoint import CHECKPOINT_FORMAT, load_checkpoint
 from clutterkit.train.data import SegmentationDataset
@@ -196,6 +197,18 @@ def train_config_class(model_name: str) -> type:
     return make_dataclass(f"{model_name.capitalize()}TrainConfig",
                           [("model", model_cfg, field(default_factory=model_cfg))],
                           bases=(TrainConfig,))
+
+
+def check_occlusion_order(model_name: str, model_cfg, categories: list[dict]) -> None:
+    """UserError unless a model with ``occlusion_order`` trains on the plant seed's four role
+    classes in their order (its labels 1..4 are Target, Occluded, Singularized, Remains)."""
+    if not getattr(model_cfg, "occlusion_order", False):
+        return
+    names = [c["name"] for c in categories]
+    if names != list(SEED_CLASS_NAMES):
+        raise UserError(f"model.occlusion_order: the dataset's thing classes are {names}; it "
+                        f"needs the plant seed's {list(SEED_CLASS_NAMES)}, in that id order "
+                        "(clutterkit synth plants)")
 
 
 # ----------------------------------------------------------------------------- validation
@@ -350,6 +363,7 @@ def run_training(model_name: str, data: str | Path, out: str | Path, cfg: TrainC
                    "val": sum(skipped_annotations(val).values()) if val is not None else 0}
         num_classes, categories = train.num_classes, train.categories
         label_to_category = train.label_to_category
+        check_occlusion_order(model_name, cfg.model, categories)
     torch.manual_seed(cfg.seed)
     model = BUILDERS[model_name](num_classes, train.input_spec, cfg.model)
     info = dist.init(device.type)

@@ -219,6 +219,11 @@ def check_exportable(ckpt: dict, where: Path) -> str:
         raise UserError(f"{where}: the AdaptIS-like model cannot be exported to ONNX: its "
                         "inference is an iterative loop over point proposals (how many and "
                         "which depend on the masks already accepted), not one fixed graph")
+    if name == "maskrcnn" and ((ckpt.get("config") or {}).get("model") or {}).get(
+            "occlusion_order", False):
+        raise UserError(f"{where}: a Mask R-CNN with model.occlusion_order cannot be exported "
+                        "to ONNX: its roles come from a loop over the pairs of detections that "
+                        "touch (how many depends on the image), not one fixed graph")
     if name not in EXPORTABLE:
         raise UserError(f"{where}: model {name!r} has no ONNX export (exportable: "
                         f"{', '.join(EXPORTABLE)})")

@@ -10,7 +10,12 @@ crop_size: 384              # native-scale training crops: a cutting (boxes up t
 batch_size: 2
 workers: 2
 augment: flip
-lr: 0.02
+# Issue 28: AdamW at 1e-3 instead of SGD at 0.02 (same steps, warmup and cosine schedule).
+# benchmarks/learning.py plant set: class-agnostic test mask AP50 0.241 -> 0.465, four-role
+# 0.105 -> 0.179; on 60 unseen images (synth plants seed 1) 0.175 -> 0.268 and 0.140 -> 0.189,
+# class-agnostic box AP50 0.355 -> 0.545 (README, "Plant cuttings: finding vs naming").
+optimizer: adamw
+lr: 0.001
 warmup_steps: 50
 schedule: cosine
 # Issue 28: with the backbone at half scale (model.input_stride) a step costs 0.45 s at 2

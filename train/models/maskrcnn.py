@@ -26,6 +26,9 @@ the config names torchvision weights.
   ``input_stride`` runs the backbone on the input average-pooled by 2 (or more) while boxes,
   masks and those pixels stay at input resolution. Both are plain torchvision modules and
   hooks, so training, ``predict`` and the ONNX export run unchanged.
+- Occlusion roles (issue 28): ``occlusion_order`` finds the plant seed's cuttings
+  class-agnostically and names each one's role from the occlusions a pairwise head predicts
+  (:mod:`clutterkit.train.models.occlusion_order`); such a model has no ONNX export.
 """
 
 from __future__ import annotations
@@ -60,6 +63,7 @@ from clutterkit.train.models.backbone import (
     weights_enum,
 )
 from clutterkit.train.models.common import load_matching, model_config, read_state_dict
+from clutterkit.train.models.occlusion_order import OcclusionOrderHead, OcclusionOrderRoIHeads
 
 PANOPTIC_THRESHOLD = 0.5
 """``clutterkit predict``'s default panoptic threshold: detections overlap, keep confident ones."""
@@ -157,6 +161,12 @@ class Config:
     input pixels, and with ``mask_pixels`` the mask head still reads the input's own pixels.
     For large objects with thin parts: the detector needs no more than half the pixels, the
     mask edge gets them all."""
+    occlusion_order: bool = False
+    """The plant seed's roles from predicted occlusions (v1 only; the four seed classes): a
+    pairwise head learns from the targets' ``occluded_by`` which of two touching instances
+    lies on the other, detections become class-agnostic, and each one's role follows the
+    seed's rules from its occlusions (:mod:`clutterkit.train.models.occlusion_order`); the
+    classifier only tells Remains from cuttings."""
 
 
 def mask_roi_featmaps(cfg: Config) -> list[str]:
@@ -333,6 +343,11 @@ class DiceMaskRoIHeads(RoIHeads):
             torchvision_roi_heads.maskrcnn_loss = bce
 
 
+class DiceOcclusionOrderRoIHeads(OcclusionOrderRoIHeads, DiceMaskRoIHeads):
+    """Both ``occlusion_order`` and ``mask_dice_weight``: the order loss and roles around the
+    Dice-extended mask loss."""
+
+
 def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int,
            pixel_channels: int) -> dict:
     """The RPN, box and mask heads of ``cfg.variant`` on ``channels``-wide FPN levels, built in
@@ -376,9 +391,12 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
     spec = as_input_spec(input_spec)
     if num_classes < 2:
         raise UserError(f"Mask R-CNN needs at least one thing class (num_classes {num_classes})")
-    if cfg.variant == "v2" and (cfg.shared_heads or cfg.mask_pixels):
-        raise UserError("model.shared_heads and model.mask_pixels: v1 heads only (v2 builds "
-                        "its own box predictor and mask head)")
+    if cfg.variant == "v2" and (cfg.shared_heads or cfg.mask_pixels or cfg.occlusion_order):
+        raise UserError("model.shared_heads, model.mask_pixels and model.occlusion_order: v1 "
+                        "heads only (v2 builds its own box predictor and mask head)")
+    if cfg.occlusion_order and num_classes != 5:
+        raise UserError(f"model.occlusion_order names the plant seed's four roles: it needs "
+                        f"their 4 classes, not {num_classes - 1}")
     if cfg.variant == "v2" and cfg.backbone != "resnet50":
         raise UserError(f"model.variant v2 exists only for backbone resnet50, not {cfg.backbone}")
     if not 0 <= cfg.trainable_layers <= 5:
@@ -439,8 +457,14 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
         pool = PixelMaskRoIPool(model.roi_heads.mask_roi_pool, cfg.mask_roi_size)
         model.roi_heads.mask_roi_pool = pool
         model.backbone.register_forward_pre_hook(pool.remember_input)
-    if cfg.mask_dice_weight:
+    if cfg.occlusion_order:  # same state, the order head added
+        model.roi_heads.__class__ = (DiceOcclusionOrderRoIHeads if cfg.mask_dice_weight
+                                     else OcclusionOrderRoIHeads)
+        model.roi_heads.order_head = OcclusionOrderHead(spec.num_channels)
+        model.backbone.register_forward_pre_hook(model.roi_heads.order_head.remember_input)
+    elif cfg.mask_dice_weight:
         model.roi_heads.__class__ = DiceMaskRoIHeads  # same state, the loss added in forward
+    if cfg.mask_dice_weight:
         model.roi_heads.dice_weight = float(cfg.mask_dice_weight)
     if cfg.weights:
         load_weights(model, cfg.weights, variant=cfg.variant)
