@@ -12,7 +12,8 @@ A sample is a plain dict (DESIGN.md, "Training contract")::
                 "orig_size": int64 (2,) (H0, W0) of the stored image,
                 "occluded_by": bool (N, N), datasets of the plant seed's four roles only:
                                [i, j] True when instance j lies on top of instance i and their
-                               masks touch in this image or crop (:func:`touching_occlusions`)}}
+                               masks touch in the stored pixels of this image or crop, before
+                               any ``input_size`` resize (:func:`touching_occlusions`)}}
 
 Labels are contiguous indices of the dataset's *thing* categories in id order; the mapping
 back to the dataset's category ids is :attr:`SegmentationDataset.label_to_category`.
@@ -55,8 +56,9 @@ image index, 1])``, a stream of its own, so a crop never changes the augmentatio
 Occlusion roles in a crop (``crop_roles``, datasets named by the plant seed's four classes
 with ``occluded_by``): the roles are relations (seed 002 §3.1), so a window that cuts a
 cutting's occluder away changes what it is. With ``recompute`` (the default) they are
-re-derived inside the window by :func:`window_roles`: a kept instance is Occluded when one of
-its ``occluded_by`` partners is kept and touches it inside the window, Target when it is not
+re-derived inside the window (:func:`touching_occlusions`, :func:`roles_of`): a kept instance
+is Occluded when one of its ``occluded_by`` partners is kept and touches it inside the
+window, Target when it is not
 occluded and occludes a kept one there, Singularized otherwise; Remains (a property of the
 piece, not a relation) stay Remains, as the generator labels them. ``keep`` keeps the stored
 roles (the earlier behaviour: a lone cutting may be labelled Target). Other datasets are not
@@ -393,20 +395,6 @@ def roles_of(holds: np.ndarray, remains: np.ndarray) -> list[str]:
             else target if holds[:, i].any() else singularized for i in range(len(remains))]
 
 
-def window_roles(masks: np.ndarray, roles: list[str], occluded_by: list[list[int]]) -> list[str]:
-    """The seed's occlusion roles of the instances left in a crop window, from the window's own
-    pixels.
-
-    ``masks``: bool (N, h, w) visible masks clipped to the window; ``roles``: each instance's
-    stored role name; ``occluded_by``: per instance, indices (into these N) of the instances
-    the dataset says lie on top of it. A relation holds in the window when both masks are in
-    it and touch (:func:`touching_occlusions`). Returns the N role names (:func:`roles_of`):
-    Remains stays Remains.
-    """
-    remains = np.array([r == SEED_CLASS_NAMES[3] for r in roles], bool)
-    return roles_of(touching_occlusions(masks, occluded_by), remains)
-
-
 class SegmentationDataset(torch.utils.data.Dataset):
     """Samples of one split of a dataset directory (see the module docstring for the format).
 
@@ -501,7 +489,6 @@ class SegmentationDataset(torch.utils.data.Dataset):
         masks = np.stack([decode_rle(a["segmentation"]) for a in anns]) if anns else \
             np.zeros((0, height, width), bool)
         labels = np.array([self.category_to_label[a["category_id"]] for a in anns], np.int64)
-        kept = np.arange(len(anns))  # stored index of each instance still in the sample
         if self.augment != "none":
             rng = np.random.default_rng([self.seed, self.epoch, index])
             colour, depth, masks = self._augment(colour, depth, masks, rng)
@@ -513,9 +500,10 @@ class SegmentationDataset(torch.utils.data.Dataset):
                                              min_area=self.crop_min_area,
                                              around=self.crop_around,
                                              min_fraction=self.crop_min_fraction)
-            labels, kept = labels[keep], kept[keep]
-            if self.role_names is not None and len(masks):
-                labels = self._window_labels(masks, [anns[k] for k in kept])
+            labels, anns = labels[keep], [a for a, k in zip(anns, keep, strict=True) if k]
+        holds = touching_occlusions(masks, _above(anns)) if self.occlusions else None
+        if self.crop_size is not None and self.role_names is not None and len(masks):
+            labels = self._window_labels(holds, anns)
         if self.input_size > 0:
             array = resize_input(array, self.input_size)
             masks = np.stack([cv2.resize(m.astype(np.uint8), (self.input_size,) * 2,
@@ -524,7 +512,7 @@ class SegmentationDataset(torch.utils.data.Dataset):
         masks = masks.astype(np.uint8)
         areas = masks.sum(axis=(1, 2)).astype(np.float32)
         keep = areas > 0
-        masks, labels, areas, kept = masks[keep], labels[keep], areas[keep], kept[keep]
+        masks, labels, areas = masks[keep], labels[keep], areas[keep]
         target = {
             "boxes": torch.from_numpy(masks_to_boxes_xyxy(masks)),
             "labels": torch.from_numpy(labels),
@@ -534,16 +522,16 @@ class SegmentationDataset(torch.utils.data.Dataset):
             "iscrowd": torch.zeros(len(masks), dtype=torch.int64),
             "orig_size": torch.tensor([image["height"], image["width"]], dtype=torch.int64),
         }
-        if self.occlusions:
-            holds = touching_occlusions(masks.astype(bool), _above([anns[k] for k in kept]))
-            target["occluded_by"] = torch.from_numpy(holds)
+        if holds is not None:
+            target["occluded_by"] = torch.from_numpy(holds[keep][:, keep])
         return {"image": to_tensor(array), "target": target}
 
-    def _window_labels(self, masks: np.ndarray, anns: list[dict]) -> np.ndarray:
+    def _window_labels(self, holds: np.ndarray, anns: list[dict]) -> np.ndarray:
         """Labels (int64 (N,)) of the instances ``anns`` kept in a crop, their roles re-derived
-        from the window by :func:`window_roles`."""
-        roles = window_roles(masks, [self.role_names[a["category_id"]] for a in anns],
-                             _above(anns))
+        by :func:`roles_of` from the occlusions ``holds`` (N, N) that hold in the window."""
+        remains = np.array([self.role_names[a["category_id"]] == SEED_CLASS_NAMES[3]
+                            for a in anns], bool)
+        roles = roles_of(holds, remains)
         by_name = {name: cat for cat, name in self.role_names.items()}
         return np.array([self.category_to_label[by_name[r]] for r in roles], np.int64)
 

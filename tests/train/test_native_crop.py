@@ -19,7 +19,8 @@ from clutterkit.train.data import (
     SegmentationDataset,
     masks_to_boxes_xyxy,
     random_crop,
-    window_roles,
+    roles_of,
+    touching_occlusions,
 )
 
 REPO = Path(__file__).resolve().parents[2]
@@ -155,6 +156,11 @@ def test_crop_labels_follow_their_masks(plants):
 
 
 TARGET, OCCLUDED, SINGULARIZED, REMAINS = SEED_CLASS_NAMES
+
+
+def window_roles(masks: np.ndarray, roles: list[str], above: list[list[int]]) -> list[str]:
+    """The roles a crop's instances get: the dataset's rule for a window."""
+    return roles_of(touching_occlusions(masks, above), np.array([r == REMAINS for r in roles]))
 
 
 def test_window_roles_follow_the_relations_left_in_the_window():

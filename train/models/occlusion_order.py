@@ -116,7 +116,7 @@ def contact_pairs(masks: Tensor, candidates: Tensor | None = None) -> tuple[Tens
     if candidates is not None:
         keep = candidates[a] | candidates[b]
         a, b = a[keep], b[keep]
-    boxes = masks_to_boxes(masks) if masks.any() else torch.zeros((n, 4), device=masks.device)
+    boxes = masks_to_boxes(masks)  # an empty mask's box is all zeros
     near = ((torch.minimum(boxes[a, 2], boxes[b, 2]) + side >= torch.maximum(boxes[a, 0], boxes[b, 0]))
             & (torch.minimum(boxes[a, 3], boxes[b, 3]) + side >= torch.maximum(boxes[a, 1], boxes[b, 1])))
     a, b = a[near], b[near]
