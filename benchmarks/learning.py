@@ -5,7 +5,8 @@ For every row (model × domain × input) this trains the model's CPU preset (``P
 default score threshold (``clutterkit predict``'s rule) and prints one table:
 
     model  domain  input  steps  mask AP50  mask mAP  box AP50  PQ thing  any mask AP50
-    any box AP50  train s  ms/img  RSS MiB
+    any box AP50  [holdout imgs  holdout mask AP50  holdout any mask/box AP50]  train s
+    ms/img  RSS MiB
 
 - Datasets (``DOMAINS``): fixed seeds and sizes, generated once per ``--work`` folder with the
   ``clutterkit synth`` command (reused when the folder already holds the same generator, seed
@@ -23,6 +24,11 @@ default score threshold (``clutterkit predict``'s rule) and prints one table:
   (``coco_eval(class_agnostic=True)``: is each object *found*, whatever it is named; on a
   one-category domain the two agree); PQ: things PQ of ``P/panoptic`` against the split's panoptic GT
   (:func:`clutterkit.evaluate.panoptic.panoptic_quality`).
+- ``--holdout N``: each row is also scored on N more images of its domain (seed
+  ``HOLDOUT_SEED``, all in the test split, generated once like the others). The benchmark
+  set's own test split is small (plants: 10 images, 49 instances; two runs of one preset that
+  differed only in training's random draws read class-agnostic mask AP50 0.465 and 0.218
+  there), so the holdout columns are the ones to compare rows by.
 - AdaptIS-like rows train stage 1 for ``--steps`` and stage 2 (point proposals, from stage 1's
   weights) for a fifth of them; the train time is their sum.
 - Each row runs in a fresh spawned process: peak RSS is that process's ``ru_maxrss`` (its
@@ -41,6 +47,8 @@ default score threshold (``clutterkit predict``'s rule) and prints one table:
         --json learn.json
     .venv/bin/python benchmarks/learning.py --work /tmp/learn --models maskrcnn \
         --domains plants --train-num 1000 --json learn.json     # 1,000 other train images
+    .venv/bin/python benchmarks/learning.py --work /tmp/learn --models maskrcnn \
+        --domains plants --holdout 200 --json learn.json        # also scored on 200 others
 
 Targets (issue 15, 2 CPU cores, ≤ 10 min of training per row): Mask R-CNN tiny on cucumbers
 mask AP50 ≥ 0.85, YOLACT++ CPU preset ≥ 0.80, AdaptIS-like PQ things ≥ 0.6, every model on YCB
@@ -107,6 +115,9 @@ domain's preset's own ``max_steps`` when it has one (plants)."""
 DATA_SEED = 0
 """Seed of every benchmark dataset."""
 
+HOLDOUT_SEED = DATA_SEED + 2
+"""Seed of ``--holdout``'s test images (``--train-num``'s training images are seed 1)."""
+
 PRESET_VARIANT = "preset"
 """The variant name of a row trained with its preset alone (no ``--set``, no ``--train-num``)."""
 
@@ -121,16 +132,24 @@ def synth_arguments(domain: str, num: int | None = None, seed: int = DATA_SEED) 
     return [*spec["command"], *extra, "--num", str(num or spec["num"]), "--seed", str(seed)]
 
 
-def dataset(work: Path, domain: str, workers: int, train_num: int | None = None) -> Path:
+def dataset(work: Path, domain: str, workers: int, train_num: int | None = None,
+            holdout_num: int | None = None) -> Path:
     """The benchmark dataset of ``domain`` in ``work/data/``, generated unless the folder holds
     one made by the same arguments (recorded in ``work/data/<name>.args.json``). With
     ``train_num``: a training set of that many images of seed ``DATA_SEED + 1`` instead (other
     images than the benchmark set's; rows trained on it are tested on the benchmark set's
-    test split)."""
-    name = domain if train_num is None else f"{domain}_train{train_num}"
+    test split). With ``holdout_num``: that many images of seed ``DATA_SEED + 2``, all in the
+    test split (``HOLDOUT_SEED``: images no row trains on, to score on more than the benchmark
+    set's few test images)."""
+    if train_num is not None:
+        name, arguments = f"{domain}_train{train_num}", \
+            synth_arguments(domain, train_num, DATA_SEED + 1)
+    elif holdout_num is not None:
+        name, arguments = f"{domain}_holdout{holdout_num}", [
+            *synth_arguments(domain, holdout_num, HOLDOUT_SEED), "--set", "splits=[0,0,1]"]
+    else:
+        name, arguments = domain, synth_arguments(domain)
     root = work / "data" / name
-    arguments = synth_arguments(domain) if train_num is None else \
-        synth_arguments(domain, train_num, DATA_SEED + 1)
     record = work / "data" / f"{name}.args.json"
     if (root / "dataset.json").is_file() and record.is_file() \
             and json.loads(record.read_text()) == arguments:
@@ -174,23 +193,46 @@ def _train(model: str, domain: str, data: Path, out: Path, sets: list[str],
     return run_training(model, data, out, cfg, overwrite=out.exists(), progress=False)
 
 
+def _score(run: Path, data_path: Path, pred: Path) -> dict:
+    """Predict ``data_path``'s test split with ``run``'s last checkpoint into ``pred`` and score
+    it: COCO mask/box AP per category, class-agnostic mask/box AP50, things PQ, the inference
+    time and counts."""
+    from clutterkit.dataset import Dataset
+    from clutterkit.evaluate.coco import coco_eval
+    from clutterkit.evaluate.panoptic import panoptic_quality
+    from clutterkit.results import read_results
+    from clutterkit.train.predict import predict_run
+
+    result = predict_run(run, data_path, "test", pred, checkpoint="last", device="cpu",
+                         overwrite=pred.exists(), ap=True)
+    ds = Dataset(data_path)
+    gt = ds.load("test")
+    found = {t: coco_eval(gt, read_results(pred / "results.json", gt), t, class_agnostic=True)
+             for t in ("segm", "bbox")}
+    metrics = result["metrics"]
+    return {"mask_AP50": metrics["segm"]["AP50"], "mask_mAP": metrics["segm"]["mAP"],
+            "box_AP50": metrics["bbox"]["AP50"],
+            "PQ_things": panoptic_quality(ds, "test", pred)["overall"]["things"]["pq"],
+            "any_mask_AP50": found["segm"]["AP50"], "any_box_AP50": found["bbox"]["AP50"],
+            "infer_ms": result["timing"]["mean_ms"], "test_images": result["images"],
+            "detections": result["detections"]}
+
+
 def row(model: str, domain: str, input_kind: str, data: str, work: str, steps: int,
         seed: int, threads: int, parent_pid: int, *, variant: str = PRESET_VARIANT,
-        extra: tuple[str, ...] = (), train_data: str | None = None) -> dict:
+        extra: tuple[str, ...] = (), train_data: str | None = None,
+        holdout: str | None = None) -> dict:
     """Train, predict and score one row (run in its own process, which dies with the
     benchmark's process ``parent_pid``); returns its figures. ``variant`` names an ablation:
     ``extra`` ``--set`` strings on top of the preset, training on ``train_data`` (default:
-    ``data``'s train split); the test split is always ``data``'s."""
+    ``data``'s train split); the test split is always ``data``'s. With ``holdout`` (a dataset
+    whose images are all test images) the row is also scored there, as ``holdout_*`` keys."""
     import torch
 
     from clutterkit.synth.runner import die_with_parent
 
     die_with_parent(parent_pid)
     from clutterkit.dataset import Dataset
-    from clutterkit.evaluate.coco import coco_eval
-    from clutterkit.evaluate.panoptic import panoptic_quality
-    from clutterkit.results import read_results
-    from clutterkit.train.predict import predict_run
 
     torch.set_num_threads(threads)
     data_path, runs = Path(data), Path(work) / "runs"
@@ -213,26 +255,16 @@ def row(model: str, domain: str, input_kind: str, data: str, work: str, steps: i
                [*sets(max(steps // 5, 1)), "model.stage=proposals"],
                weights=str(stage1))
     train_seconds = time.perf_counter() - started
-    pred = Path(work) / "predictions" / name
-    result = predict_run(run, data_path, "test", pred, checkpoint="last", device="cpu",
-                         overwrite=pred.exists(), ap=True)
-    ds = Dataset(data_path)
-    pq = panoptic_quality(ds, "test", pred)["overall"]["things"]["pq"]
-    metrics = result["metrics"]
-    gt = ds.load("test")
-    found = {t: coco_eval(gt, read_results(pred / "results.json", gt), t, class_agnostic=True)
-             for t in ("segm", "bbox")}
+    test = _score(run, data_path, Path(work) / "predictions" / name)
+    held = {} if holdout is None else {
+        f"holdout_{k}": v for k, v in
+        _score(run, Path(holdout), Path(work) / "predictions" / f"{name}_holdout").items()}
     return {"model": model, "domain": domain, "input": input_kind, "steps": steps,
             "variant": variant, "sets": list(extra),
-            "train_images": len(ds.load("train")["images"]) if train_data is None else
-            len(Dataset(train_path).load("train")["images"]),
-            "preset": preset_of(model, domain)[0],
-            "mask_AP50": metrics["segm"]["AP50"], "mask_mAP": metrics["segm"]["mAP"],
-            "box_AP50": metrics["bbox"]["AP50"], "PQ_things": pq,
-            "any_mask_AP50": found["segm"]["AP50"], "any_box_AP50": found["bbox"]["AP50"],
+            "train_images": len(Dataset(data_path).load("train")["images"])
+            if train_data is None else len(Dataset(train_path).load("train")["images"]),
+            "preset": preset_of(model, domain)[0], **test, **held,
             "train_s": train_seconds, "final_loss": summary["loss"],
-            "infer_ms": result["timing"]["mean_ms"], "test_images": result["images"],
-            "detections": result["detections"],
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
@@ -248,6 +280,10 @@ COLUMNS = [("model", "model", "<9", None), ("domain", "domain", "<10", None),
            ("box AP50", "box_AP50", ">8", 3), ("PQ thing", "PQ_things", ">8", 3),
            ("any mask AP50", "any_mask_AP50", ">13", 3),
            ("any box AP50", "any_box_AP50", ">12", 3),
+           ("holdout imgs", "holdout_test_images", ">12", None),
+           ("holdout mask AP50", "holdout_mask_AP50", ">17", 3),
+           ("holdout any mask AP50", "holdout_any_mask_AP50", ">21", 3),
+           ("holdout any box AP50", "holdout_any_box_AP50", ">20", 3),
            ("train s", "train_s", ">8", 0), ("ms/img", "infer_ms", ">7", 0),
            ("RSS MiB", "peak_rss_mib", ">8", 0)]
 """Table columns: (header, row key, format spec, digits or None for text)."""
@@ -302,6 +338,9 @@ def main() -> None:
     parser.add_argument("--train-num", type=int, default=None, metavar="N",
                         help="train on N other images of the domain (seed 1) instead of the "
                         "benchmark set's train split; the test split stays the benchmark's")
+    parser.add_argument("--holdout", type=int, default=None, metavar="N",
+                        help=f"also score every row on N other images of its domain (seed "
+                        f"{HOLDOUT_SEED}, all test images): the holdout columns")
     parser.add_argument("--threads", type=int, default=2,
                         help="torch CPU threads per row (1 on a shared, busy machine: threads "
                         "waiting for each other made a step 3-4x slower there)")
@@ -320,6 +359,8 @@ def main() -> None:
         return
     if args.work is None:
         parser.error("--work is required (unless --markdown)")
+    if args.holdout is not None and args.holdout < 1:
+        parser.error(f"--holdout {args.holdout}: need at least 1 image")
 
     plan = [(model, domain, kind) for domain in args.domains for model in args.models
             for kind in DOMAINS[domain]["inputs"] if args.inputs is None or kind in args.inputs]
@@ -329,6 +370,9 @@ def main() -> None:
     train_sets = {d: None if args.train_num is None else
                   str(dataset(args.work, d, args.synth_workers, args.train_num))
                   for d in datasets}
+    holdouts = {d: None if args.holdout is None else
+                str(dataset(args.work, d, args.synth_workers, holdout_num=args.holdout))
+                for d in datasets}
     variant = args.variant or "+".join(
         [*args.sets, *([f"train{args.train_num}"] if args.train_num else [])]) or PRESET_VARIANT
     spawn = multiprocessing.get_context("spawn")
@@ -343,7 +387,8 @@ def main() -> None:
         with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
             r = pool.submit(row, model, domain, kind, str(datasets[domain]), str(args.work),
                             steps, args.seed, args.threads, os.getpid(), variant=variant,
-                            extra=tuple(args.sets), train_data=train_sets[domain]).result()
+                            extra=tuple(args.sets), train_data=train_sets[domain],
+                            holdout=holdouts[domain]).result()
         r["threads"], r["seed"] = args.threads, args.seed
         print(table_line(row_cells(r), False), flush=True)
         if args.json:

@@ -201,6 +201,44 @@ def test_input_stride_pools_what_the_backbone_sees_and_keeps_input_pixels(tiny_m
     assert model.roi_heads.mask_roi_pool.batch.shape == (1, 3, 128, 128)  # the pixels: native
 
 
+@pytest.mark.parametrize("pixels", [False, True])
+def test_mask_threshold_moves_the_models_half_point_and_leaves_training_alone(tiny_model,
+                                                                              pixels):
+    image = torch.rand(3, 64, 64)
+    target = {"boxes": torch.tensor([[10.0, 8.0, 40.0, 56.0]]), "labels": torch.tensor([1]),
+              "masks": torch.zeros(1, 64, 64, dtype=torch.uint8)}
+    models = {}
+    for t in (0.5, 0.3):
+        torch.manual_seed(0)
+        models[t] = BUILDERS["maskrcnn"](2, 3, {**tiny_model, "mask_pixels": pixels,
+                                                "box_score_thresh": 0.0, "mask_threshold": t})
+    assert models[0.5].state_dict().keys() == models[0.3].state_dict().keys()  # a hook, no keys
+    for model in models.values():
+        model.train()
+    torch.manual_seed(1)
+    base = models[0.5]([image], [target])
+    torch.manual_seed(1)
+    shifted = models[0.3]([image], [target])
+    assert base["loss_mask"].item() == shifted["loss_mask"].item()       # training unchanged
+    outs = {}
+    for t, model in models.items():
+        with torch.no_grad():
+            outs[t] = model.eval()([image])[0]["masks"]
+    assert outs[0.5].shape == outs[0.3].shape and len(outs[0.5]) > 0
+    # the head's M x M masks: p' > 0.5 exactly where p > 0.3; pasted into the image (the
+    # probabilities resampled) the two agree up to edge pixels
+    heads = {t: m.roi_heads for t, m in models.items()}
+    x = torch.randn(2, 64 + (12 if pixels else 0), 14, 14)
+    with torch.no_grad():
+        cells = {t: h.mask_predictor(h.mask_head(x)).sigmoid() for t, h in heads.items()}
+    assert torch.equal(cells[0.3] > 0.5, cells[0.5] > 0.3)
+    assert ((outs[0.3] > 0.5) == (outs[0.5] > 0.3)).float().mean() > 0.99
+    assert (outs[0.3] >= outs[0.5]).all() and (outs[0.3] > outs[0.5]).any()
+    for bad in (0.0, 1.0):
+        with pytest.raises(UserError, match="mask_threshold"):
+            BUILDERS["maskrcnn"](2, 3, {**tiny_model, "mask_threshold": bad})
+
+
 @pytest.fixture(scope="module")
 def cutting_images(tmp_path_factory) -> Path:
     """Six 256-px plant composites (train split): cuttings with 2–3 px stems."""

@@ -24,8 +24,9 @@ the config names torchvision weights.
 - Thin parts (issue 28, the plant preset): ``mask_pixels`` gives the mask head the RoI's own
   input pixels beside the FPN features (:class:`PixelMaskRoIPool`, :class:`PixelMaskHead`);
   ``input_stride`` runs the backbone on the input average-pooled by 2 (or more) while boxes,
-  masks and those pixels stay at input resolution. Both are plain torchvision modules and
-  hooks, so training, ``predict`` and the ONNX export run unchanged.
+  masks and those pixels stay at input resolution; ``mask_threshold`` moves the mask's
+  decision point (a logit shift at inference, :class:`MaskLogitShift`). All are plain
+  torchvision modules and hooks, so training, ``predict`` and the ONNX export run unchanged.
 - Occlusion roles (issue 28): ``occlusion_order`` finds the plant seed's cuttings
   class-agnostically and names each one's role from the occlusions a pairwise head predicts
   (:mod:`clutterkit.train.models.occlusion_order`); such a model has no ONNX export.
@@ -33,6 +34,7 @@ the config names torchvision weights.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -138,6 +140,14 @@ class Config:
     """Per-class NMS IoU of detections (thesis DETECTION_NMS_THRESHOLD 0.3)."""
     box_detections_per_img: int = field(default=100, metadata={"min": 1})
     """Detections returned per image (thesis DETECTION_MAX_INSTANCES 100)."""
+    mask_threshold: float = field(default=0.5, metadata={"min": 0.01, "max": 0.99})
+    """Mask probability above which a pixel is the instance's, applied inside the model: at
+    inference the mask logits are shifted by logit(0.5) − logit(``mask_threshold``)
+    (:class:`MaskLogitShift`), so every consumer's ``p > 0.5`` (predict, panoptic, the ONNX
+    export's contract) means ``p > mask_threshold`` of the trained head; training is
+    unchanged (torchvision: 0.5). The soft RoIAlign targets of a 4–6 px stem, a cell or less
+    wide at mask resolution, are partial (0.3–0.6), so a head trained on them stays under 0.5
+    on stems (the plant preset: 0.3, chosen on validation images)."""
     mask_dice_weight: float = field(default=0.0, metadata={"min": 0})
     """Weight of a soft Dice term added to torchvision's per-pixel BCE mask loss (0 = BCE
     alone, torchvision's). BCE on a thin object, a cutting's stem and leaves filling a fifth
@@ -229,6 +239,20 @@ class InputPool:
 
     def __call__(self, module: nn.Module, args: tuple) -> tuple:
         return (nn.functional.avg_pool2d(args[0], self.stride), *args[1:])
+
+
+class MaskLogitShift:
+    """Forward hook (picklable) of the mask predictor: in eval mode its (R, K, M, M) logits
+    plus log((1 − t) / t), so that sigmoid(shifted) > 0.5 exactly where sigmoid(logit) > t
+    (``threshold`` t in (0, 1)); in training mode the output is left as it is. A hook, not a
+    wrapper module: the state dict's keys stay torchvision's."""
+
+    def __init__(self, threshold: float):
+        self.threshold = float(threshold)
+        self.shift = math.log((1.0 - self.threshold) / self.threshold)
+
+    def __call__(self, module: nn.Module, args: tuple, output: Tensor) -> Tensor:
+        return output if module.training else output + self.shift
 
 
 class PixelMaskRoIPool(nn.Module):
@@ -457,6 +481,8 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
         pool = PixelMaskRoIPool(model.roi_heads.mask_roi_pool, cfg.mask_roi_size)
         model.roi_heads.mask_roi_pool = pool
         model.backbone.register_forward_pre_hook(pool.remember_input)
+    if cfg.mask_threshold != 0.5:
+        model.roi_heads.mask_predictor.register_forward_hook(MaskLogitShift(cfg.mask_threshold))
     if cfg.occlusion_order:  # same state, the order head added
         model.roi_heads.__class__ = (DiceOcclusionOrderRoIHeads if cfg.mask_dice_weight
                                      else OcclusionOrderRoIHeads)
