@@ -55,8 +55,8 @@ model:
   # images (100 val images of synth plants seed 1; the benchmark set's 10 val images peak at
   # the same value): class-agnostic mask AP50 0.180 / 0.226 at 0.5, 0.247 / 0.351 at 0.3, the
   # maximum of 0.15-0.5. The head's probabilities stay under 0.5 on stems a mask cell wide.
-  # On 200 held-out images (seed 2): 0.165 -> 0.220 for a run of seed 0, 0.236 -> 0.276 for
-  # seed 1 (README, "Plant cuttings: finding vs naming").
+  # On 200 held-out images (synth seed 2), runs of training seed 0 / 1 / 2: 0.165 -> 0.220,
+  # 0.236 -> 0.276, 0.109 -> 0.173 (README, "Plant cuttings: finding vs naming").
   mask_threshold: 0.3
   mask_head_convs: 2
   mask_head_channels: 64
