@@ -138,9 +138,9 @@ def dataset(work: Path, domain: str, workers: int, train_num: int | None = None,
     one made by the same arguments (recorded in ``work/data/<name>.args.json``). With
     ``train_num``: a training set of that many images of seed ``DATA_SEED + 1`` instead (other
     images than the benchmark set's; rows trained on it are tested on the benchmark set's
-    test split). With ``holdout_num``: that many images of seed ``DATA_SEED + 2``, all in the
-    test split (``HOLDOUT_SEED``: images no row trains on, to score on more than the benchmark
-    set's few test images)."""
+    test split). With ``holdout_num``: that many images of seed ``HOLDOUT_SEED``, all in the
+    test split (images no row trains on, to score on more than the benchmark set's few test
+    images)."""
     if train_num is not None:
         name, arguments = f"{domain}_train{train_num}", \
             synth_arguments(domain, train_num, DATA_SEED + 1)
@@ -207,8 +207,8 @@ def _score(run: Path, data_path: Path, pred: Path) -> dict:
                          overwrite=pred.exists(), ap=True)
     ds = Dataset(data_path)
     gt = ds.load("test")
-    found = {t: coco_eval(gt, read_results(pred / "results.json", gt), t, class_agnostic=True)
-             for t in ("segm", "bbox")}
+    results = read_results(pred / "results.json", gt)
+    found = {t: coco_eval(gt, results, t, class_agnostic=True) for t in ("segm", "bbox")}
     metrics = result["metrics"]
     return {"mask_AP50": metrics["segm"]["AP50"], "mask_mAP": metrics["segm"]["mAP"],
             "box_AP50": metrics["bbox"]["AP50"],
@@ -261,8 +261,7 @@ def row(model: str, domain: str, input_kind: str, data: str, work: str, steps: i
         _score(run, Path(holdout), Path(work) / "predictions" / f"{name}_holdout").items()}
     return {"model": model, "domain": domain, "input": input_kind, "steps": steps,
             "variant": variant, "sets": list(extra),
-            "train_images": len(Dataset(data_path).load("train")["images"])
-            if train_data is None else len(Dataset(train_path).load("train")["images"]),
+            "train_images": len(Dataset(train_path).load("train")["images"]),
             "preset": preset_of(model, domain)[0], **test, **held,
             "train_s": train_seconds, "final_loss": summary["loss"],
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
