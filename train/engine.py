@@ -116,6 +116,13 @@ class TrainConfig:
     """Multistep milestones as fractions of max_steps."""
     gamma: float = field(default=0.1, metadata={"min": 0.0, "max": 1.0})
     """Multistep decay factor."""
+    ema_decay: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    """Validate, checkpoint and predict with an exponential moving average of the weights and
+    BatchNorm buffers instead of the last step's: after each step ``avg += (1 − d)(w − avg)``
+    with ``d = min(ema_decay, (1 + n) / (10 + n))`` after ``n`` updates (the warm-up of
+    TensorFlow's ``ExponentialMovingAverage(num_updates)``, so a short run does not keep its
+    random start); :class:`clutterkit.train.loop.WeightAverage`. The checkpoint's ``model``
+    then holds the average and ``train_model`` the weights training continues from. 0 = off."""
     clip_grad_norm: float = field(default=5.0, metadata={"min": 0.0})
     """Gradient clipping by global L2 norm (thesis GRADIENT_CLIP_NORM 5.0); 0 = off."""
     amp: bool = True
@@ -179,6 +186,8 @@ class TrainConfig:
         for key, value in positive.items():
             if value < 1:
                 raise UserError(f"config key {key!r}: must be ≥ 1, got {value}")
+        if not 0 <= self.ema_decay < 1:
+            raise UserError(f"config key 'ema_decay': in [0, 1) (0 = off), got {self.ema_decay}")
         for key, value in {"lr": self.lr, "warmup_factor": self.warmup_factor}.items():
             if not value > 0:
                 raise UserError(f"config key {key!r}: must be > 0, got {value}")

@@ -8,7 +8,9 @@ averaged over processes, a non-finite loss stopped with :class:`TrainingDiverged
 :meth:`~TrainingLoop.log` (the window of steps since the last record, to ``log.jsonl``),
 :meth:`~TrainingLoop.validate` (the validator's record, ``best.pt`` when its score improves)
 and :meth:`~TrainingLoop.checkpoint`. :meth:`~TrainingLoop.run` strings them together.
-Only rank 0 logs, validates and writes; every process takes each step.
+Only rank 0 logs, validates and writes; every process takes each step. With ``ema_decay`` a
+:class:`WeightAverage` follows the weights after each step, and validation and the
+checkpoint's ``model`` use it.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import torch
 import yaml
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 from torch import nn
+from torch.optim.swa_utils import AveragedModel
 
 from clutterkit import __version__
 from clutterkit.config import to_dict
@@ -88,6 +91,29 @@ def unwrap(model: nn.Module) -> nn.Module:
     return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
 
 
+class WeightAverage(AveragedModel):
+    """An exponential moving average of a model's weights and buffers (torch's
+    ``AveragedModel`` with ``use_buffers``): after each :meth:`update_parameters`
+    ``avg += (1 − d)(w − avg)``, ``d = min(decay, (1 + n) / (10 + n))`` after ``n`` updates, so
+    the average forgets the random start within a short run (``n`` = 90: d = 0.91). The first
+    update copies the weights; integer buffers (BatchNorm's ``num_batches_tracked``) are copied,
+    not averaged. ``module`` is the averaged copy of the model, hooks included."""
+
+    def __init__(self, model: nn.Module, decay: float):
+        self.decay = float(decay)
+        super().__init__(model, avg_fn=self.blend, use_buffers=True)
+        self.module.requires_grad_(False)
+
+    def blend(self, averaged: torch.Tensor, current: torch.Tensor,
+              updates: torch.Tensor) -> torch.Tensor:
+        """The new average of one tensor after ``updates`` earlier updates."""
+        if not averaged.is_floating_point():
+            return current
+        n = float(updates)
+        decay = min(self.decay, (1 + n) / (10 + n))
+        return averaged + (current - averaged) * (1 - decay)
+
+
 class TrainingDiverged(UserError):
     """A non-finite loss stopped the run."""
 
@@ -148,6 +174,7 @@ class TrainingLoop:
                                                            lambda s: lr_factor(s, cfg))
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
         self.train_data = train_data
+        self.average = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay else None
         self.step, self.best_map, self.last_saved = 0, -1.0, None
         self.last_loss = float("nan")
         self._new_window()
@@ -155,16 +182,25 @@ class TrainingLoop:
     def _new_window(self) -> None:
         self.window = {"data": 0.0, "step": 0.0, "n": 0, "losses": {}}
 
+    def inference_model(self) -> nn.Module:
+        """What validation and the checkpoint's ``model`` use: the weight average (with
+        ``ema_decay``) or the model training updates."""
+        return self.average.module if self.average is not None else unwrap(self.model)
+
     def resume(self, ckpt: dict | None) -> None:
-        """Continue from ``ckpt`` (default: ``last.pt``, checksum verified): weights,
-        optimizer, scheduler, scaler, step and best score."""
+        """Continue from ``ckpt`` (default: ``last.pt``, checksum verified): weights (training
+        continues from ``train_model`` where the run kept a weight average, from ``model``
+        otherwise), the average, optimizer, scheduler, scaler, step and best score."""
         if ckpt is None:
             if not self.last_path.is_file():
                 raise UserError(f"--resume: {self.last_path} does not exist (nothing to "
                                 "resume; start without --resume)")
             ckpt = load_checkpoint(self.last_path)
         try:
-            self.model.load_state_dict(ckpt["model"])
+            self.model.load_state_dict(ckpt.get("train_model", ckpt["model"]))
+            if self.average is not None:  # an average without its updates restarts there
+                self.average.module.load_state_dict(ckpt["model"])
+                self.average.n_averaged.fill_(int(ckpt.get("ema", {}).get("updates", 0)))
         except RuntimeError as err:
             raise UserError(f"--resume: {self.last_path} does not fit this model and config "
                             f"({str(err).splitlines()[0]})") from None
@@ -186,10 +222,16 @@ class TrainingLoop:
             atomic_write_text(self.log_path, "")
 
     def checkpoint(self, path: Path) -> None:
-        """Everything a resume needs, at the current step, into ``path``."""
+        """Everything a resume needs, at the current step, into ``path``: ``model`` the weights
+        to predict with (:meth:`inference_model`), and with a weight average also
+        ``train_model`` (training's own) and ``ema`` (its decay and update count)."""
+        averaged = {} if self.average is None else {
+            "train_model": unwrap(self.model).state_dict(),
+            "ema": {"decay": self.average.decay, "updates": int(self.average.n_averaged)}}
         save_checkpoint({
             "format": CHECKPOINT_FORMAT, "clutterkit_version": __version__, "step": self.step,
-            "model": unwrap(self.model).state_dict(), "optimizer": self.optimizer.state_dict(),
+            "model": self.inference_model().state_dict(), **averaged,
+            "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(), "scaler": self.scaler.state_dict(),
             "config": to_dict(self.cfg), "best_mAP": self.best_map, "meta": self.meta,
             "world_size": self.info.world_size,
@@ -224,6 +266,8 @@ class TrainingLoop:
         self.scaler.step(self.optimizer)
         self.scaler.update()
         self.scheduler.step()
+        if self.average is not None:
+            self.average.update_parameters(unwrap(self.model))
         if device.type == "cuda":
             torch.cuda.synchronize(device)
         self.step += 1
@@ -257,7 +301,7 @@ class TrainingLoop:
         """Rank 0 runs the validator, logs a ``val`` record and keeps ``best.pt`` when the
         score improves; every process waits for it."""
         if self.info.is_main:
-            fields, value = self.validator(unwrap(self.model), self.val_data, self.device,
+            fields, value = self.validator(self.inference_model(), self.val_data, self.device,
                                            self.cfg)
             _append(self.log_path, {"kind": "val", "step": self.step, **fields})
             if value is not None and value > self.best_map:

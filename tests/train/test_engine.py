@@ -22,6 +22,7 @@ from clutterkit.train.engine import (
     read_log,
     train_config_class,
 )
+from clutterkit.train.loop import WeightAverage
 from clutterkit.train.models import BUILDERS
 
 
@@ -109,6 +110,50 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(shapes_dataset, t
     assert steps == [3, 4]  # log_every 10: the stop and the end are logged, nothing twice
 
 
+def test_weight_average_follows_its_decay_and_copies_integer_buffers():
+    torch.manual_seed(0)
+    model = nn.Sequential(nn.Linear(3, 2), nn.BatchNorm1d(2))
+    average = WeightAverage(model, decay=0.5)
+    weights = []
+    for _ in range(4):
+        with torch.no_grad():
+            model[0].weight.add_(1.0)
+        model.train()(torch.randn(5, 3))  # running stats and num_batches_tracked move
+        weights.append(model[0].weight.detach().clone())
+        average.update_parameters(model)
+    expected = weights[0]  # the first update copies; then d = min(0.5, (1 + n) / (10 + n))
+    for n, current in enumerate(weights[1:], start=1):
+        decay = min(0.5, (1 + n) / (10 + n))
+        expected = expected + (current - expected) * (1 - decay)
+    assert torch.allclose(average.module[0].weight, expected)
+    assert not torch.allclose(average.module[0].weight, model[0].weight)
+    assert int(average.module[1].num_batches_tracked) == int(model[1].num_batches_tracked) == 4
+    assert not any(p.requires_grad for p in average.module.parameters())
+
+
+def test_weight_average_is_validated_checkpointed_and_resumed_exactly(shapes_dataset,
+                                                                      tmp_path):
+    ds = SegmentationDataset(shapes_dataset, "train", input_size=64)
+    val = SegmentationDataset(shapes_dataset, "val", input_size=64)
+    cfg = _cfg(max_steps=4, ema_decay=0.9, val_every=4, ckpt_every=10)
+    torch.manual_seed(0)
+    straight = PixelModel()
+    fit(straight, ds, val, cfg, tmp_path / "a")
+    last = load_checkpoint(tmp_path / "a" / "checkpoints" / "last.pt")
+    assert last["ema"] == {"decay": 0.9, "updates": 4}
+    assert torch.equal(last["train_model"]["conv.weight"], straight.conv.weight)
+    assert not torch.equal(last["model"]["conv.weight"], straight.conv.weight)
+    best = load_checkpoint(tmp_path / "a" / "checkpoints" / "best.pt")  # validated: the average
+    assert torch.equal(best["model"]["conv.weight"], last["model"]["conv.weight"])
+    torch.manual_seed(0)
+    fit(PixelModel(), ds, None, cfg, tmp_path / "b", stop_after=3)
+    fit(PixelModel(), ds, None, cfg, tmp_path / "b", resume=True)
+    resumed = load_checkpoint(tmp_path / "b" / "checkpoints" / "last.pt")
+    for key in ("model", "train_model"):
+        assert torch.equal(resumed[key]["conv.weight"], last[key]["conv.weight"]), key
+    assert resumed["ema"] == last["ema"]
+
+
 def test_nan_loss_stops_with_step_and_last_checkpoint(shapes_dataset, tmp_path):
     ds = SegmentationDataset(shapes_dataset, "train", input_size=64)
     with pytest.raises(TrainingDiverged) as err:
@@ -156,6 +201,7 @@ def test_bad_config_values_are_user_errors(shapes_dataset, tmp_path):
     runner = CliRunner()
     for flags, text in ((["--set", "optimizer=adam"], "optimizer"),
                         (["--set", "batch_size=0"], "batch_size"),
+                        (["--set", "ema_decay=1"], "ema_decay"),
                         (["--set", "model.backbon=resnet18"], "model.backbone"),
                         (["--device", "tpu"], "device")):
         result = runner.invoke(app, ["train", "maskrcnn", "--data", str(shapes_dataset),
