@@ -102,6 +102,30 @@ def test_shared_heads_give_every_class_one_box_and_one_mask(tiny_model):
         BUILDERS["maskrcnn"](4, 3, {"variant": "v2", "shared_heads": True})
 
 
+@pytest.mark.parametrize("norm", [False, True])
+def test_box_head_convs_build_a_conv_box_head_that_trains(tiny_model, norm):
+    torch.manual_seed(0)
+    model = BUILDERS["maskrcnn"](3, 3, {**tiny_model, "box_head_convs": 2, "head_norm": norm,
+                                        "box_representation_size": 32})
+    convs = [m for m in model.roi_heads.box_head.modules() if isinstance(m, nn.Conv2d)]
+    assert len(convs) == 2 and all(c.out_channels == c.in_channels == 64 for c in convs)
+    assert any(isinstance(m, nn.BatchNorm2d)
+               for m in model.roi_heads.box_head.modules()) == norm
+    assert model.roi_heads.box_predictor.cls_score.in_features == 32
+    model.train()
+    mask = torch.zeros(1, 64, 64, dtype=torch.uint8)
+    mask[0, 10:40, 20:30] = 1
+    target = {"boxes": torch.tensor([[20.0, 10.0, 30.0, 40.0]]), "labels": torch.tensor([2]),
+              "masks": mask}
+    losses = model([torch.rand(3, 64, 64), torch.rand(3, 64, 64)], [target, target])
+    sum(losses.values()).backward()
+    assert convs[0].weight.grad.abs().sum() > 0  # the classifier and box losses reach it
+    plain = BUILDERS["maskrcnn"](3, 3, tiny_model).roi_heads.box_head
+    assert not any(isinstance(m, nn.Conv2d) for m in plain.modules())  # default: two FC
+    with pytest.raises(UserError, match="box_head_convs"):
+        BUILDERS["maskrcnn"](3, 3, {"variant": "v2", "box_head_convs": 4})
+
+
 def test_dice_mask_loss_scores_overlap_and_joins_the_training_loss(tiny_model):
     from clutterkit.train.models.maskrcnn import mask_dice_loss
 
@@ -133,6 +157,40 @@ def test_dice_mask_loss_scores_overlap_and_joins_the_training_loss(tiny_model):
     assert with_dice.detach().item() > without.detach().item() + 0.3   # the Dice term of an untrained head
     from torchvision.models.detection import roi_heads
 
+    assert roi_heads.maskrcnn_loss.__name__ == "maskrcnn_loss"  # restored after the call
+
+
+def test_neighbour_weight_adds_the_bce_of_other_instances_pixels_in_the_roi(tiny_model):
+    from torchvision.models.detection import roi_heads
+
+    from clutterkit.train.models.maskrcnn import neighbour_weighted_mask_loss
+
+    masks = torch.zeros(2, 16, 16, dtype=torch.uint8)
+    masks[0, 2:14, 2:8] = 1                    # the RoI's own cutting, left half
+    masks[1, 2:14, 8:14] = 1                   # a neighbour inside the same box, right half
+    box, labels, matched = [torch.tensor([[0.0, 0.0, 16.0, 16.0]])], [torch.tensor([1, 1])], \
+        [torch.tensor([0])]
+    args = (box, [masks], labels, matched)
+    both = torch.where(masks.amax(0) > 0, 20.0, -20.0)[None, None].expand(1, 2, 16, 16)
+    own = torch.where(masks[0] > 0, 20.0, -20.0)[None, None].expand(1, 2, 16, 16)
+    for logits in (both, own, torch.zeros(1, 2, 16, 16)):  # weight 0: torchvision's loss
+        assert float(neighbour_weighted_mask_loss(logits, *args, 0.0)) == pytest.approx(
+            float(roi_heads.maskrcnn_loss(logits, *args)), rel=1e-6)
+    plain = float(neighbour_weighted_mask_loss(both, *args, 0.0))
+    weighted = float(neighbour_weighted_mask_loss(both, *args, 4.0))
+    # nearly all of the error is on the neighbour's 6 x 12 px, which count 1 + 4 times (less
+    # at its soft RoIAlign edges)
+    assert plain > 5 and 3.5 * plain < weighted < 5 * plain
+    # the own mask alone: only the soft edge cells (RoIAlign targets near 0.5) still cost
+    assert float(neighbour_weighted_mask_loss(own, *args, 4.0)) < 0.5 * plain
+    torch.manual_seed(0)
+    model = BUILDERS["maskrcnn"](2, 3, {**tiny_model, "mask_neighbour_weight": 4.0}).train()
+    target = {"boxes": torch.tensor([[20.0, 10.0, 30.0, 40.0], [28.0, 10.0, 40.0, 40.0]]),
+              "labels": torch.tensor([1, 1]), "masks": torch.zeros(2, 64, 64, dtype=torch.uint8)}
+    target["masks"][0, 10:40, 20:28] = 1
+    target["masks"][1, 10:40, 28:40] = 1
+    losses = model([torch.rand(3, 64, 64)], [target])
+    assert torch.isfinite(losses["loss_mask"]) and losses["loss_mask"].item() > 0
     assert roi_heads.maskrcnn_loss.__name__ == "maskrcnn_loss"  # restored after the call
 
 

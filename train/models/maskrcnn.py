@@ -27,6 +27,10 @@ the config names torchvision weights.
   masks and those pixels stay at input resolution; ``mask_threshold`` moves the mask's
   decision point (a logit shift at inference, :class:`MaskLogitShift`). All are plain
   torchvision modules and hooks, so training, ``predict`` and the ONNX export run unchanged.
+- From random weights (issue 28): ``box_head_convs`` gives the v1 box head convolutions
+  (with BatchNorm under ``head_norm``) before its FC layer; ``mask_neighbour_weight``
+  weights the mask loss on the pixels of other instances inside a RoI
+  (:class:`MaskLossRoIHeads`, which also adds ``mask_dice_weight``'s Dice term).
 - Occlusion roles (issue 28): ``occlusion_order`` finds the plant seed's cuttings
   class-agnostically and names each one's role from the occlusions a pairwise head predicts
   (:mod:`clutterkit.train.models.occlusion_order`); such a model has no ONNX export.
@@ -117,6 +121,12 @@ class Config:
     """Positive share of the sampled anchors."""
     box_representation_size: int = field(default=1024, metadata={"min": 1})
     """Width of the two FC layers of the v1 box head (thesis FPN_CLASSIF_FC_LAYERS_SIZE 1024)."""
+    box_head_convs: int = field(default=0, metadata={"min": 0})
+    """v1 box head: 0 = torchvision's two FC layers on the flattened 7×7 RoI features; N > 0 =
+    N 3×3 convolutions of the FPN's width (BatchNorm with ``head_norm``) and one FC layer of
+    ``box_representation_size`` (torchvision's ``FastRCNNConvFCHead``, the 4conv1fc head of
+    v2 and of training from scratch in He et al. 2019, "Rethinking ImageNet Pre-training",
+    which normalises every head)."""
     mask_head_convs: int = field(default=4, metadata={"min": 1})
     """3×3 convolutions of the v1 mask head (torchvision: 4)."""
     mask_head_channels: int = field(default=256, metadata={"min": 1})
@@ -153,6 +163,12 @@ class Config:
     alone, torchvision's). BCE on a thin object, a cutting's stem and leaves filling a fifth
     of its box, first learns the background rate and stays under the 0.5 mask threshold;
     Dice scores the overlap itself, whatever the foreground share."""
+    mask_neighbour_weight: float = field(default=0.0, metadata={"min": 0})
+    """Extra weight of the mask BCE on the pixels of *other* instances inside a RoI: the loss
+    is mean((1 + w·o)·BCE), o the RoI's M×M share of other targets' masks (their union's
+    RoIAlign minus the RoI's own target; :func:`neighbour_weighted_mask_loss`). 0 = plain
+    BCE (torchvision). On overlapping cuttings most of a mask's wrong pixels are a
+    neighbour's, plant-coloured like its own, a small share of the RoI's pixels."""
     shared_heads: bool = False
     """One box regression and one mask for every class (v1 only; torchvision: one per class),
     expanded to the classes so torchvision's losses and post-processing run unchanged. For
@@ -344,32 +360,65 @@ def mask_dice_loss(mask_logits: Tensor, proposals: list[Tensor], gt_masks: list[
     return (1 - (2 * overlap + 1) / (total + 1)).mean()
 
 
-class DiceMaskRoIHeads(RoIHeads):
-    """torchvision's RoIHeads with ``dice_weight`` × :func:`mask_dice_loss` added to the mask
-    loss while training. torchvision offers no hook for the mask loss: its ``forward`` calls
-    the module function ``roi_heads.maskrcnn_loss``, which is swapped for the sum during this
-    call only (and restored in ``finally``)."""
+def neighbour_weighted_mask_loss(mask_logits: Tensor, proposals: list[Tensor],
+                                 gt_masks: list[Tensor], gt_labels: list[Tensor],
+                                 matched: list[Tensor], weight: float) -> Tensor:
+    """torchvision's mask BCE with the pixels of other instances weighted 1 + ``weight``.
+
+    Arguments as :func:`mask_dice_loss`. Per RoI, the other instances' share of each of its
+    M×M cells is the RoIAlign of the union of the image's target masks minus the RoI's own
+    target (both torchvision's ``project_masks_on_boxes``), clipped to [0, 1]. Returns
+    mean((1 + weight·others)·BCE) over the RoIs' cells of their own class's logits: with
+    ``weight`` 0 exactly torchvision's ``maskrcnn_loss``; 0 (with a graph) without RoIs.
+    """
+    size = mask_logits.shape[-1]
+    labels = torch.cat([lab[idx] for lab, idx in zip(gt_labels, matched, strict=True)])
+    targets, others = [], []
+    for masks, boxes, idx in zip(gt_masks, proposals, matched, strict=True):
+        own = project_masks_on_boxes(masks, boxes, idx, size)
+        union = masks.amax(0, keepdim=True) if len(masks) else masks[:1]
+        everyone = (project_masks_on_boxes(union, boxes, torch.zeros_like(idx), size)
+                    if len(masks) else own)
+        targets.append(own)
+        others.append((everyone - own).clamp(0, 1))
+    targets, others = torch.cat(targets), torch.cat(others)
+    if targets.numel() == 0:
+        return mask_logits.sum() * 0
+    logits = mask_logits[torch.arange(len(labels), device=labels.device), labels]
+    bce = nn.functional.binary_cross_entropy_with_logits(logits, targets, reduction="none")
+    return ((1 + weight * others) * bce).mean()
+
+
+class MaskLossRoIHeads(RoIHeads):
+    """torchvision's RoIHeads with its mask loss extended while training: the BCE weighted on
+    other instances' pixels (``neighbour_weight``, :func:`neighbour_weighted_mask_loss`) and
+    ``dice_weight`` × :func:`mask_dice_loss` added. torchvision offers no hook for the mask
+    loss: its ``forward`` calls the module function ``roi_heads.maskrcnn_loss``, which is
+    swapped for the extended loss during this call only (and restored in ``finally``)."""
 
     dice_weight: float = 0.0
+    neighbour_weight: float = 0.0
 
     def forward(self, features, proposals, image_shapes, targets=None):
-        if not self.training or not self.dice_weight:
+        if not self.training or not (self.dice_weight or self.neighbour_weight):
             return super().forward(features, proposals, image_shapes, targets)
         bce = torchvision_roi_heads.maskrcnn_loss
 
-        def combined(*args):
-            return bce(*args) + self.dice_weight * mask_dice_loss(*args)
+        def extended(*args):
+            base = (neighbour_weighted_mask_loss(*args, self.neighbour_weight)
+                    if self.neighbour_weight else bce(*args))
+            return base + self.dice_weight * mask_dice_loss(*args) if self.dice_weight else base
 
-        torchvision_roi_heads.maskrcnn_loss = combined
+        torchvision_roi_heads.maskrcnn_loss = extended
         try:
             return super().forward(features, proposals, image_shapes, targets)
         finally:
             torchvision_roi_heads.maskrcnn_loss = bce
 
 
-class DiceOcclusionOrderRoIHeads(OcclusionOrderRoIHeads, DiceMaskRoIHeads):
-    """Both ``occlusion_order`` and ``mask_dice_weight``: the order loss and roles around the
-    Dice-extended mask loss."""
+class MaskLossOcclusionOrderRoIHeads(OcclusionOrderRoIHeads, MaskLossRoIHeads):
+    """Both ``occlusion_order`` and an extended mask loss (``mask_dice_weight``,
+    ``mask_neighbour_weight``): the order loss and roles around it."""
 
 
 def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int,
@@ -389,8 +438,12 @@ def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int,
     resolution = 7  # torchvision's box RoIAlign output side
     box, mask = ((SharedBoxPredictor, SharedMaskPredictor) if cfg.shared_heads
                  else (FastRCNNPredictor, MaskRCNNPredictor))
-    heads = {"rpn_head": RPNHead(channels, num_anchors),
-             "box_head": TwoMLPHead(channels * resolution**2, cfg.box_representation_size),
+    box_head = (FastRCNNConvFCHead((channels, resolution, resolution),
+                                   [channels] * cfg.box_head_convs, [cfg.box_representation_size],
+                                   norm_layer=nn.BatchNorm2d if cfg.head_norm else None)
+                if cfg.box_head_convs else
+                TwoMLPHead(channels * resolution**2, cfg.box_representation_size))
+    heads = {"rpn_head": RPNHead(channels, num_anchors), "box_head": box_head,
              "box_predictor": box(cfg.box_representation_size, num_classes)}
     if cfg.mask_pixels:
         return {**heads, "mask_predictor": nn.Identity(),
@@ -415,9 +468,11 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
     spec = as_input_spec(input_spec)
     if num_classes < 2:
         raise UserError(f"Mask R-CNN needs at least one thing class (num_classes {num_classes})")
-    if cfg.variant == "v2" and (cfg.shared_heads or cfg.mask_pixels or cfg.occlusion_order):
-        raise UserError("model.shared_heads, model.mask_pixels and model.occlusion_order: v1 "
-                        "heads only (v2 builds its own box predictor and mask head)")
+    if cfg.variant == "v2" and (cfg.shared_heads or cfg.mask_pixels or cfg.occlusion_order
+                                or cfg.box_head_convs):
+        raise UserError("model.shared_heads, model.mask_pixels, model.occlusion_order and "
+                        "model.box_head_convs: v1 heads only (v2 builds its own box predictor, "
+                        "box head and mask head)")
     if cfg.occlusion_order and num_classes != 5:
         raise UserError(f"model.occlusion_order names the plant seed's four roles: it needs "
                         f"their 4 classes, not {num_classes - 1}")
@@ -483,15 +538,17 @@ def build(num_classes: int, input_spec: InputSpec | str | int = "rgb",
         model.backbone.register_forward_pre_hook(pool.remember_input)
     if cfg.mask_threshold != 0.5:
         model.roi_heads.mask_predictor.register_forward_hook(MaskLogitShift(cfg.mask_threshold))
+    extended_loss = bool(cfg.mask_dice_weight or cfg.mask_neighbour_weight)
     if cfg.occlusion_order:  # same state, the order head added
-        model.roi_heads.__class__ = (DiceOcclusionOrderRoIHeads if cfg.mask_dice_weight
+        model.roi_heads.__class__ = (MaskLossOcclusionOrderRoIHeads if extended_loss
                                      else OcclusionOrderRoIHeads)
         model.roi_heads.order_head = OcclusionOrderHead(spec.num_channels)
         model.backbone.register_forward_pre_hook(model.roi_heads.order_head.remember_input)
-    elif cfg.mask_dice_weight:
-        model.roi_heads.__class__ = DiceMaskRoIHeads  # same state, the loss added in forward
-    if cfg.mask_dice_weight:
+    elif extended_loss:
+        model.roi_heads.__class__ = MaskLossRoIHeads  # same state, the loss extended in forward
+    if extended_loss:
         model.roi_heads.dice_weight = float(cfg.mask_dice_weight)
+        model.roi_heads.neighbour_weight = float(cfg.mask_neighbour_weight)
     if cfg.weights:
         load_weights(model, cfg.weights, variant=cfg.variant)
     return model
