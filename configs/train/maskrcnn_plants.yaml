@@ -67,4 +67,12 @@ model:
   rpn_batch_size_per_image: 128
   box_batch_size_per_image: 64
   box_representation_size: 256
+  # Issue 28: the box head is 4 3x3 convolutions of the FPN's 64 channels with BatchNorm and one
+  # FC of 256 (torchvision's FastRCNNConvFCHead, the 4conv1fc head of training from scratch),
+  # not two FC layers on the flattened RoI. On 200 held-out images (synth plants seed 2),
+  # training seeds 0 / 1 / 2, class-agnostic mask AP50 0.174 / 0.257 / 0.129 -> 0.285 / 0.230 /
+  # 0.242, four-role 0.079 / 0.146 / 0.114 -> 0.142 / 0.134 / 0.154 (README, "Plant cuttings:
+  # finding vs naming"); a training step costs about 14 % more (1.12 vs 0.98 s at 1 thread
+  # with another job on the cores).
+  box_head_convs: 4
   box_detections_per_img: 50
