@@ -337,6 +337,18 @@ class PixelMaskHead(nn.Module):
         return logits.expand(-1, self.num_classes, -1, -1) if self.shared else logits
 
 
+def own_class_logits_and_targets(mask_logits: Tensor, proposals: list[Tensor],
+                                 gt_masks: list[Tensor], gt_labels: list[Tensor],
+                                 matched: list[Tensor]) -> tuple[Tensor, Tensor]:
+    """The (R, M, M) logits of each positive RoI's own class and its (R, M, M) target, as
+    torchvision's ``maskrcnn_loss`` makes them (arguments as :func:`mask_dice_loss`)."""
+    size = mask_logits.shape[-1]
+    labels = torch.cat([lab[idx] for lab, idx in zip(gt_labels, matched, strict=True)])
+    targets = torch.cat([project_masks_on_boxes(m, p, i, size)
+                         for m, p, i in zip(gt_masks, proposals, matched, strict=True)])
+    return mask_logits[torch.arange(len(labels), device=labels.device), labels], targets
+
+
 def mask_dice_loss(mask_logits: Tensor, proposals: list[Tensor], gt_masks: list[Tensor],
                    gt_labels: list[Tensor], matched: list[Tensor]) -> Tensor:
     """Soft Dice loss of the mask head, on torchvision's ``maskrcnn_loss`` arguments.
@@ -348,13 +360,11 @@ def mask_dice_loss(mask_logits: Tensor, proposals: list[Tensor], gt_masks: list[
     Returns the mean over RoIs of 1 − (2·Σ p·t + 1) / (Σ p + Σ t + 1), p the sigmoid of the
     RoI's own class's logits; 0 (with a graph) without RoIs.
     """
-    size = mask_logits.shape[-1]
-    labels = torch.cat([lab[idx] for lab, idx in zip(gt_labels, matched, strict=True)])
-    targets = torch.cat([project_masks_on_boxes(m, p, i, size)
-                         for m, p, i in zip(gt_masks, proposals, matched, strict=True)])
+    logits, targets = own_class_logits_and_targets(mask_logits, proposals, gt_masks, gt_labels,
+                                                   matched)
     if targets.numel() == 0:
         return mask_logits.sum() * 0
-    probs = mask_logits[torch.arange(len(labels), device=labels.device), labels].sigmoid()
+    probs = logits.sigmoid()
     overlap = (probs * targets).flatten(1).sum(1)
     total = probs.flatten(1).sum(1) + targets.flatten(1).sum(1)
     return (1 - (2 * overlap + 1) / (total + 1)).mean()
@@ -371,20 +381,15 @@ def neighbour_weighted_mask_loss(mask_logits: Tensor, proposals: list[Tensor],
     mean((1 + weight·others)·BCE) over the RoIs' cells of their own class's logits: with
     ``weight`` 0 exactly torchvision's ``maskrcnn_loss``; 0 (with a graph) without RoIs.
     """
-    size = mask_logits.shape[-1]
-    labels = torch.cat([lab[idx] for lab, idx in zip(gt_labels, matched, strict=True)])
-    targets, others = [], []
-    for masks, boxes, idx in zip(gt_masks, proposals, matched, strict=True):
-        own = project_masks_on_boxes(masks, boxes, idx, size)
-        union = masks.amax(0, keepdim=True) if len(masks) else masks[:1]
-        everyone = (project_masks_on_boxes(union, boxes, torch.zeros_like(idx), size)
-                    if len(masks) else own)
-        targets.append(own)
-        others.append((everyone - own).clamp(0, 1))
-    targets, others = torch.cat(targets), torch.cat(others)
+    logits, targets = own_class_logits_and_targets(mask_logits, proposals, gt_masks, gt_labels,
+                                                   matched)
     if targets.numel() == 0:
         return mask_logits.sum() * 0
-    logits = mask_logits[torch.arange(len(labels), device=labels.device), labels]
+    # the union of an image's (disjoint) visible masks; a sum, so an image without any is 0
+    everyone = torch.cat([project_masks_on_boxes(m.sum(0, keepdim=True).clamp(max=1), p,
+                                                 torch.zeros_like(i), mask_logits.shape[-1])
+                          for m, p, i in zip(gt_masks, proposals, matched, strict=True)])
+    others = (everyone - targets).clamp(0, 1)
     bce = nn.functional.binary_cross_entropy_with_logits(logits, targets, reduction="none")
     return ((1 + weight * others) * bce).mean()
 
