@@ -126,6 +126,29 @@ def test_box_head_convs_build_a_conv_box_head_that_trains(tiny_model, norm):
         BUILDERS["maskrcnn"](3, 3, {"variant": "v2", "box_head_convs": 4})
 
 
+@pytest.mark.parametrize("pixels", [False, True])
+def test_mask_head_dilation_widens_what_each_mask_cell_sees(tiny_model, pixels):
+    torch.manual_seed(0)
+
+    def reach(dilation: int) -> int:
+        """How many RoI cells right of a changed feature cell the mask head's convs respond."""
+        model = BUILDERS["maskrcnn"](3, 3, {**tiny_model, "mask_pixels": pixels,
+                                            "mask_head_dilation": dilation}).eval()
+        convs = model.roi_heads.mask_head
+        convs = convs.features if pixels else convs
+        assert all(m.dilation == (dilation, dilation) and m.padding == (dilation, dilation)
+                   for m in convs.modules() if isinstance(m, nn.Conv2d))
+        x = torch.rand(1, 64, 14, 14)
+        moved = x.clone()
+        moved[0, :, 7, 0] += 10.0
+        with torch.no_grad():
+            changed = (convs(moved) - convs(x)).abs().amax(dim=(0, 1))[7] > 0
+        return int(changed.nonzero().max())
+
+    assert reach(1) == 1 * tiny_model["mask_head_convs"]   # each 3x3 conv: 1 cell each way
+    assert reach(2) == 2 * tiny_model["mask_head_convs"]
+
+
 def test_dice_mask_loss_scores_overlap_and_joins_the_training_loss(tiny_model):
     from clutterkit.train.models.maskrcnn import mask_dice_loss
 
@@ -243,6 +266,22 @@ def test_mask_pixels_head_reads_the_rois_own_pixels(tiny_model):
     assert head.fuse[0].weight.grad[:, -3:].abs().sum() > 0          # the pixel channels learn
     with pytest.raises(UserError, match="mask_pixels"):
         BUILDERS["maskrcnn"](4, 3, {"variant": "v2", "mask_pixels": True})
+
+
+def test_mask_pixels_head_takes_an_image_without_detections(tiny_model):
+    # torch's pixel_unshuffle returns an empty batch's shape unchanged: predicting an image
+    # where nothing scored above the threshold crashed the pixel mask head
+    model = BUILDERS["maskrcnn"](3, 3, {**tiny_model, "mask_pixels": True}).eval()
+    pool, head = model.roi_heads.mask_roi_pool, model.roi_heads.mask_head
+    features = {k: torch.rand(1, 64, 64 // s, 64 // s) for k, s in
+                zip(["0", "1", "2", "3"], [4, 8, 16, 32], strict=True)}
+    pool.batch = torch.rand(1, 3, 64, 64)
+    with torch.no_grad():
+        assert head(pool(features, [torch.zeros(0, 4)], [(64, 64)])).shape == (0, 3, 28, 28)
+    model.roi_heads.score_thresh = 1.0                # no detection survives
+    with torch.no_grad():
+        (out,) = model([torch.rand(3, 64, 64)])
+    assert out["masks"].shape == (0, 1, 64, 64)
 
 
 def test_input_stride_pools_what_the_backbone_sees_and_keeps_input_pixels(tiny_model):

@@ -54,13 +54,14 @@ def maskrcnn_run(detector_data, tmp_path_factory) -> Path:
     """configs/train/tiny.yaml's Mask R-CNN, 12 steps at 64 px, box_score_thresh 0 (after 4
     steps most masks are still empty; after 12 every one of the 60 test detections has
     pixels, so the masks are compared too), mask_threshold 0.4 (its logit shift, a forward
-    hook, must reach the graph), a conv box head (box_head_convs 2)."""
+    hook, must reach the graph), a conv box head (box_head_convs 2), the mask head on the RoI's
+    pixels (mask_pixels, as the plant preset)."""
     return _train("maskrcnn", detector_data, tmp_path_factory.mktemp("mr") / "R", "tiny.yaml", [
         "input_size=64", "max_steps=12", "batch_size=2", "val_every=0", "ckpt_every=12",
         "warmup_steps=0", "lr=0.03", "schedule=constant", "model.anchor_sizes=[8,16,32,64,128]",
         "model.rpn_batch_size_per_image=64", "model.box_batch_size_per_image=32",
         "model.box_score_thresh=0.0", "model.box_detections_per_img=20",
-        "model.mask_threshold=0.4", "model.box_head_convs=2"])
+        "model.mask_threshold=0.4", "model.box_head_convs=2", "model.mask_pixels=true"])
 
 
 @pytest.fixture(scope="module")

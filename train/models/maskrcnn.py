@@ -131,6 +131,11 @@ class Config:
     """3×3 convolutions of the v1 mask head (torchvision: 4)."""
     mask_head_channels: int = field(default=256, metadata={"min": 1})
     """Width of the v1 mask head's convolutions and deconvolution (torchvision: 256)."""
+    mask_head_dilation: int = field(default=1, metadata={"min": 1})
+    """Dilation of the v1 mask head's 3×3 convolutions on the RoI features (torchvision's
+    ``MaskRCNNHeads`` argument; torchvision: 1). Their receptive field is 1 + 2·convs·dilation
+    cells of the ``mask_roi_size`` grid: to tell the RoI's own object from a neighbour of the
+    same colour inside its box, the head has to see most of the box (2 convs at 1: 5 of 28)."""
     mask_roi_size: int = field(default=14, metadata={"min": 1})
     """Side of the mask head's RoIAlign features; the predicted mask is twice it (torchvision:
     14 → 28×28). Thin parts need more: a 150 px cutting at 28² gets 5 px per mask cell, about
@@ -271,6 +276,23 @@ class MaskLogitShift:
         return output if module.training else output + self.shift
 
 
+def space_to_depth(x: Tensor, r: int) -> Tensor:
+    """(N, C, r·H, r·W) → (N, C·r², H, W), channel c·r² + i·r + j holding pixel (r·y + i, r·x + j):
+    ``torch.nn.functional.pixel_unshuffle``'s layout, by reshapes, because torch (2.16) returns
+    an empty batch (N = 0, an image without detections) with its input's shape unchanged."""
+    n, c, h, w = x.shape
+    return (x.reshape(n, c, h // r, r, w // r, r).permute(0, 1, 3, 5, 2, 4)
+            .reshape(n, c * r * r, h // r, w // r))
+
+
+def depth_to_space(x: Tensor, r: int) -> Tensor:
+    """The inverse of :func:`space_to_depth`: (N, C·r², H, W) → (N, C, r·H, r·W)
+    (``pixel_shuffle``'s layout, an empty batch included)."""
+    n, c, h, w = x.shape
+    return (x.reshape(n, c // (r * r), r, r, h, w).permute(0, 1, 4, 2, 5, 3)
+            .reshape(n, c // (r * r), h * r, w * r))
+
+
 class PixelMaskRoIPool(nn.Module):
     """The mask RoIAlign of ``fpn_pool`` plus the RoI's input pixels, as one tensor.
 
@@ -294,25 +316,26 @@ class PixelMaskRoIPool(nn.Module):
             raise RuntimeError("PixelMaskRoIPool: the backbone's input was not seen")
         pixels = roi_align(self.batch, proposals, 2 * self.output_size, spatial_scale=1.0,
                            sampling_ratio=2, aligned=True)
-        return torch.cat([pooled, nn.functional.pixel_unshuffle(pixels, 2)], 1)
+        return torch.cat([pooled, space_to_depth(pixels, 2)], 1)
 
 
 class PixelMaskHead(nn.Module):
     """torchvision's mask head and predictor with the RoI's pixels joined at mask resolution.
 
     Input (N, C + 4·P, M, M) from :class:`PixelMaskRoIPool`. The first C channels pass
-    ``MaskRCNNHeads`` (``convs`` 3×3 convolutions of ``width``) and a 2× deconvolution; the
-    pixels, shuffled back to (N, P, 2M, 2M), join them; two 3×3 convolutions of ``width`` and
-    a 1×1 give (N, K, 2M, 2M) logits (K = ``num_classes``, or 1 expanded to them with
-    ``shared``). Used as ``mask_head``; the ``mask_predictor`` is then ``nn.Identity``.
+    ``MaskRCNNHeads`` (``convs`` 3×3 convolutions of ``width``, dilated by ``dilation``) and a
+    2× deconvolution; the pixels, shuffled back to (N, P, 2M, 2M), join them; two 3×3
+    convolutions of ``width`` and a 1×1 give (N, K, 2M, 2M) logits (K = ``num_classes``, or 1
+    expanded to them with ``shared``). Used as ``mask_head``; the ``mask_predictor`` is then ``nn.Identity``.
     """
 
     def __init__(self, in_channels: int, pixel_channels: int, width: int, convs: int,
-                 num_classes: int, *, norm: bool, shared: bool):
+                 num_classes: int, *, norm: bool, shared: bool, dilation: int = 1):
         super().__init__()
         self.in_channels, self.num_classes, self.shared = in_channels, num_classes, shared
         norm_layer = nn.BatchNorm2d if norm else None
-        self.features = MaskRCNNHeads(in_channels, [width] * convs, 1, norm_layer=norm_layer)
+        self.features = MaskRCNNHeads(in_channels, [width] * convs, dilation,
+                                      norm_layer=norm_layer)
         self.upsample = nn.ConvTranspose2d(width, width, 2, 2)
         layers: list[nn.Module] = []
         for k in range(2):
@@ -332,7 +355,7 @@ class PixelMaskHead(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         features = nn.functional.relu(self.upsample(self.features(x[:, :self.in_channels])))
-        pixels = nn.functional.pixel_shuffle(x[:, self.in_channels:], 2)
+        pixels = depth_to_space(x[:, self.in_channels:], 2)
         logits = self.logits(self.fuse(torch.cat([features, pixels], 1)))
         return logits.expand(-1, self.num_classes, -1, -1) if self.shared else logits
 
@@ -454,10 +477,12 @@ def _heads(cfg: Config, channels: int, num_anchors: int, num_classes: int,
         return {**heads, "mask_predictor": nn.Identity(),
                 "mask_head": PixelMaskHead(channels, pixel_channels, cfg.mask_head_channels,
                                            cfg.mask_head_convs, num_classes,
-                                           norm=cfg.head_norm, shared=cfg.shared_heads)}
+                                           norm=cfg.head_norm, shared=cfg.shared_heads,
+                                           dilation=cfg.mask_head_dilation)}
     return {**heads,
             "mask_head": MaskRCNNHeads(channels, [cfg.mask_head_channels] * cfg.mask_head_convs,
-                                       1, norm_layer=nn.BatchNorm2d if cfg.head_norm else None),
+                                       cfg.mask_head_dilation,
+                                       norm_layer=nn.BatchNorm2d if cfg.head_norm else None),
             "mask_predictor": mask(cfg.mask_head_channels, cfg.mask_head_channels, num_classes)}
 
 
