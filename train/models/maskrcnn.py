@@ -278,8 +278,9 @@ class MaskLogitShift:
 
 def space_to_depth(x: Tensor, r: int) -> Tensor:
     """(N, C, r·H, r·W) → (N, C·r², H, W), channel c·r² + i·r + j holding pixel (r·y + i, r·x + j):
-    ``torch.nn.functional.pixel_unshuffle``'s layout, by reshapes, because torch (2.16) returns
-    an empty batch (N = 0, an image without detections) with its input's shape unchanged."""
+    ``torch.nn.functional.pixel_unshuffle``'s layout, by reshapes, because torch's CPU kernel
+    (2.16) returns an empty batch (N = 0, an image without detections) with its input's shape
+    unchanged (pytorch/pytorch#192816, open)."""
     n, c, h, w = x.shape
     return (x.reshape(n, c, h // r, r, w // r, r).permute(0, 1, 3, 5, 2, 4)
             .reshape(n, c * r * r, h // r, w // r))
