@@ -5,8 +5,8 @@ For every row (model × domain × input) this trains the model's CPU preset (``P
 default score threshold (``clutterkit predict``'s rule) and prints one table:
 
     model  domain  input  steps  mask AP50  mask mAP  box AP50  PQ thing  any mask AP50
-    any box AP50  [holdout imgs  holdout mask AP50  holdout any mask/box AP50]  train s
-    ms/img  RSS MiB
+    any box AP50  [holdout imgs  holdout mask AP50  holdout any mask/box AP50  holdout
+    lone / overlap any mask AP50]  train s  ms/img  RSS MiB
 
 - Datasets (``DOMAINS``): fixed seeds and sizes, generated once per ``--work`` folder with the
   ``clutterkit synth`` command (reused when the folder already holds the same generator, seed
@@ -22,7 +22,9 @@ default score threshold (``clutterkit predict``'s rule) and prints one table:
   the rule validation uses): each object scored under its own category (on plants, its
   occlusion role). "any mask/box AP50" is the class-agnostic AP50 of the same predictions
   (``coco_eval(class_agnostic=True)``: is each object *found*, whatever it is named; on a
-  one-category domain the two agree); PQ: things PQ of ``P/panoptic`` against the split's panoptic GT
+  one-category domain the two agree); on plants also the class-agnostic mask AP50 of the
+  cuttings that lie alone and of those in an overlap (``GT_GROUPS``; holdout columns, the
+  test split's in the JSON); PQ: things PQ of ``P/panoptic`` against the split's panoptic GT
   (:func:`clutterkit.evaluate.panoptic.panoptic_quality`).
 - ``--holdout N``: each row is also scored on N more images of its domain (seed
   ``HOLDOUT_SEED``, all in the test split, generated once like the others). The benchmark
@@ -112,6 +114,13 @@ STEPS = {"maskrcnn": 900, "yolact": 300, "adaptis": 300}
 """Model → default optimizer steps per row (≤ 10 min of training on 2 idle cores); the
 domain's preset's own ``max_steps`` when it has one (plants)."""
 
+GT_GROUPS = {"plants": {"lone": ("Singularized Cutting",),
+                        "overlap": ("Target Cutting", "Occluded Cutting")}}
+"""Domain → GT subsets also scored apart, by category name: the class-agnostic mask AP50 of
+each (``coco_eval(gt_categories=...)``: the other GT objects are crowd regions, a detection
+on one neither hit nor false positive), as ``{group}_any_mask_AP50``. Plants: cuttings lying
+alone vs cuttings in an overlap (the seed's roles, 002 §3.1)."""
+
 DATA_SEED = 0
 """Seed of every benchmark dataset."""
 
@@ -193,10 +202,12 @@ def _train(model: str, domain: str, data: Path, out: Path, sets: list[str],
     return run_training(model, data, out, cfg, overwrite=out.exists(), progress=False)
 
 
-def _score(run: Path, data_path: Path, pred: Path) -> dict:
+def _score(run: Path, data_path: Path, pred: Path,
+           groups: dict[str, tuple[str, ...]] | None = None) -> dict:
     """Predict ``data_path``'s test split with ``run``'s last checkpoint into ``pred`` and score
     it: COCO mask/box AP per category, class-agnostic mask/box AP50, things PQ, the inference
-    time and counts."""
+    time and counts; with ``groups`` (a :data:`GT_GROUPS` entry) each group's class-agnostic
+    mask AP50."""
     from clutterkit.dataset import Dataset
     from clutterkit.evaluate.coco import coco_eval
     from clutterkit.evaluate.panoptic import panoptic_quality
@@ -209,13 +220,18 @@ def _score(run: Path, data_path: Path, pred: Path) -> dict:
     gt = ds.load("test")
     results = read_results(pred / "results.json", gt)
     found = {t: coco_eval(gt, results, t, class_agnostic=True) for t in ("segm", "bbox")}
+    ids = {c["name"]: c["id"] for c in gt["categories"]}
+    by_group = {f"{group}_any_mask_AP50": coco_eval(
+        gt, results, "segm", class_agnostic=True,
+        gt_categories=[ids[name] for name in names])["AP50"]
+        for group, names in (groups or {}).items()}
     metrics = result["metrics"]
     return {"mask_AP50": metrics["segm"]["AP50"], "mask_mAP": metrics["segm"]["mAP"],
             "box_AP50": metrics["bbox"]["AP50"],
             "PQ_things": panoptic_quality(ds, "test", pred)["overall"]["things"]["pq"],
             "any_mask_AP50": found["segm"]["AP50"], "any_box_AP50": found["bbox"]["AP50"],
-            "infer_ms": result["timing"]["mean_ms"], "test_images": result["images"],
-            "detections": result["detections"]}
+            **by_group, "infer_ms": result["timing"]["mean_ms"],
+            "test_images": result["images"], "detections": result["detections"]}
 
 
 def row(model: str, domain: str, input_kind: str, data: str, work: str, steps: int,
@@ -255,10 +271,12 @@ def row(model: str, domain: str, input_kind: str, data: str, work: str, steps: i
                [*sets(max(steps // 5, 1)), "model.stage=proposals"],
                weights=str(stage1))
     train_seconds = time.perf_counter() - started
-    test = _score(run, data_path, Path(work) / "predictions" / name)
+    groups = GT_GROUPS.get(domain)
+    test = _score(run, data_path, Path(work) / "predictions" / name, groups)
     held = {} if holdout is None else {
         f"holdout_{k}": v for k, v in
-        _score(run, Path(holdout), Path(work) / "predictions" / f"{name}_holdout").items()}
+        _score(run, Path(holdout), Path(work) / "predictions" / f"{name}_holdout",
+               groups).items()}
     return {"model": model, "domain": domain, "input": input_kind, "steps": steps,
             "variant": variant, "sets": list(extra),
             "train_images": len(Dataset(train_path).load("train")["images"]),
@@ -283,6 +301,8 @@ COLUMNS = [("model", "model", "<9", None), ("domain", "domain", "<10", None),
            ("holdout mask AP50", "holdout_mask_AP50", ">17", 3),
            ("holdout any mask AP50", "holdout_any_mask_AP50", ">21", 3),
            ("holdout any box AP50", "holdout_any_box_AP50", ">20", 3),
+           ("holdout lone any mask AP50", "holdout_lone_any_mask_AP50", ">26", 3),
+           ("holdout overlap any mask AP50", "holdout_overlap_any_mask_AP50", ">29", 3),
            ("train s", "train_s", ">8", 0), ("ms/img", "infer_ms", ">7", 0),
            ("RSS MiB", "peak_rss_mib", ">8", 0)]
 """Table columns: (header, row key, format spec, digits or None for text)."""

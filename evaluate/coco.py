@@ -147,9 +147,23 @@ def _load_detections(coco_gt, results: list[dict], iou_type: IouType):
         return coco_gt.loadRes(copies)
 
 
+def _only_categories(coco_gt, category_ids: list[int]):
+    """A copy of ``coco_gt`` whose GT of categories not in ``category_ids`` are crowd regions."""
+    known = set(coco_gt.getCatIds())
+    wanted = {int(c) for c in category_ids}
+    if not wanted or wanted - known:
+        raise UserError(f"gt_categories {sorted(wanted)}: give category ids of the ground truth "
+                        f"({sorted(known)})")
+    data = {**coco_gt.dataset, "annotations": [
+        {**a, "iscrowd": 1} if a["category_id"] not in wanted else a
+        for a in coco_gt.dataset["annotations"]]}
+    return as_coco(data)
+
+
 def coco_eval(gt: Any, results: list[dict], iou_type: IouType = "segm", *,
               max_dets: int = 100, img_ids: list[int] | None = None,
-              class_agnostic: bool = False) -> CocoMetrics:
+              class_agnostic: bool = False,
+              gt_categories: list[int] | None = None) -> CocoMetrics:
     """COCO AP of ``results`` against ground truth ``gt`` (see the module docstring).
 
     ``gt``: a COCO dict, a ``pycocotools`` COCO, or a path to an instances JSON.
@@ -161,6 +175,10 @@ def coco_eval(gt: Any, results: list[dict], iou_type: IouType = "segm", *,
     category one class ("is each object found, whatever it is named?"): a detection may match
     GT of any category, and two detections of one object under two names count as one hit
     and one false positive; ``per_class`` then holds one row, category id 0, "any category".
+    ``gt_categories``: score against the GT of these category ids alone; every other GT
+    object becomes a crowd region (COCO's ``iscrowd``), so a detection on it is neither a hit
+    nor a false positive. With ``class_agnostic``: "of the objects of these kinds, how many
+    are found?" (e.g. the plant seed's lone vs overlapping cuttings). Default: all GT.
     Returns a :class:`CocoMetrics`.
     """
     if iou_type not in ("segm", "bbox"):
@@ -168,6 +186,8 @@ def coco_eval(gt: Any, results: list[dict], iou_type: IouType = "segm", *,
     from pycocotools.cocoeval import COCOeval  # start-up: defers pycocotools
 
     coco_gt = as_coco(gt)
+    if gt_categories is not None:
+        coco_gt = _only_categories(coco_gt, gt_categories)
     check_results(results, coco_gt.dataset)
     known = set(coco_gt.getImgIds())
     images = sorted(known) if img_ids is None else list(img_ids)

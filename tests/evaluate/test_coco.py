@@ -211,3 +211,26 @@ def test_class_agnostic_ap_finds_objects_whatever_they_are_named(iou_type):
     twice = [{**swapped[0], "score": 0.95}] + _perfect(gt)
     assert coco_eval(gt, twice, iou_type, class_agnostic=True)["AP50"] < 0.9
     assert coco_eval(gt, [], iou_type, class_agnostic=True)["AP50"] == 0.0
+
+
+@pytest.mark.parametrize("iou_type", ["segm", "bbox"])
+def test_gt_categories_score_some_objects_and_ignore_detections_of_the_others(iou_type):
+    gt = _gt_dict()
+    perfect = _perfect(gt)
+    only_b = [r for r in perfect if r["category_id"] == 2]
+    # the "a" objects undetected, the "b" object found with the highest score
+    results = [{**r, "score": 0.95} for r in only_b]
+    of_b = coco_eval(gt, results, iou_type, class_agnostic=True, gt_categories=[2])
+    of_a = coco_eval(gt, results, iou_type, class_agnostic=True, gt_categories=[1])
+    assert of_b["AP50"] == pytest.approx(1.0) and of_b["num_gt"] == 1
+    assert of_a["AP50"] == 0.0 and of_a["num_gt"] == 2
+    # the "a" objects found too, below the "b" detection: that one is ignored, not a false
+    # positive ranked first (as it would be with the "b" object dropped from the GT)
+    results += [r for r in perfect if r["category_id"] == 1]
+    assert coco_eval(gt, results, iou_type, class_agnostic=True,
+                     gt_categories=[1])["AP50"] == pytest.approx(1.0)
+    dropped = {**gt, "annotations": [a for a in gt["annotations"] if a["category_id"] == 1]}
+    assert coco_eval(dropped, results, iou_type, class_agnostic=True)["AP50"] < 0.9
+    assert all(not a["iscrowd"] for a in gt["annotations"])  # the caller's GT untouched
+    with pytest.raises(UserError, match="gt_categories"):
+        coco_eval(gt, results, iou_type, gt_categories=[7])
