@@ -277,10 +277,10 @@ class MaskLogitShift:
 
 
 def space_to_depth(x: Tensor, r: int) -> Tensor:
-    """(N, C, r·H, r·W) → (N, C·r², H, W), channel c·r² + i·r + j holding pixel (r·y + i, r·x + j):
-    ``torch.nn.functional.pixel_unshuffle``'s layout, by reshapes, because torch's CPU kernel
-    (2.16) returns an empty batch (N = 0, an image without detections) with its input's shape
-    unchanged (pytorch/pytorch#192816, open)."""
+    """(N, C, r·H, r·W) → (N, C·r², H, W), channel c·r² + i·r + j holding pixel
+    (r·y + i, r·x + j): ``torch.nn.functional.pixel_unshuffle``'s layout, by reshapes, because
+    torch's CPU kernel (2.16) returns an empty batch (N = 0, an image without detections) with
+    its input's shape unchanged (pytorch/pytorch#192816, open)."""
     n, c, h, w = x.shape
     return (x.reshape(n, c, h // r, r, w // r, r).permute(0, 1, 3, 5, 2, 4)
             .reshape(n, c * r * r, h // r, w // r))
@@ -327,7 +327,8 @@ class PixelMaskHead(nn.Module):
     ``MaskRCNNHeads`` (``convs`` 3×3 convolutions of ``width``, dilated by ``dilation``) and a
     2× deconvolution; the pixels, shuffled back to (N, P, 2M, 2M), join them; two 3×3
     convolutions of ``width`` and a 1×1 give (N, K, 2M, 2M) logits (K = ``num_classes``, or 1
-    expanded to them with ``shared``). Used as ``mask_head``; the ``mask_predictor`` is then ``nn.Identity``.
+    expanded to them with ``shared``). Used as ``mask_head``; the ``mask_predictor`` is then
+    ``nn.Identity``.
     """
 
     def __init__(self, in_channels: int, pixel_channels: int, width: int, convs: int,
